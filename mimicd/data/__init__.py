@@ -1,0 +1,40 @@
+"""Multi-agent LeRobot datasets <-> TorchRL-style TensorDicts.
+
+Public API (stable names):
+
+* :func:`load` — a dataset folder -> TensorDict with batch ``[frames]``
+* :func:`read_info` — agents, tasks and episode lengths of a dataset folder
+* :func:`import_official` — official MIMIC-D ``.npy`` files -> a new dataset
+* :func:`to_hdf5` / :func:`from_hdf5` — robomimic-layout HDF5 interop
+* :class:`MultiAgentDatasetWriter` — write joint multi-agent episodes (crash-safe)
+* :class:`WindowSampler` — episode-aware training windows
+* :func:`compute_stats` / :func:`load_stats` — per-agent normalisation statistics
+"""
+
+from mimicd.data.hdf5 import from_hdf5, to_hdf5
+from mimicd.data.official import import_official
+from mimicd.data.reader import DatasetInfo, load, read_info
+from mimicd.data.schema import AgentSpec, DatasetError, DatasetSpec, Obstacle, Scene
+from mimicd.data.stats import compute_stats, load_stats
+from mimicd.data.windows import WindowSampler, window_table
+from mimicd.data.writer import MultiAgentDatasetWriter, recover
+
+__all__ = [
+    "AgentSpec",
+    "DatasetError",
+    "DatasetInfo",
+    "DatasetSpec",
+    "MultiAgentDatasetWriter",
+    "Obstacle",
+    "Scene",
+    "WindowSampler",
+    "compute_stats",
+    "from_hdf5",
+    "import_official",
+    "load",
+    "load_stats",
+    "read_info",
+    "recover",
+    "to_hdf5",
+    "window_table",
+]

@@ -1,0 +1,181 @@
+"""Importers for the official MIMIC-D data files (layouts: the reference README, §3).
+
+``import_official(env, src, dst)`` reads the ``.npy`` files of one environment from ``src`` (the
+folder that holds them) and writes a mimicd dataset at ``dst``. The release has no license, so
+mimicd ships none of it: point ``src`` at your own copy. Provenance (source repository and
+commit, file checksums, conversion conventions) goes into the dataset card.
+
+Conventions (arrays are cast from float64 to float32):
+
+* swap / road: ``observation.state.<agent>`` = position p_t, ``action.<agent>`` = the next
+  position p_{t+1} (the last frame repeats p_{T−1}: the agent stays), ``observation.goal.<agent>``
+  = the demo's final position. Swap episodes get their coordination mode as task.
+* lift / lift_hardware: the files hold commanded end-effector targets only, so
+  ``action.<agent>`` = the target at t and ``observation.state.<agent>`` = the previous target
+  (t−1; the first frame uses its own), the closest available proxy of the measured pose. Lift's
+  ``observation.environment_state`` holds both pot-handle positions (handle 0 in robot 0's base
+  frame, handle 1 in robot 1's).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import numpy as np
+
+from mimicd.data.schema import AgentSpec, DatasetError, DatasetSpec, Obstacle, Scene
+from mimicd.data.writer import MultiAgentDatasetWriter
+from mimicd.modes import SWAP_MODES, swap_mode_task, swap_modes
+
+SOURCE = {
+    "repository": "labicon/MIMIC-D",
+    "commit": "546bafb92e33df2daa2714ae7255a9c823cc7077",
+    "paper": "Dong, Bhatt, Choi, Mehr. MIMIC-D. arXiv:2509.14159, ICRA 2026",
+    "license": "none given by the release: do not redistribute without the authors' permission",
+}
+XY = ("x", "y")
+POSE7 = ("x", "y", "z", "rx", "ry", "rz", "gripper")
+POSE10 = ("x", "y", "z", "r00", "r10", "r20", "r01", "r11", "r21", "gripper")
+ENVS = ("swap", "road", "road100", "lift", "lift_hardware")
+
+
+def _load(src: Path, name: str, shape_tail: tuple[int, ...]) -> np.ndarray:
+    path = src / name
+    if not path.exists():
+        raise DatasetError(f"{path} is missing (an official MIMIC-D file this importer needs)")
+    try:
+        arr = np.load(path, allow_pickle=False)
+    except (ValueError, OSError) as e:
+        raise DatasetError(f"{path} is corrupt (not a readable .npy file: {e})") from e
+    if arr.ndim != len(shape_tail) + 1 or arr.shape[1:] != shape_tail:
+        raise DatasetError(f"{path} has shape {arr.shape}, expected (n, {', '.join(map(str, shape_tail))})")
+    if not np.isfinite(arr).all():
+        raise DatasetError(f"{path} holds NaN or inf")
+    return arr
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _positions(trajs: list[np.ndarray]) -> dict[str, list[dict[str, np.ndarray]]]:
+    """Per demo: state / action / goal of each agent from ``(n, T, 2)`` position arrays."""
+    out = []
+    for i in range(trajs[0].shape[0]):
+        state, action, goal = {}, {}, {}
+        for k, traj in enumerate(trajs):
+            p = traj[i].astype(np.float32)  # (T, 2)
+            agent = f"agent_{k}"
+            state[agent] = p
+            action[agent] = np.concatenate([p[1:], p[-1:]])  # target of t+1; stay at the end
+            goal[agent] = np.broadcast_to(p[-1], p.shape).copy()
+        out.append({"state": state, "action": action, "goal": goal})
+    return out
+
+
+def _previous_target(actions: np.ndarray) -> np.ndarray:
+    """(T, D) commanded targets -> the previous target at every step (first repeats itself)."""
+    return np.concatenate([actions[:1], actions[:-1]]).astype(np.float32)
+
+
+def import_official(env: str, src: str | Path, dst: str | Path) -> Path:
+    """Convert the official files of ``env`` in folder ``src`` into a new dataset at ``dst``.
+
+    Args:
+        env: ``swap`` | ``road`` (the 400-demo training set) | ``road100`` | ``lift`` |
+            ``lift_hardware``.
+        src: folder holding that environment's official ``.npy`` files.
+        dst: the new dataset folder (must not exist).
+    """
+    if env not in ENVS:
+        raise ValueError(f"env must be one of {ENVS}, got {env!r}")
+    src, dst = Path(src), Path(dst)
+    if not src.is_dir():
+        raise DatasetError(f"{src} is not a folder (expected the official '{env}' files)")
+    tasks: list[str] = []
+    if env == "swap":
+        names = ["expert_data1_100_traj.npy", "expert_data2_100_traj.npy"]
+        trajs = [_load(src, n, (100, 2)) for n in names]
+        modes = swap_modes(trajs[0], trajs[1])
+        episodes = _positions(trajs)
+        for ep, m in zip(episodes, modes, strict=True):
+            ep["task"] = swap_mode_task(int(m))
+        tasks = [swap_mode_task(m) for m in SWAP_MODES]
+        spec = DatasetSpec(
+            agents=tuple(AgentSpec(f"agent_{k}", XY, XY, XY) for k in range(2)),
+            fps=10,
+            scene=Scene("swap", (Obstacle(10.0, 0.0, 4.0),), xlim=(-1.0, 21.0), ylim=(-7.0, 7.0)),
+        )
+        notes = "task = coordination mode by the official rule (mimicd.modes.swap_modes)"
+    elif env in ("road", "road100"):
+        suffix = "400_traj_06_noise" if env == "road" else "100_traj"
+        names = [f"expert_data{k}_{suffix}.npy" for k in (1, 2, 3)]
+        trajs = [_load(src, n, (100, 2)) for n in names]
+        episodes = _positions(trajs)
+        for ep in episodes:
+            ep["task"] = "road crossing"
+        spec = DatasetSpec(
+            agents=tuple(AgentSpec(f"agent_{k}", XY, XY, XY) for k in range(3)),
+            fps=10,
+            scene=Scene("road"),
+        )
+        notes = "start/goal noise U(-0.6,0.6)^2" if env == "road" else "start/goal noise U(-0.3,0.3)^2"
+    elif env == "lift":
+        names = ["expert_actions_20.npy", "pot_states1_20.npy", "pot_states2_20.npy"]
+        actions = _load(src, names[0], (700, 14))
+        handles = [_load(src, n, (700, 3)) for n in names[1:]]
+        episodes = []
+        for i in range(actions.shape[0]):
+            a = [actions[i, :, :7].astype(np.float32), actions[i, :, 7:].astype(np.float32)]
+            episodes.append({
+                "state": {f"agent_{k}": _previous_target(a[k]) for k in range(2)},
+                "action": {f"agent_{k}": a[k] for k in range(2)},
+                "environment_state": np.concatenate([handles[0][i], handles[1][i]], 1).astype(np.float32),
+                "task": "lift mode 2" if i < 10 else "lift mode 3",
+            })
+        tasks = ["lift mode 2", "lift mode 3"]
+        spec = DatasetSpec(
+            agents=tuple(AgentSpec(f"agent_{k}", POSE7, POSE7) for k in range(2)),
+            fps=20,
+            environment_state_names=tuple(f"handle{h}_{c}" for h in (0, 1) for c in "xyz"),
+            scene=Scene("lift"),
+        )
+        notes = "rows 0-9 mode 2, rows 10-19 mode 3; end-padded to 700 steps by the release"
+    else:  # lift_hardware
+        names = ["expert_actions_rotmat_sparse_1100.npy"]
+        actions = _load(src, names[0], (1100, 20))
+        agents = ("kinova", "xarm")
+        episodes = []
+        for i in range(actions.shape[0]):
+            a = [actions[i, :, :10].astype(np.float32), actions[i, :, 10:].astype(np.float32)]
+            episodes.append({
+                "state": {agents[k]: _previous_target(a[k]) for k in range(2)},
+                "action": {agents[k]: a[k] for k in range(2)},
+                "task": "close to xArm" if i < 8 else "close to Kinova",
+            })
+        tasks = ["close to xArm", "close to Kinova"]
+        spec = DatasetSpec(agents=tuple(AgentSpec(a, POSE10, POSE10) for a in agents), fps=20, scene=Scene("lift_hardware"))
+        notes = "teleoperated; downsampled x5 (about 20 Hz) and end-padded to 1100 steps by the release"
+
+    provenance = {
+        **SOURCE,
+        "environment": env,
+        "files": {n: _sha256(src / n) for n in names},
+        "converted_by": f"mimicd.data.import_official({env!r}, ...)",
+        "notes": notes,
+    }
+    card = {
+        "description": f"MIMIC-D official '{env}' expert demonstrations, converted by mimicd.",
+        "provenance": provenance,
+        "license": "other",
+        "paper": SOURCE["paper"],
+        "tags": ["mimic-d", env],
+    }
+    with MultiAgentDatasetWriter.create(dst, spec, tasks=tasks, card=card) as writer:
+        for ep in episodes:
+            writer.add_episode(
+                ep["state"], ep["action"], task=ep["task"], goal=ep.get("goal"),
+                environment_state=ep.get("environment_state"),
+            )
+    return dst

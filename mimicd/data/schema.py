@@ -1,0 +1,233 @@
+"""What a multi-agent dataset holds: agents, their features, the scene, and ``meta/agents.json``.
+
+A :class:`DatasetSpec` is the single description the writer, the reader, the HDF5 interop and the
+importers share. It maps to LeRobot features (DESIGN.md §3):
+
+* ``observation.state.<agent>`` and ``action.<agent>`` for every agent (required),
+* ``observation.goal.<agent>`` for every agent (optional, all agents or none),
+* ``observation.environment_state`` (optional, shared).
+
+Each per-agent feature carries ``names`` (its dims) and ``info: {"agent": <agent>}``. Because LeRobot
+drops unknown keys of ``meta/info.json``, agent order and dims are also written to
+``meta/agents.json`` and the scene (obstacles, plot window) to ``meta/scene.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from mimicd import keys
+
+AGENTS_PATH = "meta/agents.json"
+SCENE_PATH = "meta/scene.json"
+AGENT_NAME = re.compile(r"^[a-z0-9_]+$")
+SCHEMA_VERSION = 1
+
+
+class DatasetError(ValueError):
+    """A dataset (or data handed to the writer) is not what mimicd expects.
+
+    The message names the file, episode, frame and feature involved, and what to do.
+    """
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A disc obstacle in the plane."""
+
+    cx: float
+    cy: float
+    r: float
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Static scene facts used for plots and metrics (never part of an agent's observation)."""
+
+    env: str = ""  # environment name, e.g. "swap"
+    obstacles: tuple[Obstacle, ...] = ()
+    xlim: tuple[float, float] | None = None  # plot window
+    ylim: tuple[float, float] | None = None
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_json(cls, d: dict) -> Scene:
+        return cls(
+            env=d.get("env", ""),
+            obstacles=tuple(Obstacle(**o) for o in d.get("obstacles", ())),
+            xlim=tuple(d["xlim"]) if d.get("xlim") else None,
+            ylim=tuple(d["ylim"]) if d.get("ylim") else None,
+        )
+
+
+@dataclass(frozen=True)
+class AgentSpec:
+    """One agent: its name and the names of the dims of each of its features."""
+
+    name: str
+    state_names: tuple[str, ...]
+    action_names: tuple[str, ...]
+    goal_names: tuple[str, ...] | None = None
+
+    def __post_init__(self):
+        if not AGENT_NAME.match(self.name):
+            raise DatasetError(
+                f"agent name {self.name!r} is not allowed: use lower-case letters, digits and '_'"
+            )
+        for kind, names in (("state", self.state_names), ("action", self.action_names)):
+            if not names:
+                raise DatasetError(f"agent {self.name!r}: {kind}_names is empty")
+
+    def feature_names(self) -> dict[str, tuple[str, ...]]:
+        """LeRobot per-agent feature kind -> dim names (goal only when present)."""
+        out = {keys.FEATURE_STATE: self.state_names, keys.FEATURE_ACTION: self.action_names}
+        if self.goal_names is not None:
+            out[keys.FEATURE_GOAL] = self.goal_names
+        return out
+
+
+@dataclass(frozen=True)
+class DatasetSpec:
+    """Agents, optional shared environment state, frame rate and scene of a dataset."""
+
+    agents: tuple[AgentSpec, ...]
+    fps: int = 10
+    environment_state_names: tuple[str, ...] | None = None
+    scene: Scene = field(default_factory=Scene)
+
+    def __post_init__(self):
+        if not self.agents:
+            raise DatasetError("a dataset needs at least one agent")
+        names = [a.name for a in self.agents]
+        if len(set(names)) != len(names):
+            raise DatasetError(f"agent names must be unique, got {names}")
+        with_goal = {a.goal_names is not None for a in self.agents}
+        if len(with_goal) > 1:
+            raise DatasetError("observation.goal must be given for every agent or for none")
+        if self.fps <= 0:
+            raise DatasetError(f"fps must be positive, got {self.fps}")
+
+    @property
+    def agent_names(self) -> list[str]:
+        return [a.name for a in self.agents]
+
+    @property
+    def has_goal(self) -> bool:
+        return self.agents[0].goal_names is not None
+
+    @property
+    def homogeneous(self) -> bool:
+        """True when all agents have the same features with the same dims (stackable)."""
+        first = {k: len(v) for k, v in self.agents[0].feature_names().items()}
+        return all({k: len(v) for k, v in a.feature_names().items()} == first for a in self.agents)
+
+    def lerobot_features(self) -> dict[str, dict]:
+        """The ``features`` argument of ``LeRobotDataset.create``."""
+        out = {}
+        for agent in self.agents:
+            for kind, names in agent.feature_names().items():
+                out[keys.agent_feature(kind, agent.name)] = {
+                    "dtype": "float32",
+                    "shape": (len(names),),
+                    "names": list(names),
+                    "info": {"agent": agent.name},
+                }
+        if self.environment_state_names is not None:
+            out[keys.FEATURE_ENVIRONMENT_STATE] = {
+                "dtype": "float32",
+                "shape": (len(self.environment_state_names),),
+                "names": list(self.environment_state_names),
+            }
+        return out
+
+    def feature_dims(self) -> dict[str, int]:
+        """LeRobot feature name -> dim, for every feature of this spec."""
+        return {k: v["shape"][0] for k, v in self.lerobot_features().items()}
+
+    # --- meta/agents.json + meta/scene.json ----------------------------------------------------
+    def write_meta(self, root: Path) -> None:
+        agents = {
+            "schema_version": SCHEMA_VERSION,
+            "agents": [
+                {
+                    "name": a.name,
+                    "features": {
+                        kind: {"dim": len(names), "names": list(names)}
+                        for kind, names in a.feature_names().items()
+                    },
+                }
+                for a in self.agents
+            ],
+            "homogeneous": self.homogeneous,
+            "environment_state_names": (
+                list(self.environment_state_names) if self.environment_state_names else None
+            ),
+        }
+        _write_json(root / AGENTS_PATH, agents)
+        _write_json(root / SCENE_PATH, self.scene.to_json())
+
+    @classmethod
+    def read(cls, root: Path) -> DatasetSpec:
+        """Read the spec of the dataset at ``root`` (meta/agents.json, scene.json, info.json)."""
+        root = Path(root)
+        agents_json = _read_json(root / AGENTS_PATH, "the agent list of a mimicd dataset")
+        info = _read_json(root / "meta/info.json", "LeRobot's dataset info")
+        scene_file = root / SCENE_PATH
+        scene = Scene.from_json(_read_json(scene_file, "")) if scene_file.exists() else Scene()
+        try:
+            agents = tuple(
+                AgentSpec(
+                    name=a["name"],
+                    state_names=tuple(a["features"][keys.FEATURE_STATE]["names"]),
+                    action_names=tuple(a["features"][keys.FEATURE_ACTION]["names"]),
+                    goal_names=(
+                        tuple(a["features"][keys.FEATURE_GOAL]["names"])
+                        if keys.FEATURE_GOAL in a["features"]
+                        else None
+                    ),
+                )
+                for a in agents_json["agents"]
+            )
+            env_names = agents_json.get("environment_state_names")
+            spec = cls(
+                agents=agents,
+                fps=int(info["fps"]),
+                environment_state_names=tuple(env_names) if env_names else None,
+                scene=scene,
+            )
+        except (KeyError, TypeError) as e:
+            raise DatasetError(
+                f"{root / AGENTS_PATH} is malformed (missing {e}); it must list every agent with "
+                f"its '{keys.FEATURE_STATE}' and '{keys.FEATURE_ACTION}' names"
+            ) from e
+        missing = set(spec.lerobot_features()) - set(info.get("features", {}))
+        if missing:
+            raise DatasetError(
+                f"{root / 'meta/info.json'} lacks the features {sorted(missing)} that "
+                f"{root / AGENTS_PATH} declares"
+            )
+        return spec
+
+
+def _write_json(path: Path, obj) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=2) + "\n")
+    tmp.replace(path)
+
+
+def _read_json(path: Path, what: str):
+    if not path.exists():
+        hint = f" ({what})" if what else ""
+        raise DatasetError(
+            f"{path} is missing{hint}: is {path.parent.parent} a mimicd dataset folder?"
+        )
+    try:
+        return json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise DatasetError(f"{path} is corrupt (not valid JSON: {e})") from e

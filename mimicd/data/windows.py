@@ -1,0 +1,111 @@
+"""Episode-aware training windows: the observation at t and the action chunk t … t+H−1.
+
+A window may start at every frame. Chunks that would run past the end of their episode are
+end-padded by repeating the episode's last frame (as the official MIMIC-D code does), and
+``action_is_pad`` marks the padded steps. Windows never cross episodes.
+
+Sampling is plain index gathering over the in-memory TensorDict: a precomputed ``[F, H]`` table of
+frame indices turns a batch of start frames into one ``index_select`` per feature. It measures
+about 2× faster than TorchRL's ``SliceSampler`` + ``ReplayBuffer`` at 256 × 25 windows (which also
+cannot end-pad short tails); see ``benchmarks/window_sampling.py``.
+
+A batch of ``B`` windows from a homogeneous dataset::
+
+    ("agents", "observation", "state")    [B, N, D]      every agent's observation features at t
+    ("agents", "observation", "goal")     [B, N, D]      (when the dataset has goals)
+    ("agents", "action")                  [B, N, H, D]   the action chunk
+    ("agents", "action_is_pad")           [B, N, H]
+    ("observation", "environment_state")  [B, D]         (when present)
+    "episode", "frame", "index", "task"   [B]            of the start frame t
+
+Heterogeneous datasets give the same entries per agent group, without the ``N`` dim.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict
+
+from mimicd import keys
+
+
+def window_table(episode: torch.Tensor, horizon: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Frame indices ``[F, H]`` of the window starting at each frame, and its padding mask.
+
+    ``episode`` is the ``[F]`` episode index of frames stored contiguously per episode.
+    """
+    if horizon < 1:
+        raise ValueError(f"horizon must be >= 1, got {horizon}")
+    n = episode.shape[0]
+    change = torch.ones(n, dtype=torch.bool)
+    change[1:] = episode[1:] != episode[:-1]
+    starts = torch.nonzero(change).squeeze(1)  # first frame of each episode
+    lengths = torch.diff(starts, append=torch.tensor([n]))
+    last = torch.repeat_interleave(starts + lengths - 1, lengths)  # [F] last frame of own episode
+    idx = torch.arange(n).unsqueeze(1) + torch.arange(horizon)  # [F, H]
+    is_pad = idx > last.unsqueeze(1)
+    return torch.minimum(idx, last.unsqueeze(1)), is_pad
+
+
+class WindowSampler:
+    """Sample batches of training windows from a dataset TensorDict (see the module doc).
+
+    Args:
+        data: the TensorDict of :func:`mimicd.data.load`.
+        horizon: H, the action-chunk length (the paper uses 25).
+        batch_size: B, windows per batch.
+        generator: torch.Generator for reproducible sampling.
+    """
+
+    def __init__(
+        self,
+        data: TensorDict,
+        horizon: int,
+        batch_size: int,
+        generator: torch.Generator | None = None,
+    ):
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+        self.data = data
+        self.horizon = horizon
+        self.batch_size = batch_size
+        self.generator = generator
+        self.table, self.is_pad = window_table(data[keys.EPISODE], horizon)  # [F, H]
+        self.groups = [k for k in data.keys() if isinstance(data.get(k), TensorDict) and k != keys.OBSERVATION]
+
+    def __len__(self) -> int:
+        """Number of distinct windows (one per frame)."""
+        return self.table.shape[0]
+
+    def sample(self, starts: torch.Tensor | None = None) -> TensorDict:
+        """One batch; ``starts`` ([B] frame indices) overrides the random draw."""
+        if starts is None:
+            starts = torch.randint(len(self), (self.batch_size,), generator=self.generator)
+        rows = self.table[starts]  # [B, H]
+        pad = self.is_pad[starts]  # [B, H]
+        b, h = rows.shape
+        root = {k: self.data[k][starts] for k in (keys.EPISODE, keys.FRAME, keys.INDEX, keys.TASK)}
+        out = TensorDict(root, batch_size=[b])
+        env_key = keys.SHARED_FEATURES[keys.FEATURE_ENVIRONMENT_STATE]
+        if env_key in self.data.keys(include_nested=True):
+            out[env_key] = self.data[env_key][starts]
+        for group in self.groups:
+            src = self.data[group]
+            extra = src.batch_size[1:]  # (N,) for stacked agents, () per agent
+            action = src[keys.ACTION][rows.reshape(-1)].reshape(b, h, *extra, -1)  # [B, H, *N, D]
+            if extra:
+                action = action.movedim(1, 2)  # [B, N, H, D]
+            g = TensorDict(
+                {
+                    keys.OBSERVATION: src[keys.OBSERVATION][starts],
+                    keys.ACTION: action,
+                    keys.ACTION_IS_PAD: pad.view(b, *([1] * len(extra)), h).expand(b, *extra, h),
+                },
+                batch_size=[b, *extra],
+            )
+            out[group] = g
+        return out
+
+    def __iter__(self):
+        while True:
+            yield self.sample()
