@@ -6,7 +6,7 @@ end-padded by repeating the episode's last frame (as the official MIMIC-D code d
 
 Sampling is plain index gathering over the in-memory TensorDict: a precomputed ``[F, H]`` table of
 frame indices turns a batch of start frames into one ``index_select`` per feature. It measures
-about 2× faster than TorchRL's ``SliceSampler`` + ``ReplayBuffer`` at 256 × 25 windows (which also
+about 6× faster than TorchRL's ``SliceSampler`` + ``ReplayBuffer`` at 256 × 25 windows (which also
 cannot end-pad short tails); see ``benchmarks/window_sampling.py``.
 
 A batch of ``B`` windows from a homogeneous dataset::

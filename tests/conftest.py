@@ -1,0 +1,72 @@
+"""Shared fixtures: tiny synthetic datasets and the official reference data (when present)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+os.environ.setdefault("WANDB_MODE", "disabled")
+
+from mimicd.data import AgentSpec, DatasetSpec, MultiAgentDatasetWriter, Obstacle, Scene  # noqa: E402
+from mimicd.reference import ENV_VAR, reference_dir  # noqa: E402
+
+XY = ("x", "y")
+
+
+def make_spec(n_agents: int = 2, goal: bool = True, env_state: bool = False, hetero: bool = False) -> DatasetSpec:
+    agents = []
+    for k in range(n_agents):
+        action = ("x", "y", "z") if hetero and k == n_agents - 1 else XY
+        agents.append(AgentSpec(f"agent_{k}", XY, action, XY if goal else None))
+    return DatasetSpec(
+        agents=tuple(agents),
+        fps=10,
+        environment_state_names=("a", "b", "c") if env_state else None,
+        scene=Scene("toy", (Obstacle(1.0, 0.0, 0.5),)),
+    )
+
+
+def random_episode(spec: DatasetSpec, length: int, rng: np.random.Generator) -> dict:
+    def arr(d):
+        return rng.standard_normal((length, d)).astype(np.float32)
+
+    ep = {
+        "state": {a.name: arr(len(a.state_names)) for a in spec.agents},
+        "action": {a.name: arr(len(a.action_names)) for a in spec.agents},
+        "goal": {a.name: arr(len(a.goal_names)) for a in spec.agents} if spec.has_goal else None,
+        "environment_state": arr(len(spec.environment_state_names)) if spec.environment_state_names else None,
+    }
+    return ep
+
+
+def write_dataset(root: Path, spec: DatasetSpec, lengths, seed: int = 0, tasks=("t0", "t1")) -> list[dict]:
+    """Write episodes of the given lengths (tasks alternate); return the episodes written."""
+    rng = np.random.default_rng(seed)
+    episodes = []
+    with MultiAgentDatasetWriter.create(root, spec, tasks=list(tasks)) as w:
+        for i, n in enumerate(lengths):
+            ep = random_episode(spec, n, rng)
+            ep["task"] = tasks[i % len(tasks)]
+            w.add_episode(ep["state"], ep["action"], task=ep["task"], goal=ep["goal"],
+                          environment_state=ep["environment_state"])
+            episodes.append(ep)
+    return episodes
+
+
+@pytest.fixture(scope="session")
+def reference() -> Path:
+    path = reference_dir()
+    if path is None:
+        pytest.skip(f"official MIMIC-D reference data not found (set {ENV_VAR})")
+    return path
+
+
+@pytest.fixture(scope="session")
+def official_swap(reference, tmp_path_factory) -> Path:
+    from mimicd.data import import_official
+
+    return import_official("swap", reference / "swap", tmp_path_factory.mktemp("official") / "swap")

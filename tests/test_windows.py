@@ -1,0 +1,50 @@
+"""Training windows: observation at t, chunk t..t+H-1, end-padded, never crossing episodes."""
+
+from __future__ import annotations
+
+import torch
+from conftest import make_spec, write_dataset
+
+from mimicd.data import WindowSampler, load, window_table
+
+
+def test_window_table_pads_with_the_last_frame_of_the_episode():
+    episode = torch.tensor([0, 0, 0, 1, 1, 2, 2, 2, 2])
+    idx, pad = window_table(episode, horizon=4)
+    assert idx[0].tolist() == [0, 1, 2, 2] and pad[0].tolist() == [False, False, False, True]
+    assert idx[2].tolist() == [2, 2, 2, 2] and pad[2].tolist() == [False, True, True, True]
+    assert idx[3].tolist() == [3, 4, 4, 4]
+    assert idx[5].tolist() == [5, 6, 7, 8] and not pad[5].any()
+    assert (episode[idx] == episode.unsqueeze(1)).all()  # never crosses an episode
+
+
+def test_windows_match_a_naive_reference(tmp_path):
+    spec = make_spec(n_agents=3, env_state=True)
+    write_dataset(tmp_path / "ds", spec, [5, 30, 2, 12])
+    td = load(tmp_path / "ds")
+    h = 7
+    sampler = WindowSampler(td, horizon=h, batch_size=64, generator=torch.Generator().manual_seed(0))
+    starts = torch.arange(len(sampler))
+    batch = sampler.sample(starts)
+    assert batch["agents", "action"].shape == (len(starts), 3, h, 2)
+    assert batch["agents", "action_is_pad"].shape == (len(starts), 3, h)
+    ep = td["episode"]
+    for t in starts.tolist():
+        last = int(torch.nonzero(ep == ep[t]).max())
+        for k in range(h):
+            src = min(t + k, last)
+            assert torch.equal(batch["agents", "action"][t, :, k], td["agents", "action"][src])
+            assert bool(batch["agents", "action_is_pad"][t, 0, k]) == (t + k > last)
+        assert torch.equal(batch["agents", "observation", "state"][t], td["agents", "observation", "state"][t])
+        assert torch.equal(batch["observation", "environment_state"][t], td["observation", "environment_state"][t])
+    assert torch.equal(batch["episode"], td["episode"])
+
+
+def test_heterogeneous_groups_and_reproducible_draws(tmp_path):
+    write_dataset(tmp_path / "ds", make_spec(hetero=True), [6, 9])
+    td = load(tmp_path / "ds")
+    a = WindowSampler(td, horizon=5, batch_size=8, generator=torch.Generator().manual_seed(3)).sample()
+    b = WindowSampler(td, horizon=5, batch_size=8, generator=torch.Generator().manual_seed(3)).sample()
+    assert a["agent_1", "action"].shape == (8, 5, 3)
+    assert a["agent_0", "action_is_pad"].shape == (8, 5)
+    assert (a == b).all()
