@@ -32,8 +32,12 @@ def rate(fn, n: int, repeats: int) -> float:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--dataset", type=Path, help="dataset folder (default: import the official swap data)")
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument(
+        "--dataset", type=Path, help="dataset folder (default: import the official swap data)"
+    )
     p.add_argument("--batch", type=int, default=256)
     p.add_argument("--horizon", type=int, default=25)
     p.add_argument("--batches", type=int, default=1000, help="batches per repeat")
@@ -49,9 +53,13 @@ def main() -> None:
     from mimicd.reference import require_reference_dir
 
     with tempfile.TemporaryDirectory() as tmp:
-        dataset = args.dataset or import_official("swap", require_reference_dir() / "swap", Path(tmp) / "swap")
+        dataset = args.dataset or import_official(
+            "swap", require_reference_dir() / "swap", Path(tmp) / "swap"
+        )
         td = load(dataset)
-    sampler = WindowSampler(td, horizon=args.horizon, batch_size=args.batch, generator=torch.Generator().manual_seed(0))
+    sampler = WindowSampler(
+        td, horizon=args.horizon, batch_size=args.batch, generator=torch.Generator().manual_seed(0)
+    )
     ours = rate(sampler.sample, args.batches, args.repeats)
 
     rb = ReplayBuffer(
@@ -63,9 +71,17 @@ def main() -> None:
     theirs = rate(rb.sample, max(args.batches // 10, 20), args.repeats)
 
     print(f"dataset {dataset}: {td.shape[0]} frames, {td[keys.AGENTS].shape[1]} agents")
-    print(f"WindowSampler (index gathering)   {ours:10.0f} batches/s of {args.batch} x {args.horizon}")
-    print(f"TorchRL SliceSampler+ReplayBuffer {theirs:10.0f} batches/s of {args.batch} x {args.horizon}")
-    print(f"ratio {ours / theirs:.1f}x   target >= 1000 batches/s: {'met' if ours >= 1000 else 'MISSED'}")
+    print(
+        f"WindowSampler (index gathering)   {ours:10.0f} batches/s of {args.batch} x {args.horizon}"
+    )
+    print(
+        f"TorchRL SliceSampler+ReplayBuffer {theirs:10.0f} batches/s of {args.batch} x "
+        f"{args.horizon}"
+    )
+    print(
+        f"ratio {ours / theirs:.1f}x   target >= 1000 batches/s: "
+        f"{'met' if ours >= 1000 else 'MISSED'}"
+    )
 
 
 if __name__ == "__main__":

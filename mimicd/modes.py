@@ -21,16 +21,22 @@ SWAP_MODES = {
 
 
 def swap_mode_task(mode: int) -> str:
-    """The dataset task text of a swap mode, e.g. ``"swap mode 2: opposite sides, agent_0 below"``."""
+    """Dataset task text of a swap mode: ``"swap mode 2: opposite sides, agent_0 below"``."""
     return f"swap mode {mode}: {SWAP_MODES[mode]}"
 
 
 def swap_modes(agent1: np.ndarray, agent2: np.ndarray) -> np.ndarray:
-    """Mode (1..6) of each trajectory pair; ``agent1``, ``agent2`` are ``(n, T, 2)`` or ``(T, 2)``."""
+    """Mode (1..6) of each trajectory pair; inputs are ``(n, T, 2)`` or ``(T, 2)`` positions."""
     y1 = np.asarray(agent1)[..., 1]
     y2 = np.asarray(agent2)[..., 1]
     return np.select(
-        [y2.min(-1) < -5, y2.max(-1) > 5, y1.min(-1) < -5, y1.max(-1) > 5, y1.mean(-1) < y2.mean(-1)],
+        [
+            y2.min(-1) < -5,
+            y2.max(-1) > 5,
+            y1.min(-1) < -5,
+            y1.max(-1) > 5,
+            y1.mean(-1) < y2.mean(-1),
+        ],
         [6, 5, 4, 3, 2],
         default=1,
     )

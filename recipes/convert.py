@@ -39,7 +39,9 @@ class ConvertConfig:
         if self.env is not None and self.env not in ENVS:
             raise ValueError(f"--env must be one of {ENVS}, got {self.env!r}")
         if self.env is None and self.src is None:
-            raise ValueError("give --src (a dataset folder or .hdf5 file) or --env (official files)")
+            raise ValueError(
+                "give --src (a dataset folder or .hdf5 file) or --env (official files)"
+            )
 
 
 def main(cfg: ConvertConfig) -> Path:
@@ -57,8 +59,10 @@ def main(cfg: ConvertConfig) -> Path:
             f"end in {' or '.join(HDF5_SUFFIXES)}, or give --env for the official files"
         )
     info = read_info(out if out.is_dir() else cfg.src)
-    print(f"wrote {out}: {info.num_episodes} episodes, {info.num_frames} frames, "
-          f"agents {info.spec.agent_names} in {time.time() - t0:.1f} s")
+    print(
+        f"wrote {out}: {info.num_episodes} episodes, {info.num_frames} frames, "
+        f"agents {info.spec.agent_names} in {time.time() - t0:.1f} s"
+    )
     return out
 
 

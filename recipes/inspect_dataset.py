@@ -35,9 +35,13 @@ def main(cfg: InspectConfig) -> None:
     spec = info.spec
     lengths = info.episode_lengths
     print(f"dataset   {info.root}")
-    print(f"episodes  {info.num_episodes}   frames {info.num_frames}   fps {spec.fps}   "
-          f"episode length {min(lengths)}..{max(lengths)}")
-    print(f"agents    {len(spec.agents)} ({'homogeneous' if spec.homogeneous else 'heterogeneous'})")
+    print(
+        f"episodes  {info.num_episodes}   frames {info.num_frames}   fps {spec.fps}   "
+        f"episode length {min(lengths)}..{max(lengths)}"
+    )
+    print(
+        f"agents    {len(spec.agents)} ({'homogeneous' if spec.homogeneous else 'heterogeneous'})"
+    )
     for a in spec.agents:
         for kind, names in a.feature_names().items():
             print(f"  {keys.agent_feature(kind, a.name):34s} {len(names):3d}  {list(names)}")
@@ -55,11 +59,19 @@ def main(cfg: InspectConfig) -> None:
     groups = [k[:-1] for k in stats.keys(include_nested=True, leaves_only=True) if k[-1] == "mean"]
     for key in groups:
         leaf = stats[key]
-        mean, std, lo, hi = (leaf[s].reshape(-1, leaf[s].shape[-1]) for s in ("mean", "std", "min", "max"))
-        rows = spec.agent_names if mean.shape[0] == len(spec.agents) and key[0] == keys.AGENTS else [""]
+        mean, std, lo, hi = (
+            leaf[s].reshape(-1, leaf[s].shape[-1]) for s in ("mean", "std", "min", "max")
+        )
+        rows = (
+            spec.agent_names
+            if mean.shape[0] == len(spec.agents) and key[0] == keys.AGENTS
+            else [""]
+        )
         for r, row in enumerate(rows):
-            cells = "  ".join(f"{m:8.3f} ± {s:6.3f} [{a:8.3f}, {b:8.3f}]"
-                              for m, s, a, b in zip(mean[r], std[r], lo[r], hi[r], strict=True))
+            cells = "  ".join(
+                f"{m:8.3f} ± {s:6.3f} [{a:8.3f}, {b:8.3f}]"
+                for m, s, a, b in zip(mean[r], std[r], lo[r], hi[r], strict=True)
+            )
             print(f"  {'/'.join(key):28s} {row:10s} {cells}")
     if cfg.plot is not None:
         print(f"plot      {plot_demos(cfg.dataset, cfg.plot, cfg.max_episodes)}")

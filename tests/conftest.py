@@ -11,13 +11,15 @@ import pytest
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("WANDB_MODE", "disabled")
 
-from mimicd.data import AgentSpec, DatasetSpec, MultiAgentDatasetWriter, Obstacle, Scene  # noqa: E402
-from mimicd.reference import ENV_VAR, reference_dir  # noqa: E402
+from mimicd.data import AgentSpec, DatasetSpec, MultiAgentDatasetWriter, Obstacle, Scene
+from mimicd.reference import ENV_VAR, reference_dir
 
 XY = ("x", "y")
 
 
-def make_spec(n_agents: int = 2, goal: bool = True, env_state: bool = False, hetero: bool = False) -> DatasetSpec:
+def make_spec(
+    n_agents: int = 2, goal: bool = True, env_state: bool = False, hetero: bool = False
+) -> DatasetSpec:
     agents = []
     for k in range(n_agents):
         action = ("x", "y", "z") if hetero and k == n_agents - 1 else XY
@@ -38,12 +40,16 @@ def random_episode(spec: DatasetSpec, length: int, rng: np.random.Generator) -> 
         "state": {a.name: arr(len(a.state_names)) for a in spec.agents},
         "action": {a.name: arr(len(a.action_names)) for a in spec.agents},
         "goal": {a.name: arr(len(a.goal_names)) for a in spec.agents} if spec.has_goal else None,
-        "environment_state": arr(len(spec.environment_state_names)) if spec.environment_state_names else None,
+        "environment_state": arr(len(spec.environment_state_names))
+        if spec.environment_state_names
+        else None,
     }
     return ep
 
 
-def write_dataset(root: Path, spec: DatasetSpec, lengths, seed: int = 0, tasks=("t0", "t1")) -> list[dict]:
+def write_dataset(
+    root: Path, spec: DatasetSpec, lengths, seed: int = 0, tasks=("t0", "t1")
+) -> list[dict]:
     """Write episodes of the given lengths (tasks alternate); return the episodes written."""
     rng = np.random.default_rng(seed)
     episodes = []
@@ -51,8 +57,13 @@ def write_dataset(root: Path, spec: DatasetSpec, lengths, seed: int = 0, tasks=(
         for i, n in enumerate(lengths):
             ep = random_episode(spec, n, rng)
             ep["task"] = tasks[i % len(tasks)]
-            w.add_episode(ep["state"], ep["action"], task=ep["task"], goal=ep["goal"],
-                          environment_state=ep["environment_state"])
+            w.add_episode(
+                ep["state"],
+                ep["action"],
+                task=ep["task"],
+                goal=ep["goal"],
+                environment_state=ep["environment_state"],
+            )
             episodes.append(ep)
     return episodes
 

@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-import h5py
 import json
+
+import h5py
 import numpy as np
 import pytest
 from conftest import make_spec, write_dataset
@@ -28,7 +29,12 @@ def test_round_trip_is_exact(tmp_path, hetero):
     assert set(a.keys(True, True)) == set(b.keys(True, True))
     assert (a == b).all()
     ia, ib = read_info(tmp_path / "ds"), read_info(tmp_path / "back")
-    assert (ia.spec, ia.tasks, ia.episode_tasks, ia.episode_lengths) == (ib.spec, ib.tasks, ib.episode_tasks, ib.episode_lengths)
+    assert (ia.spec, ia.tasks, ia.episode_tasks, ia.episode_lengths) == (
+        ib.spec,
+        ib.tasks,
+        ib.episode_tasks,
+        ib.episode_lengths,
+    )
 
 
 def test_foreign_or_corrupt_hdf5_is_rejected(tmp_path):

@@ -15,8 +15,7 @@ def lerobot_arrays(root):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     ds = LeRobotDataset(f"local/{root.name}", root=root)
-    hf = ds.hf_dataset.with_format("numpy")
-    return ds, {k: np.stack(hf[k]) for k in ds.meta.features if k.startswith(("observation", "action"))}
+    return ds, ds.hf_dataset.with_format("numpy")[:]  # {feature: (frames, D)}
 
 
 def test_swap(official_swap, reference):
@@ -35,7 +34,9 @@ def test_swap(official_swap, reference):
     assert [counts[swap_mode_task(m)] for m in range(1, 7)] == [24, 33, 10, 7, 12, 14]
     assert info.tasks == tuple(swap_mode_task(m) for m in range(1, 7))  # task_index = mode - 1
     card = (official_swap / "README.md").read_text()
-    assert "546bafb92e33df2daa2714ae7255a9c823cc7077" in card and "expert_data1_100_traj.npy" in card
+    assert (
+        "546bafb92e33df2daa2714ae7255a9c823cc7077" in card and "expert_data1_100_traj.npy" in card
+    )
 
 
 @pytest.mark.parametrize("env, n", [("road", 400), ("road100", 100)])
@@ -47,7 +48,9 @@ def test_road(reference, tmp_path, env, n):
     suffix = "400_traj_06_noise" if env == "road" else "100_traj"
     for k in (1, 2, 3):
         src = np.load(reference / f"road/expert_data{k}_{suffix}.npy")
-        np.testing.assert_array_equal(hf[f"observation.state.agent_{k - 1}"].reshape(n, 100, 2), src.astype(np.float32))
+        np.testing.assert_array_equal(
+            hf[f"observation.state.agent_{k - 1}"].reshape(n, 100, 2), src.astype(np.float32)
+        )
 
 
 def test_lift(reference, tmp_path):
@@ -55,8 +58,12 @@ def test_lift(reference, tmp_path):
     ds, hf = lerobot_arrays(dst)
     assert (ds.num_episodes, ds.num_frames) == (20, 14000)
     src = np.load(reference / "lift/expert_actions_20.npy")
-    np.testing.assert_array_equal(hf["action.agent_0"].reshape(20, 700, 7), src[..., :7].astype(np.float32))
-    np.testing.assert_array_equal(hf["action.agent_1"].reshape(20, 700, 7), src[..., 7:].astype(np.float32))
+    np.testing.assert_array_equal(
+        hf["action.agent_0"].reshape(20, 700, 7), src[..., :7].astype(np.float32)
+    )
+    np.testing.assert_array_equal(
+        hf["action.agent_1"].reshape(20, 700, 7), src[..., 7:].astype(np.float32)
+    )
     handle1 = np.load(reference / "lift/pot_states2_20.npy")
     env = hf["observation.environment_state"].reshape(20, 700, 6)
     np.testing.assert_array_equal(env[..., 3:], handle1.astype(np.float32))
@@ -68,13 +75,15 @@ def test_lift_hardware(reference, tmp_path):
     ds, hf = lerobot_arrays(dst)
     assert (ds.num_episodes, ds.num_frames) == (16, 17600)
     src = np.load(reference / "lift_hardware/expert_actions_rotmat_sparse_1100.npy")
-    np.testing.assert_array_equal(hf["action.xarm"].reshape(16, 1100, 10), src[..., 10:].astype(np.float32))
+    np.testing.assert_array_equal(
+        hf["action.xarm"].reshape(16, 1100, 10), src[..., 10:].astype(np.float32)
+    )
     assert read_info(dst).spec.agent_names == ["kinova", "xarm"]
 
 
 def test_missing_or_bad_official_files(reference, tmp_path):
     (tmp_path / "src").mkdir()
-    with pytest.raises(DatasetError, match="expert_data1_100_traj.npy is missing"):
+    with pytest.raises(DatasetError, match=r"expert_data1_100_traj\.npy is missing"):
         import_official("swap", tmp_path / "src", tmp_path / "out")
     np.save(tmp_path / "src/expert_data1_100_traj.npy", np.zeros((3, 50, 2)))
     with pytest.raises(DatasetError, match=r"has shape \(3, 50, 2\), expected \(n, 100, 2\)"):

@@ -31,10 +31,17 @@ def test_homogeneous_agents_are_stacked_and_exact(tmp_path):
         n = len(ep["state"]["agent_0"])
         for k, agent in enumerate(spec.agent_names):
             sl = slice(start, start + n)
-            assert np.array_equal(td["agents", "observation", "state"][sl, k].numpy(), ep["state"][agent])
+            assert np.array_equal(
+                td["agents", "observation", "state"][sl, k].numpy(), ep["state"][agent]
+            )
             assert np.array_equal(td["agents", "action"][sl, k].numpy(), ep["action"][agent])
-            assert np.array_equal(td["agents", "observation", "goal"][sl, k].numpy(), ep["goal"][agent])
-        assert np.array_equal(td["observation", "environment_state"][start:start + n].numpy(), ep["environment_state"])
+            assert np.array_equal(
+                td["agents", "observation", "goal"][sl, k].numpy(), ep["goal"][agent]
+            )
+        assert np.array_equal(
+            td["observation", "environment_state"][start : start + n].numpy(),
+            ep["environment_state"],
+        )
         start += n
 
 
@@ -90,7 +97,9 @@ def test_nan_in_stored_frames_names_episode_and_feature(tmp_path):
     fixed = pa.FixedSizeListArray.from_arrays(pa.array(values, pa.float32()), 2)
     table = table.set_column(table.column_names.index("action.agent_1"), "action.agent_1", fixed)
     pq.write_table(table, path)
-    with pytest.raises(DatasetError, match=r"'action.agent_1' holds NaN or inf at episode 1, frame 2"):
+    with pytest.raises(
+        DatasetError, match=r"'action.agent_1' holds NaN or inf at episode 1, frame 2"
+    ):
         load(root)
 
 

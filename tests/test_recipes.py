@@ -16,7 +16,9 @@ REPO = Path(__file__).resolve().parents[1]
 
 def run(*args, check=True):
     env = {**os.environ, "HF_HUB_OFFLINE": "1"}
-    proc = subprocess.run([sys.executable, *args], cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
+    proc = subprocess.run(
+        [sys.executable, *args], cwd=REPO, env=env, capture_output=True, text=True, timeout=600
+    )
     if check and proc.returncode != 0:
         raise AssertionError(f"{args} failed:\n{proc.stdout}\n{proc.stderr}")
     return proc
@@ -29,8 +31,15 @@ def test_help(recipe):
 
 
 def test_convert_and_inspect(reference, tmp_path):
-    ds, h5, back, png = tmp_path / "swap", tmp_path / "swap.hdf5", tmp_path / "back", tmp_path / "swap.png"
-    out = run("recipes/convert.py", "--env", "swap", "--src", str(reference / "swap"), "--dst", str(ds)).stdout
+    ds, h5, back, png = (
+        tmp_path / "swap",
+        tmp_path / "swap.hdf5",
+        tmp_path / "back",
+        tmp_path / "swap.png",
+    )
+    out = run(
+        "recipes/convert.py", "--env", "swap", "--src", str(reference / "swap"), "--dst", str(ds)
+    ).stdout
     assert "100 episodes, 10000 frames" in out
     run("recipes/convert.py", "--src", str(ds), "--dst", str(h5))
     run("recipes/convert.py", "--src", str(h5), "--dst", str(back))
@@ -44,5 +53,7 @@ def test_convert_and_inspect(reference, tmp_path):
 def test_errors_are_one_clear_line(tmp_path):
     proc = run("recipes/inspect_dataset.py", "--dataset", str(tmp_path / "missing"), check=False)
     assert proc.returncode != 0 and "error:" in proc.stderr and "is not a folder" in proc.stderr
-    proc = run("recipes/convert.py", "--src", str(tmp_path), "--dst", str(tmp_path / "x"), check=False)
+    proc = run(
+        "recipes/convert.py", "--src", str(tmp_path), "--dst", str(tmp_path / "x"), check=False
+    )
     assert proc.returncode != 0 and "cannot tell what to convert" in proc.stderr

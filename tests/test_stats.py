@@ -23,4 +23,6 @@ def test_stats_per_agent_match_numpy_and_the_stored_file(tmp_path):
     for key in stats.keys(include_nested=True, leaves_only=True):
         np.testing.assert_allclose(stored[key].numpy(), stats[key].numpy(), rtol=1e-5, atol=1e-6)
     # per agent, not pooled: the agents' statistics differ
-    assert not torch.allclose(stats["agents", "action", "mean"][0], stats["agents", "action", "mean"][1])
+    assert not torch.allclose(
+        stats["agents", "action", "mean"][0], stats["agents", "action", "mean"][1]
+    )

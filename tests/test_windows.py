@@ -23,7 +23,9 @@ def test_windows_match_a_naive_reference(tmp_path):
     write_dataset(tmp_path / "ds", spec, [5, 30, 2, 12])
     td = load(tmp_path / "ds")
     h = 7
-    sampler = WindowSampler(td, horizon=h, batch_size=64, generator=torch.Generator().manual_seed(0))
+    sampler = WindowSampler(
+        td, horizon=h, batch_size=64, generator=torch.Generator().manual_seed(0)
+    )
     starts = torch.arange(len(sampler))
     batch = sampler.sample(starts)
     assert batch["agents", "action"].shape == (len(starts), 3, h, 2)
@@ -35,16 +37,24 @@ def test_windows_match_a_naive_reference(tmp_path):
             src = min(t + k, last)
             assert torch.equal(batch["agents", "action"][t, :, k], td["agents", "action"][src])
             assert bool(batch["agents", "action_is_pad"][t, 0, k]) == (t + k > last)
-        assert torch.equal(batch["agents", "observation", "state"][t], td["agents", "observation", "state"][t])
-        assert torch.equal(batch["observation", "environment_state"][t], td["observation", "environment_state"][t])
+        assert torch.equal(
+            batch["agents", "observation", "state"][t], td["agents", "observation", "state"][t]
+        )
+        assert torch.equal(
+            batch["observation", "environment_state"][t], td["observation", "environment_state"][t]
+        )
     assert torch.equal(batch["episode"], td["episode"])
 
 
 def test_heterogeneous_groups_and_reproducible_draws(tmp_path):
     write_dataset(tmp_path / "ds", make_spec(hetero=True), [6, 9])
     td = load(tmp_path / "ds")
-    a = WindowSampler(td, horizon=5, batch_size=8, generator=torch.Generator().manual_seed(3)).sample()
-    b = WindowSampler(td, horizon=5, batch_size=8, generator=torch.Generator().manual_seed(3)).sample()
+    a = WindowSampler(
+        td, horizon=5, batch_size=8, generator=torch.Generator().manual_seed(3)
+    ).sample()
+    b = WindowSampler(
+        td, horizon=5, batch_size=8, generator=torch.Generator().manual_seed(3)
+    ).sample()
     assert a["agent_1", "action"].shape == (8, 5, 3)
     assert a["agent_0", "action_is_pad"].shape == (8, 5)
     assert (a == b).all()

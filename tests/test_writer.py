@@ -21,8 +21,11 @@ from mimicd.data import DatasetError, MultiAgentDatasetWriter, load, read_info
 
 
 def tree_digest(root: Path) -> dict[str, str]:
-    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(root.rglob("*")) if p.is_file()}
+    return {
+        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(root.rglob("*"))
+        if p.is_file()
+    }
 
 
 def test_writes_the_multi_agent_convention(tmp_path):
@@ -51,8 +54,11 @@ def test_add_frame_equals_add_episode(tmp_path):
         w.add_episode(ep["state"], ep["action"], task="x", goal=ep["goal"])
     with MultiAgentDatasetWriter.create(tmp_path / "b", spec) as w:
         for t in range(6):
-            w.add_frame({k: v[t] for k, v in ep["state"].items()}, {k: v[t] for k, v in ep["action"].items()},
-                        goal={k: v[t] for k, v in ep["goal"].items()})
+            w.add_frame(
+                {k: v[t] for k, v in ep["state"].items()},
+                {k: v[t] for k, v in ep["action"].items()},
+                goal={k: v[t] for k, v in ep["goal"].items()},
+            )
         assert w.save_episode("x") == 0
     a, b = load(tmp_path / "a"), load(tmp_path / "b")
     assert (a == b).all()
@@ -60,17 +66,35 @@ def test_add_frame_equals_add_episode(tmp_path):
 
 def _frame(spec, rng):
     ep = random_episode(spec, 1, rng)
-    return ({k: v[0] for k, v in ep["state"].items()}, {k: v[0] for k, v in ep["action"].items()},
-            {k: v[0] for k, v in ep["goal"].items()})
+    return (
+        {k: v[0] for k, v in ep["state"].items()},
+        {k: v[0] for k, v in ep["action"].items()},
+        {k: v[0] for k, v in ep["goal"].items()},
+    )
 
 
 BAD_FRAMES = {
-    "float64": (lambda s, a, g: s.update(agent_0=s["agent_0"].astype(np.float64)), r"episode 1, frame 0: 'observation.state.agent_0' is float64"),
-    "nan": (lambda s, a, g: a["agent_1"].__setitem__(0, np.nan), r"'action.agent_1' holds NaN or inf"),
-    "inf": (lambda s, a, g: g["agent_0"].__setitem__(1, np.inf), r"'observation.goal.agent_0' holds NaN or inf"),
-    "dims": (lambda s, a, g: s.update(agent_1=np.zeros(3, np.float32)), r"'observation.state.agent_1' has shape \(3,\), expected \(2,\)"),
+    "float64": (
+        lambda s, a, g: s.update(agent_0=s["agent_0"].astype(np.float64)),
+        r"episode 1, frame 0: 'observation.state.agent_0' is float64",
+    ),
+    "nan": (
+        lambda s, a, g: a["agent_1"].__setitem__(0, np.nan),
+        r"'action.agent_1' holds NaN or inf",
+    ),
+    "inf": (
+        lambda s, a, g: g["agent_0"].__setitem__(1, np.inf),
+        r"'observation.goal.agent_0' holds NaN or inf",
+    ),
+    "dims": (
+        lambda s, a, g: s.update(agent_1=np.zeros(3, np.float32)),
+        r"'observation.state.agent_1' has shape \(3,\), expected \(2,\)",
+    ),
     "missing agent": (lambda s, a, g: a.pop("agent_1"), r"'action' lacks agent\(s\) \['agent_1'\]"),
-    "unknown agent": (lambda s, a, g: s.update(agent_9=s["agent_0"]), r"unknown agent\(s\) \['agent_9'\]"),
+    "unknown agent": (
+        lambda s, a, g: s.update(agent_9=s["agent_0"]),
+        r"unknown agent\(s\) \['agent_9'\]",
+    ),
 }
 
 
@@ -87,7 +111,10 @@ def test_bad_frame_is_rejected_and_data_untouched(tmp_path, case):
     w.add_frame(s, a, goal=g)  # frame 0 of episode 1 is fine
     s, a, g = _frame(spec, rng)
     mutate(s, a, g)
-    with pytest.raises(DatasetError, match=message if case != "float64" else r"'observation.state.agent_0' is float64"):
+    with pytest.raises(
+        DatasetError,
+        match=message if case != "float64" else r"'observation.state.agent_0' is float64",
+    ):
         w.add_frame(s, a, goal=g)
     w.clear_episode()
     w.close()
@@ -99,7 +126,8 @@ def _same_data(root, before):
     # resume()+close() with no new episode may rewrite the card; the data files must be unchanged
     after = tree_digest(root)
     return {k: v for k, v in after.items() if k.startswith("data/")} == {
-        k: v for k, v in before.items() if k.startswith("data/")}
+        k: v for k, v in before.items() if k.startswith("data/")
+    }
 
 
 def test_error_names_episode_and_frame(tmp_path):
@@ -110,7 +138,9 @@ def test_error_names_episode_and_frame(tmp_path):
             w.add_frame(*_frame(spec, rng)[:2], goal=_frame(spec, rng)[2])
         s, a, g = _frame(spec, rng)
         s["agent_0"][1] = np.nan
-        with pytest.raises(DatasetError, match=r"ds, episode 0, frame 3: 'observation.state.agent_0'"):
+        with pytest.raises(
+            DatasetError, match=r"ds, episode 0, frame 3: 'observation.state.agent_0'"
+        ):
             w.add_frame(s, a, goal=g)
 
 
@@ -119,8 +149,12 @@ def test_whole_episode_dims_and_float64(tmp_path):
     ep = random_episode(spec, 5, np.random.default_rng(0))
     with MultiAgentDatasetWriter.create(tmp_path / "ds", spec) as w:
         w.add_episode(ep["state"], ep["action"], task="x", goal=ep["goal"])
-        bad = dict(ep["action"], agent_0=np.zeros((5, 3), np.float32))  # dims change between episodes
-        with pytest.raises(DatasetError, match=r"episode 1: 'action.agent_0' has shape \(5, 3\), expected \(5, 2\)"):
+        bad = dict(
+            ep["action"], agent_0=np.zeros((5, 3), np.float32)
+        )  # dims change between episodes
+        with pytest.raises(
+            DatasetError, match=r"episode 1: 'action.agent_0' has shape \(5, 3\), expected \(5, 2\)"
+        ):
             w.add_episode(ep["state"], bad, task="x", goal=ep["goal"])
         bad = dict(ep["state"], agent_1=ep["state"]["agent_1"].astype(np.float64))
         with pytest.raises(DatasetError, match="float64"):
@@ -132,10 +166,14 @@ def test_one_frame_episode_rejected_before_writing(tmp_path):
     spec = make_spec()
     root = tmp_path / "ds"
     write_dataset(root, spec, [3, 3])
-    before = {k: v for k, v in tree_digest(root).items() if k.startswith(("data/", "meta/episodes"))}
+    before = {
+        k: v for k, v in tree_digest(root).items() if k.startswith(("data/", "meta/episodes"))
+    }
     ep = random_episode(spec, 1, np.random.default_rng(0))
     with MultiAgentDatasetWriter.resume(root) as w:
-        with pytest.raises(DatasetError, match=r"episode 2: an episode needs at least 2 frames, got 1"):
+        with pytest.raises(
+            DatasetError, match=r"episode 2: an episode needs at least 2 frames, got 1"
+        ):
             w.add_episode(ep["state"], ep["action"], task="x", goal=ep["goal"])
         with pytest.raises(DatasetError, match="no frames to save"):
             w.save_episode("x")
@@ -159,7 +197,9 @@ def test_goal_and_environment_state_must_match_spec(tmp_path):
         with pytest.raises(DatasetError, match="'goal' given"):
             w.add_episode(ep["state"], ep["action"], task="x", goal=ep["goal"])
         with pytest.raises(DatasetError, match="environment_state' given"):
-            w.add_episode(ep["state"], ep["action"], task="x", environment_state=np.zeros((3, 3), np.float32))
+            w.add_episode(
+                ep["state"], ep["action"], task="x", environment_state=np.zeros((3, 3), np.float32)
+            )
 
 
 def test_resume_continues_indices(tmp_path):
@@ -174,7 +214,9 @@ def test_resume_continues_indices(tmp_path):
     td = load(root)
     assert td["episode"].unique().tolist() == [0, 1, 2]
     assert torch.equal(td["index"], torch.arange(15))
-    np.testing.assert_array_equal(td["agents", "action"][:4, 0].numpy(), first[0]["action"]["agent_0"])
+    np.testing.assert_array_equal(
+        td["agents", "action"][:4, 0].numpy(), first[0]["action"]["agent_0"]
+    )
     np.testing.assert_array_equal(td["agents", "action"][9:, 1].numpy(), ep["action"]["agent_1"])
 
 
@@ -183,6 +225,7 @@ WRITER_SCRIPT = textwrap.dedent("""
     sys.path.insert(0, {tests!r})
     from conftest import make_spec, random_episode
     from mimicd.data import MultiAgentDatasetWriter
+    KINDS = ("state", "action", "goal")
     spec = make_spec()
     rng = np.random.default_rng(0)
     w = MultiAgentDatasetWriter.create({root!r}, spec, tasks=["t0", "t1"])
@@ -193,8 +236,8 @@ WRITER_SCRIPT = textwrap.dedent("""
     open({flag!r}, "w").write("3 episodes saved")
     ep = random_episode(spec, 1000, rng)
     for t in range(1000):  # the 4th episode: killed while its frames come in
-        w.add_frame({{k: v[t] for k, v in ep["state"].items()}}, {{k: v[t] for k, v in ep["action"].items()}},
-                    goal={{k: v[t] for k, v in ep["goal"].items()}})
+        frame = {{kind: {{k: v[t] for k, v in ep[kind].items()}} for kind in KINDS}}
+        w.add_frame(frame["state"], frame["action"], goal=frame["goal"])
         time.sleep(0.01)
 """)
 
@@ -202,7 +245,9 @@ WRITER_SCRIPT = textwrap.dedent("""
 def test_sigkill_mid_episode_keeps_completed_episodes(tmp_path):
     root, flag = tmp_path / "ds", tmp_path / "flag"
     script = WRITER_SCRIPT.format(tests=str(Path(__file__).parent), root=str(root), flag=str(flag))
-    proc = subprocess.Popen([sys.executable, "-c", script], env={**os.environ, "HF_HUB_OFFLINE": "1"})
+    proc = subprocess.Popen(
+        [sys.executable, "-c", script], env={**os.environ, "HF_HUB_OFFLINE": "1"}
+    )
     deadline = time.time() + 120
     while not flag.exists():
         assert proc.poll() is None, "writer process died before saving its episodes"
@@ -216,8 +261,10 @@ def test_sigkill_mid_episode_keeps_completed_episodes(tmp_path):
     td = load(root)  # recovers the interrupted session
     assert td["episode"].unique().tolist() == [0, 1, 2]
     for i in range(3):
-        np.testing.assert_array_equal(td["agents", "action"][td["episode"] == i, 0].numpy(),
-                                      np.load(str(root) + f"_ep{i}.npy"))
+        np.testing.assert_array_equal(
+            td["agents", "action"][td["episode"] == i, 0].numpy(),
+            np.load(str(root) + f"_ep{i}.npy"),
+        )
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     ds = LeRobotDataset("local/ds", root=root)
@@ -252,4 +299,6 @@ def test_recovery_is_idempotent_after_a_torn_save(tmp_path):
     del w  # no close(): the process "died"
     td = load(root)
     assert td["episode"].unique().tolist() == [0, 1, 2]
-    np.testing.assert_array_equal(td["agents", "observation", "state"][-4:, 1].numpy(), eps[1]["state"]["agent_1"])
+    np.testing.assert_array_equal(
+        td["agents", "observation", "state"][-4:, 1].numpy(), eps[1]["state"]["agent_1"]
+    )

@@ -1,6 +1,6 @@
 """HDF5 interop in robomimic's layout, with per-agent observation keys.
 
-    data                      attrs: total, env_args (JSON), mimicd_agents (JSON), mimicd_tasks (JSON)
+    data                 attrs: total, env_args, mimicd_agents, mimicd_tasks, mimicd_card (JSON)
     data/demo_<i>             attrs: num_samples, task
     data/demo_<i>/obs/<agent>_state, <agent>_goal, environment_state     (T, D) float32
     data/demo_<i>/actions     (T, sum of the agents' action dims), agents concatenated in order
@@ -41,7 +41,11 @@ def to_hdf5(dataset: str | Path, file: str | Path) -> Path:
         data = f.create_group("data")
         data.attrs["total"] = info.num_frames
         data.attrs["env_args"] = json.dumps(
-            {"env_name": spec.scene.env, "type": "mimicd", "env_kwargs": {"fps": spec.fps, "scene": spec.scene.to_json()}}
+            {
+                "env_name": spec.scene.env,
+                "type": "mimicd",
+                "env_kwargs": {"fps": spec.fps, "scene": spec.scene.to_json()},
+            }
         )
         data.attrs["mimicd_agents"] = json.dumps(_spec_json(spec))
         data.attrs["mimicd_tasks"] = json.dumps(list(info.tasks))
@@ -59,8 +63,12 @@ def to_hdf5(dataset: str | Path, file: str | Path) -> Path:
                     if kind in spec.agents[0].feature_names():
                         obs[f"{agent}_{name}"] = ep[(agent, *keys.AGENT_FEATURES[kind])].numpy()
             if spec.environment_state_names is not None:
-                obs["environment_state"] = ep[keys.SHARED_FEATURES[keys.FEATURE_ENVIRONMENT_STATE]].numpy()
-            demo["actions"] = np.concatenate([ep[a, keys.ACTION].numpy() for a in spec.agent_names], axis=1)
+                obs["environment_state"] = ep[
+                    keys.SHARED_FEATURES[keys.FEATURE_ENVIRONMENT_STATE]
+                ].numpy()
+            demo["actions"] = np.concatenate(
+                [ep[a, keys.ACTION].numpy() for a in spec.agent_names], axis=1
+            )
             dones = np.zeros(len(ep), dtype=np.uint8)
             dones[-1] = 1
             demo["dones"] = dones
@@ -85,9 +93,13 @@ def from_hdf5(file: str | Path, dataset: str | Path) -> Path:
                 "robomimic layout with that attribute listing the agents and their dims"
             )
         data = f["data"]
-        spec = _spec_from_json(json.loads(data.attrs["mimicd_agents"]), json.loads(data.attrs["env_args"]))
+        spec = _spec_from_json(
+            json.loads(data.attrs["mimicd_agents"]), json.loads(data.attrs["env_args"])
+        )
         tasks = json.loads(data.attrs.get("mimicd_tasks", "[]"))
-        card = json.loads(data.attrs.get("mimicd_card", "{}")) or {"description": f"Imported from {file.name}."}
+        card = json.loads(data.attrs.get("mimicd_card", "{}")) or {
+            "description": f"Imported from {file.name}."
+        }
         demos = sorted(data.keys(), key=lambda k: int(k.split("_")[1]))
         splits = np.cumsum([len(a.action_names) for a in spec.agents])[:-1]
         with MultiAgentDatasetWriter.create(dataset, spec, tasks=tasks, card=card) as w:
@@ -97,22 +109,34 @@ def from_hdf5(file: str | Path, dataset: str | Path) -> Path:
                 try:
                     obs = demo["obs"]
                     state = {a: obs[f"{a}_state"][()] for a in spec.agent_names}
-                    goal = {a: obs[f"{a}_goal"][()] for a in spec.agent_names} if spec.has_goal else None
+                    goal = (
+                        {a: obs[f"{a}_goal"][()] for a in spec.agent_names}
+                        if spec.has_goal
+                        else None
+                    )
                     env = obs["environment_state"][()] if spec.environment_state_names else None
                     actions = np.split(demo["actions"][()], splits, axis=1)
                 except KeyError as e:
                     raise DatasetError(f"{where}: missing {e}") from e
                 w.add_episode(
-                    state, dict(zip(spec.agent_names, actions, strict=True)), task=str(demo.attrs["task"]),
-                    goal=goal, environment_state=env,
+                    state,
+                    dict(zip(spec.agent_names, actions, strict=True)),
+                    task=str(demo.attrs["task"]),
+                    goal=goal,
+                    environment_state=env,
                 )
     return Path(dataset)
 
 
 def _spec_json(spec: DatasetSpec) -> dict:
     return {
-        "agents": [{"name": a.name, "features": {k: list(v) for k, v in a.feature_names().items()}} for a in spec.agents],
-        "environment_state_names": list(spec.environment_state_names) if spec.environment_state_names else None,
+        "agents": [
+            {"name": a.name, "features": {k: list(v) for k, v in a.feature_names().items()}}
+            for a in spec.agents
+        ],
+        "environment_state_names": list(spec.environment_state_names)
+        if spec.environment_state_names
+        else None,
     }
 
 

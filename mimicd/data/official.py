@@ -49,7 +49,9 @@ def _load(src: Path, name: str, shape_tail: tuple[int, ...]) -> np.ndarray:
     except (ValueError, OSError) as e:
         raise DatasetError(f"{path} is corrupt (not a readable .npy file: {e})") from e
     if arr.ndim != len(shape_tail) + 1 or arr.shape[1:] != shape_tail:
-        raise DatasetError(f"{path} has shape {arr.shape}, expected (n, {', '.join(map(str, shape_tail))})")
+        raise DatasetError(
+            f"{path} has shape {arr.shape}, expected (n, {', '.join(map(str, shape_tail))})"
+        )
     if not np.isfinite(arr).all():
         raise DatasetError(f"{path} holds NaN or inf")
     return arr
@@ -120,7 +122,9 @@ def import_official(env: str, src: str | Path, dst: str | Path) -> Path:
             fps=10,
             scene=Scene("road"),
         )
-        notes = "start/goal noise U(-0.6,0.6)^2" if env == "road" else "start/goal noise U(-0.3,0.3)^2"
+        notes = (
+            "start/goal noise U(-0.6,0.6)^2" if env == "road" else "start/goal noise U(-0.3,0.3)^2"
+        )
     elif env == "lift":
         names = ["expert_actions_20.npy", "pot_states1_20.npy", "pot_states2_20.npy"]
         actions = _load(src, names[0], (700, 14))
@@ -128,12 +132,16 @@ def import_official(env: str, src: str | Path, dst: str | Path) -> Path:
         episodes = []
         for i in range(actions.shape[0]):
             a = [actions[i, :, :7].astype(np.float32), actions[i, :, 7:].astype(np.float32)]
-            episodes.append({
-                "state": {f"agent_{k}": _previous_target(a[k]) for k in range(2)},
-                "action": {f"agent_{k}": a[k] for k in range(2)},
-                "environment_state": np.concatenate([handles[0][i], handles[1][i]], 1).astype(np.float32),
-                "task": "lift mode 2" if i < 10 else "lift mode 3",
-            })
+            episodes.append(
+                {
+                    "state": {f"agent_{k}": _previous_target(a[k]) for k in range(2)},
+                    "action": {f"agent_{k}": a[k] for k in range(2)},
+                    "environment_state": np.concatenate([handles[0][i], handles[1][i]], 1).astype(
+                        np.float32
+                    ),
+                    "task": "lift mode 2" if i < 10 else "lift mode 3",
+                }
+            )
         tasks = ["lift mode 2", "lift mode 3"]
         spec = DatasetSpec(
             agents=tuple(AgentSpec(f"agent_{k}", POSE7, POSE7) for k in range(2)),
@@ -149,14 +157,22 @@ def import_official(env: str, src: str | Path, dst: str | Path) -> Path:
         episodes = []
         for i in range(actions.shape[0]):
             a = [actions[i, :, :10].astype(np.float32), actions[i, :, 10:].astype(np.float32)]
-            episodes.append({
-                "state": {agents[k]: _previous_target(a[k]) for k in range(2)},
-                "action": {agents[k]: a[k] for k in range(2)},
-                "task": "close to xArm" if i < 8 else "close to Kinova",
-            })
+            episodes.append(
+                {
+                    "state": {agents[k]: _previous_target(a[k]) for k in range(2)},
+                    "action": {agents[k]: a[k] for k in range(2)},
+                    "task": "close to xArm" if i < 8 else "close to Kinova",
+                }
+            )
         tasks = ["close to xArm", "close to Kinova"]
-        spec = DatasetSpec(agents=tuple(AgentSpec(a, POSE10, POSE10) for a in agents), fps=20, scene=Scene("lift_hardware"))
-        notes = "teleoperated; downsampled x5 (about 20 Hz) and end-padded to 1100 steps by the release"
+        spec = DatasetSpec(
+            agents=tuple(AgentSpec(a, POSE10, POSE10) for a in agents),
+            fps=20,
+            scene=Scene("lift_hardware"),
+        )
+        notes = (
+            "teleoperated; downsampled x5 (about 20 Hz) and end-padded to 1100 steps by the release"
+        )
 
     provenance = {
         **SOURCE,
@@ -175,7 +191,10 @@ def import_official(env: str, src: str | Path, dst: str | Path) -> Path:
     with MultiAgentDatasetWriter.create(dst, spec, tasks=tasks, card=card) as writer:
         for ep in episodes:
             writer.add_episode(
-                ep["state"], ep["action"], task=ep["task"], goal=ep.get("goal"),
+                ep["state"],
+                ep["action"],
+                task=ep["task"],
+                goal=ep.get("goal"),
                 environment_state=ep.get("environment_state"),
             )
     return dst

@@ -92,7 +92,10 @@ def read_info(root: str | Path) -> DatasetInfo:
     if not ep_files:
         raise DatasetError(f"{root / 'meta/episodes'} holds no episode metadata files")
     episodes = pa.concat_tables(
-        [_read_table(p, "episode metadata").select(["episode_index", "length", "tasks"]) for p in ep_files]
+        [
+            _read_table(p, "episode metadata").select(["episode_index", "length", "tasks"])
+            for p in ep_files
+        ]
     ).sort_by("episode_index")
     index = episodes["episode_index"].to_numpy()
     if not np.array_equal(index, np.arange(len(index))):
@@ -102,7 +105,8 @@ def read_info(root: str | Path) -> DatasetInfo:
     if info.get("total_episodes") != len(lengths) or info.get("total_frames") != sum(lengths):
         raise DatasetError(
             f"{root / 'meta/info.json'} counts {info.get('total_episodes')} episodes / "
-            f"{info.get('total_frames')} frames, but meta/episodes holds {len(lengths)} / {sum(lengths)}"
+            f"{info.get('total_frames')} frames, but meta/episodes holds {len(lengths)} / "
+            f"{sum(lengths)}"
         )
     ep_tasks = tuple(t[0] for t in episodes["tasks"].to_pylist())
     return DatasetInfo(root, spec, tasks, lengths, ep_tasks)
@@ -171,7 +175,9 @@ def load(root: str | Path, group: str = "auto") -> TensorDict:
         for agent in spec.agent_names:
             group_td = TensorDict({}, batch_size=[n])
             for kind in kinds:
-                group_td[keys.AGENT_FEATURES[kind]] = torch.from_numpy(data[keys.agent_feature(kind, agent)])
+                group_td[keys.AGENT_FEATURES[kind]] = torch.from_numpy(
+                    data[keys.agent_feature(kind, agent)]
+                )
             td[agent] = group_td
     return td
 

@@ -7,8 +7,8 @@ importers share. It maps to LeRobot features (DESIGN.md §3):
 * ``observation.goal.<agent>`` for every agent (optional, all agents or none),
 * ``observation.environment_state`` (optional, shared).
 
-Each per-agent feature carries ``names`` (its dims) and ``info: {"agent": <agent>}``. Because LeRobot
-drops unknown keys of ``meta/info.json``, agent order and dims are also written to
+Each per-agent feature carries ``names`` (its dims) and ``info: {"agent": <agent>}``. Because
+LeRobot drops unknown keys of ``meta/info.json``, agent order and dims are also written to
 ``meta/agents.json`` and the scene (obstacles, plot window) to ``meta/scene.json``.
 """
 

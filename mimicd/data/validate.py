@@ -24,9 +24,7 @@ def where(episode: int | None, frame: int | None = None, source: str | None = No
     return ", ".join(parts) if parts else "input"
 
 
-def check_array(
-    value, *, feature: str, dim: int, at: str, frames: int | None = None
-) -> np.ndarray:
+def check_array(value, *, feature: str, dim: int, at: str, frames: int | None = None) -> np.ndarray:
     """Return ``value`` as a float32 array of shape ``(dim,)`` (or ``(frames, dim)``).
 
     Rejects float64 (silent down-casting hides precision bugs in collection code), wrong shapes,

@@ -71,7 +71,9 @@ class WindowSampler:
         self.batch_size = batch_size
         self.generator = generator
         self.table, self.is_pad = window_table(data[keys.EPISODE], horizon)  # [F, H]
-        self.groups = [k for k in data.keys() if isinstance(data.get(k), TensorDict) and k != keys.OBSERVATION]
+        self.groups = [
+            k for k in data.keys() if isinstance(data.get(k), TensorDict) and k != keys.OBSERVATION
+        ]
 
     def __len__(self) -> int:
         """Number of distinct windows (one per frame)."""

@@ -104,7 +104,11 @@ def recover(root: str | Path, repo_id: str | None = None) -> int:
 
 
 class MultiAgentDatasetWriter:
-    """Append joint multi-agent episodes to a LeRobot dataset. Use :meth:`create` or :meth:`resume`."""
+    """Append joint multi-agent episodes to a LeRobot dataset.
+
+    Open one with :meth:`create` or :meth:`resume`; use it as a context manager or call
+    :meth:`close`.
+    """
 
     def __init__(self, root: Path, spec: DatasetSpec, lerobot_dataset):
         self.root = root
@@ -235,11 +239,17 @@ class MultiAgentDatasetWriter:
     def _check(self, state, action, goal, environment_state, *, at: str, frames: int | None):
         spec, out = self.spec, {}
         per_agent = {
-            keys.FEATURE_STATE: check_per_agent(state, kind="state", spec=spec, at=at, required=True),
-            keys.FEATURE_ACTION: check_per_agent(action, kind="action", spec=spec, at=at, required=True),
+            keys.FEATURE_STATE: check_per_agent(
+                state, kind="state", spec=spec, at=at, required=True
+            ),
+            keys.FEATURE_ACTION: check_per_agent(
+                action, kind="action", spec=spec, at=at, required=True
+            ),
         }
         if spec.has_goal:
-            per_agent[keys.FEATURE_GOAL] = check_per_agent(goal, kind="goal", spec=spec, at=at, required=True)
+            per_agent[keys.FEATURE_GOAL] = check_per_agent(
+                goal, kind="goal", spec=spec, at=at, required=True
+            )
         elif goal is not None:
             raise DatasetError(f"{at}: 'goal' given, but the dataset spec has no observation.goal")
         if frames is not None and frames < 0:
@@ -247,12 +257,16 @@ class MultiAgentDatasetWriter:
         for kind, values in per_agent.items():
             for agent in spec.agent_names:
                 name = keys.agent_feature(kind, agent)
-                out[name] = check_array(values[agent], feature=name, dim=self._dims[name], at=at, frames=frames)
+                out[name] = check_array(
+                    values[agent], feature=name, dim=self._dims[name], at=at, frames=frames
+                )
         name = keys.FEATURE_ENVIRONMENT_STATE
         if spec.environment_state_names is not None:
             if environment_state is None:
                 raise DatasetError(f"{at}: '{name}' is missing; the dataset spec declares it")
-            out[name] = check_array(environment_state, feature=name, dim=self._dims[name], at=at, frames=frames)
+            out[name] = check_array(
+                environment_state, feature=name, dim=self._dims[name], at=at, frames=frames
+            )
         elif environment_state is not None:
             raise DatasetError(f"{at}: '{name}' given, but the dataset spec does not declare it")
         return out
@@ -297,15 +311,21 @@ def _write_card(root: Path) -> None:
     from lerobot.datasets.io_utils import load_info
     from lerobot.datasets.utils import create_lerobot_dataset_card
 
-    card_meta = json.loads((root / CARD_META_PATH).read_text()) if (root / CARD_META_PATH).exists() else {}
+    card_meta = (
+        json.loads((root / CARD_META_PATH).read_text()) if (root / CARD_META_PATH).exists() else {}
+    )
     spec = DatasetSpec.read(root)
     lines = [card_meta.get("description", "A multi-agent dataset written by mimicd."), ""]
     lines.append("Agents (one frame = all agents at one time step):")
     for a in spec.agents:
-        feats = ", ".join(f"`{keys.agent_feature(k, a.name)}` {list(v)}" for k, v in a.feature_names().items())
+        feats = ", ".join(
+            f"`{keys.agent_feature(k, a.name)}` {list(v)}" for k, v in a.feature_names().items()
+        )
         lines.append(f"- **{a.name}**: {feats}")
     if spec.environment_state_names:
-        lines.append(f"- shared: `{keys.FEATURE_ENVIRONMENT_STATE}` {list(spec.environment_state_names)}")
+        lines.append(
+            f"- shared: `{keys.FEATURE_ENVIRONMENT_STATE}` {list(spec.environment_state_names)}"
+        )
     provenance = card_meta.get("provenance")
     if provenance:
         lines += ["", "### Provenance", "", "```json", json.dumps(provenance, indent=2), "```"]
