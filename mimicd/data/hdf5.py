@@ -18,6 +18,7 @@ from pathlib import Path
 
 import h5py
 import numpy as np
+from tqdm.auto import tqdm
 
 from mimicd import keys
 from mimicd.data.reader import load, read_info
@@ -51,7 +52,9 @@ def to_hdf5(dataset: str | Path, file: str | Path) -> Path:
         data.attrs["mimicd_tasks"] = json.dumps(list(info.tasks))
         card = Path(dataset) / CARD_META_PATH
         data.attrs["mimicd_card"] = card.read_text() if card.exists() else "{}"
-        for i in range(info.num_episodes):
+        for i in tqdm(
+            range(info.num_episodes), desc=f"export {file.name}", unit="episode", leave=False
+        ):
             sl = slice(int(starts[i]), int(starts[i + 1]))
             ep = td[sl]
             demo = data.create_group(f"demo_{i}")
@@ -103,7 +106,7 @@ def from_hdf5(file: str | Path, dataset: str | Path) -> Path:
         demos = sorted(data.keys(), key=lambda k: int(k.split("_")[1]))
         splits = np.cumsum([len(a.action_names) for a in spec.agents])[:-1]
         with MultiAgentDatasetWriter.create(dataset, spec, tasks=tasks, card=card) as w:
-            for name in demos:
+            for name in tqdm(demos, desc=f"import {file.name}", unit="episode", leave=False):
                 demo = data[name]
                 where = f"{file}:data/{name}"
                 try:

@@ -23,6 +23,7 @@ import hashlib
 from pathlib import Path
 
 import numpy as np
+from tqdm.auto import tqdm
 
 from mimicd.data.schema import AgentSpec, DatasetError, DatasetSpec, Obstacle, Scene
 from mimicd.data.writer import MultiAgentDatasetWriter
@@ -189,7 +190,7 @@ def import_official(env: str, src: str | Path, dst: str | Path) -> Path:
         "tags": ["mimic-d", env],
     }
     with MultiAgentDatasetWriter.create(dst, spec, tasks=tasks, card=card) as writer:
-        for ep in episodes:
+        for ep in tqdm(episodes, desc=f"import {env}", unit="episode", leave=False):
             writer.add_episode(
                 ep["state"],
                 ep["action"],

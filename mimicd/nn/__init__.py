@@ -1,0 +1,5 @@
+"""Denoiser backbones."""
+
+from mimicd.nn.dit import DiT, DiTConfig
+
+__all__ = ["DiT", "DiTConfig"]

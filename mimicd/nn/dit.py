@@ -1,0 +1,143 @@
+"""A 1-D DiT denoiser over an action chunk: one token per time step, adaLN-Zero conditioning.
+
+The conditioning vector is the noise embedding (c_noise = ¼ ln σ through a 2-layer Mish MLP)
+plus the observation embedding (one token per observation scalar, one self-attention layer,
+mean-pooled, projected to the model width), as in the official MIMIC-D denoiser. Each block is a
+pre-LN transformer block whose LayerNorm shift/scale and residual gates come from the
+conditioning vector (DiT's adaLN-Zero); all modulation layers and the output layer start at
+zero, so the network outputs exactly 0 at initialisation (``initialize_weights``).
+
+Paper size: width 256, 4 heads, depth 3, dropout 0.1 (about 3.9 M parameters for 2-D actions and
+a 4-D observation).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+
+@dataclass
+class DiTConfig:
+    action_dim: int  # D, dims of one action
+    obs_dim: int  # Do, dims of the agent's observation
+    horizon: int = 25  # H, steps in a chunk
+    width: int = 256  # model width
+    depth: int = 3  # transformer blocks
+    heads: int = 4  # attention heads
+    mlp_ratio: float = 4.0  # MLP hidden width / model width
+    obs_token_width: int = 128  # width of the per-scalar observation tokens
+    dropout: float = 0.1
+
+    def __post_init__(self):
+        for name in ("action_dim", "obs_dim", "horizon", "width", "depth", "heads"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"DiTConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if self.width % self.heads:
+            raise ValueError(
+                f"DiTConfig.width ({self.width}) must be divisible by heads ({self.heads})"
+            )
+        if not 0 <= self.dropout < 1:
+            raise ValueError(f"DiTConfig.dropout must be in [0, 1), got {self.dropout}")
+
+
+def modulate(x: torch.Tensor, shift: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
+    return x * (1 + scale.unsqueeze(1)) + shift.unsqueeze(1)  # x [B, H, W], shift/scale [B, W]
+
+
+class ObservationEmbedding(nn.Module):
+    """One token per observation scalar, one self-attention layer, mean pool, project."""
+
+    def __init__(self, obs_dim: int, token_width: int, width: int, dropout: float):
+        super().__init__()
+        self.weight = nn.Parameter(torch.empty(obs_dim, token_width))  # scalar -> token
+        self.bias = nn.Parameter(torch.empty(obs_dim, token_width))  # also a per-dim identity
+        self.attn = nn.TransformerEncoderLayer(
+            token_width,
+            nhead=4,
+            dim_feedforward=2 * token_width,
+            dropout=dropout,
+            batch_first=True,
+            norm_first=True,
+        )
+        self.proj = nn.Linear(token_width, width)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        tokens = obs.unsqueeze(-1) * self.weight + self.bias  # [B, Do, Wo]
+        tokens = self.attn(tokens)  # [B, Do, Wo]
+        return self.proj(tokens.mean(1))  # [B, W]
+
+
+class DiTBlock(nn.Module):
+    def __init__(self, width: int, heads: int, mlp_ratio: float, dropout: float):
+        super().__init__()
+        self.norm1 = nn.LayerNorm(width, elementwise_affine=False, eps=1e-6)
+        self.attn = nn.MultiheadAttention(width, heads, dropout=dropout, batch_first=True)
+        self.norm2 = nn.LayerNorm(width, elementwise_affine=False, eps=1e-6)
+        hidden = int(width * mlp_ratio)
+        self.mlp = nn.Sequential(
+            nn.Linear(width, hidden),
+            nn.GELU(approximate="tanh"),
+            nn.Dropout(dropout),
+            nn.Linear(hidden, width),
+        )
+        self.modulation = nn.Sequential(nn.SiLU(), nn.Linear(width, 6 * width))
+
+    def forward(self, x: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
+        shift1, scale1, gate1, shift2, scale2, gate2 = self.modulation(c).chunk(6, dim=-1)  # [B, W]
+        h = modulate(self.norm1(x), shift1, scale1)  # [B, H, W]
+        x = x + gate1.unsqueeze(1) * self.attn(h, h, h, need_weights=False)[0]
+        h = modulate(self.norm2(x), shift2, scale2)
+        return x + gate2.unsqueeze(1) * self.mlp(h)  # [B, H, W]
+
+
+class DiT(nn.Module):
+    """F(c_in·x, c_noise, o) of EDM: ``[B, H, D]``, ``[B]``, ``[B, Do]`` -> ``[B, H, D]``."""
+
+    def __init__(self, cfg: DiTConfig):
+        super().__init__()
+        self.cfg = cfg
+        w = cfg.width
+        self.action_in = nn.Linear(cfg.action_dim, w)
+        self.position = nn.Parameter(torch.zeros(1, cfg.horizon, w))
+        self.noise_embed = nn.Sequential(nn.Linear(1, w), nn.Mish(), nn.Linear(w, w))
+        self.obs_embed = ObservationEmbedding(cfg.obs_dim, cfg.obs_token_width, w, cfg.dropout)
+        self.blocks = nn.ModuleList(
+            DiTBlock(w, cfg.heads, cfg.mlp_ratio, cfg.dropout) for _ in range(cfg.depth)
+        )
+        self.norm_out = nn.LayerNorm(w, elementwise_affine=False, eps=1e-6)
+        self.modulation_out = nn.Sequential(nn.SiLU(), nn.Linear(w, 2 * w))
+        self.action_out = nn.Linear(w, cfg.action_dim)
+        self.initialize_weights()
+
+    def initialize_weights(self) -> None:
+        """Every non-default initialisation of the model, in one place."""
+        # Linear layers: Xavier-uniform weights, zero biases (as DiT).
+        for m in self.modules():
+            if isinstance(m, nn.Linear):
+                nn.init.xavier_uniform_(m.weight)
+                if m.bias is not None:
+                    nn.init.zeros_(m.bias)
+        # Positional embedding and observation tokens: small Gaussian.
+        nn.init.normal_(self.position, std=0.02)
+        nn.init.normal_(self.obs_embed.weight, std=0.02)
+        nn.init.normal_(self.obs_embed.bias, std=0.02)
+        # adaLN-Zero: every block starts as the identity (zero shift, scale and gates) ...
+        for block in self.blocks:
+            nn.init.zeros_(block.modulation[-1].weight)
+            nn.init.zeros_(block.modulation[-1].bias)
+        # ... and the output is exactly 0, so D(x; σ) = c_skip·x at initialisation.
+        nn.init.zeros_(self.modulation_out[-1].weight)
+        nn.init.zeros_(self.modulation_out[-1].bias)
+        nn.init.zeros_(self.action_out.weight)
+        nn.init.zeros_(self.action_out.bias)
+
+    def forward(self, x: torch.Tensor, c_noise: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
+        h = self.action_in(x) + self.position  # [B, H, W]
+        c = self.noise_embed(c_noise.view(-1, 1)) + self.obs_embed(obs)  # [B, W]
+        for block in self.blocks:
+            h = block(h, c)  # [B, H, W]
+        shift, scale = self.modulation_out(c).chunk(2, dim=-1)  # [B, W]
+        return self.action_out(modulate(self.norm_out(h), shift, scale))  # [B, H, D]
