@@ -254,6 +254,8 @@ def test_sigkill_mid_episode_keeps_completed_episodes(tmp_path):
         assert time.time() < deadline, "writer process too slow"
         time.sleep(0.05)
     time.sleep(0.3)  # inside the 4th episode
+    with pytest.raises(DatasetError, match=rf"being written by process {proc.pid}"):
+        load(root)  # a live writer's session is never "recovered" under its feet
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     assert (root / ".mimicd_session/session.json").exists()  # the writer did not get to close
