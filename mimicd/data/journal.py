@@ -57,7 +57,7 @@ def writer_pid(root: Path) -> int | None:
     except ProcessLookupError:
         return None
     except PermissionError:
-        return pid
+        pass  # alive, owned by another user
     return pid
 
 

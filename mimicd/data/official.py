@@ -82,6 +82,27 @@ def _previous_target(actions: np.ndarray) -> np.ndarray:
     return np.concatenate([actions[:1], actions[:-1]]).astype(np.float32)
 
 
+def _arm_episodes(actions: np.ndarray, agents: tuple[str, str], tasks: list[str]) -> list[dict]:
+    """Per demo of ``(n, T, 2·D)`` two-arm targets: state / action of each arm and its task.
+
+    The first half of the rows has ``tasks[0]``, the second half ``tasks[1]``.
+    """
+    d = actions.shape[-1] // 2
+    episodes = []
+    for i in range(actions.shape[0]):
+        arms = [actions[i, :, :d].astype(np.float32), actions[i, :, d:].astype(np.float32)]
+        episodes.append(
+            {
+                "state": {
+                    agent: _previous_target(a) for agent, a in zip(agents, arms, strict=True)
+                },
+                "action": dict(zip(agents, arms, strict=True)),
+                "task": tasks[0] if i < actions.shape[0] // 2 else tasks[1],
+            }
+        )
+    return episodes
+
+
 def import_official(env: str, src: str | Path, dst: str | Path) -> Path:
     """Convert the official files of ``env`` in folder ``src`` into a new dataset at ``dst``.
 
@@ -130,20 +151,12 @@ def import_official(env: str, src: str | Path, dst: str | Path) -> Path:
         names = ["expert_actions_20.npy", "pot_states1_20.npy", "pot_states2_20.npy"]
         actions = _load(src, names[0], (700, 14))
         handles = [_load(src, n, (700, 3)) for n in names[1:]]
-        episodes = []
-        for i in range(actions.shape[0]):
-            a = [actions[i, :, :7].astype(np.float32), actions[i, :, 7:].astype(np.float32)]
-            episodes.append(
-                {
-                    "state": {f"agent_{k}": _previous_target(a[k]) for k in range(2)},
-                    "action": {f"agent_{k}": a[k] for k in range(2)},
-                    "environment_state": np.concatenate([handles[0][i], handles[1][i]], 1).astype(
-                        np.float32
-                    ),
-                    "task": "lift mode 2" if i < 10 else "lift mode 3",
-                }
+        tasks = ["lift mode 2", "lift mode 3"]  # rows 0-9, rows 10-19
+        episodes = _arm_episodes(actions, ("agent_0", "agent_1"), tasks)
+        for i, ep in enumerate(episodes):
+            ep["environment_state"] = np.concatenate([handles[0][i], handles[1][i]], 1).astype(
+                np.float32
             )
-        tasks = ["lift mode 2", "lift mode 3"]
         spec = DatasetSpec(
             agents=tuple(AgentSpec(f"agent_{k}", POSE7, POSE7) for k in range(2)),
             fps=20,
@@ -155,17 +168,8 @@ def import_official(env: str, src: str | Path, dst: str | Path) -> Path:
         names = ["expert_actions_rotmat_sparse_1100.npy"]
         actions = _load(src, names[0], (1100, 20))
         agents = ("kinova", "xarm")
-        episodes = []
-        for i in range(actions.shape[0]):
-            a = [actions[i, :, :10].astype(np.float32), actions[i, :, 10:].astype(np.float32)]
-            episodes.append(
-                {
-                    "state": {agents[k]: _previous_target(a[k]) for k in range(2)},
-                    "action": {agents[k]: a[k] for k in range(2)},
-                    "task": "close to xArm" if i < 8 else "close to Kinova",
-                }
-            )
-        tasks = ["close to xArm", "close to Kinova"]
+        tasks = ["close to xArm", "close to Kinova"]  # rows 0-7, rows 8-15
+        episodes = _arm_episodes(actions, agents, tasks)
         spec = DatasetSpec(
             agents=tuple(AgentSpec(a, POSE10, POSE10) for a in agents),
             fps=20,
