@@ -56,6 +56,36 @@ def loss_weight(sigma: torch.Tensor, sigma_data) -> torch.Tensor:
     return (sigma**2 + sigma_data**2) / (sigma * sigma_data) ** 2
 
 
+def training_denoise(
+    net: Net,
+    actions: torch.Tensor,
+    obs: torch.Tensor,
+    sigma_data,
+    generator: torch.Generator | None = None,
+    P_mean: float = P_MEAN,
+    P_std: float = P_STD,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Draw ln σ ~ N(P_mean, P_std²) and noise n, then denoise.
+
+    Returns ``(D(actions + σ·n; σ) [B, H, D], σ [B])``.
+    """
+    b = actions.shape[0]
+    rnd = torch.randn(b, generator=generator, device=actions.device, dtype=actions.dtype)
+    sigma = (rnd * P_std + P_mean).exp()  # [B]
+    noise = torch.randn(
+        actions.shape, generator=generator, device=actions.device, dtype=actions.dtype
+    )
+    return denoise(net, actions + sigma.view(-1, 1, 1) * noise, sigma, obs, sigma_data), sigma
+
+
+def masked_mse(err: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+    """Mean of ``err`` ``[B, H, D]`` over the steps where ``mask`` ``[B, H]`` is set: ``[B]``."""
+    if mask is None:
+        return err.mean(dim=(1, 2))
+    w = mask.to(err.dtype).unsqueeze(-1)  # [B, H, 1]
+    return (err * w).sum(dim=(1, 2)) / (w.sum(dim=(1, 2)) * err.shape[-1]).clamp_min(1)
+
+
 def edm_loss(
     net: Net,
     actions: torch.Tensor,
@@ -73,20 +103,8 @@ def edm_loss(
         mask: optional ``[B, H]`` weights of each step (e.g. ``~action_is_pad``); the loss is the
             mean over the weighted steps and dims.
     """
-    b = actions.shape[0]
-    rnd = torch.randn(b, generator=generator, device=actions.device, dtype=actions.dtype)
-    sigma = (rnd * P_std + P_mean).exp()  # [B]
-    noise = torch.randn(
-        actions.shape, generator=generator, device=actions.device, dtype=actions.dtype
-    )
-    d = denoise(net, actions + sigma.view(-1, 1, 1) * noise, sigma, obs, sigma_data)
-    err = (d - actions) ** 2  # [B, H, D]
-    if mask is None:
-        per_sample = err.mean(dim=(1, 2))
-    else:
-        w = mask.to(err.dtype).unsqueeze(-1)  # [B, H, 1]
-        per_sample = (err * w).sum(dim=(1, 2)) / (w.sum(dim=(1, 2)) * err.shape[-1]).clamp_min(1)
-    return loss_weight(sigma, sigma_data) * per_sample
+    d, sigma = training_denoise(net, actions, obs, sigma_data, generator, P_mean, P_std)
+    return loss_weight(sigma, sigma_data) * masked_mse((d - actions) ** 2, mask)
 
 
 def karras_sigmas(

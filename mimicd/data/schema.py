@@ -149,6 +149,30 @@ class DatasetSpec:
         """LeRobot feature name -> dim, for every feature of this spec."""
         return {k: v["shape"][0] for k, v in self.lerobot_features().items()}
 
+    def to_json(self) -> dict:
+        """The spec as plain JSON data (stored in checkpoints)."""
+        return asdict(self)
+
+    @classmethod
+    def from_json(cls, d: dict) -> DatasetSpec:
+        def names(v):
+            return tuple(v) if v is not None else None
+
+        return cls(
+            agents=tuple(
+                AgentSpec(
+                    a["name"],
+                    names(a["state_names"]),
+                    names(a["action_names"]),
+                    names(a.get("goal_names")),
+                )
+                for a in d["agents"]
+            ),
+            fps=int(d["fps"]),
+            environment_state_names=names(d.get("environment_state_names")),
+            scene=Scene.from_json(d.get("scene", {})),
+        )
+
     # --- meta/agents.json + meta/scene.json ----------------------------------------------------
     def write_meta(self, root: Path) -> None:
         agents = {

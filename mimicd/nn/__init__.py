@@ -1,5 +1,6 @@
-"""Denoiser backbones."""
+"""Network backbones: the DiT denoiser and a plain MLP."""
 
 from mimicd.nn.dit import DiT, DiTConfig
+from mimicd.nn.mlp import MLP
 
-__all__ = ["DiT", "DiTConfig"]
+__all__ = ["MLP", "DiT", "DiTConfig"]

@@ -54,6 +54,7 @@ class ObservationEmbedding(nn.Module):
         super().__init__()
         self.weight = nn.Parameter(torch.empty(obs_dim, token_width))  # scalar -> token
         self.bias = nn.Parameter(torch.empty(obs_dim, token_width))  # also a per-dim identity
+        self.null = nn.Parameter(torch.empty(obs_dim, token_width))  # a dropped scalar's token
         self.attn = nn.TransformerEncoderLayer(
             token_width,
             nhead=4,
@@ -64,8 +65,10 @@ class ObservationEmbedding(nn.Module):
         )
         self.proj = nn.Linear(token_width, width)
 
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+    def forward(self, obs: torch.Tensor, keep: torch.Tensor | None = None) -> torch.Tensor:
         tokens = obs.unsqueeze(-1) * self.weight + self.bias  # [B, Do, Wo]
+        if keep is not None:  # condition dropout / the unconditional pass of guidance
+            tokens = torch.where(keep.unsqueeze(-1), tokens, self.null)  # keep [B, Do]
         tokens = self.attn(tokens)  # [B, Do, Wo]
         return self.proj(tokens.mean(1))  # [B, W]
 
@@ -124,6 +127,7 @@ class DiT(nn.Module):
         nn.init.normal_(self.position, std=0.02)
         nn.init.normal_(self.obs_embed.weight, std=0.02)
         nn.init.normal_(self.obs_embed.bias, std=0.02)
+        nn.init.normal_(self.obs_embed.null, std=0.02)
         # adaLN-Zero: every block starts as the identity (zero shift, scale and gates) ...
         for block in self.blocks:
             nn.init.zeros_(block.modulation[-1].weight)
@@ -134,9 +138,17 @@ class DiT(nn.Module):
         nn.init.zeros_(self.action_out.weight)
         nn.init.zeros_(self.action_out.bias)
 
-    def forward(self, x: torch.Tensor, c_noise: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
+    def forward(
+        self,
+        x: torch.Tensor,
+        c_noise: torch.Tensor,
+        obs: torch.Tensor,
+        obs_keep: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """``obs_keep`` ``[B, Do]`` (bool): observation scalars to keep; the others are replaced
+        by a learned null token (condition dropout; all False = the unconditional model)."""
         h = self.action_in(x) + self.position  # [B, H, W]
-        c = self.noise_embed(c_noise.view(-1, 1)) + self.obs_embed(obs)  # [B, W]
+        c = self.noise_embed(c_noise.view(-1, 1)) + self.obs_embed(obs, obs_keep)  # [B, W]
         for block in self.blocks:
             h = block(h, c)  # [B, H, W]
         shift, scale = self.modulation_out(c).chunk(2, dim=-1)  # [B, W]

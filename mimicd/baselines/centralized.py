@@ -1,0 +1,57 @@
+"""A centralized diffusion reference: one denoiser over every agent's plan, conditioned on the
+joint state. It needs communication at execution (one joint plan, split between the agents), so
+it is the upper-bound reference the paper does not report, not a decentralized method.
+
+The joint plan concatenates the agents' plans along the feature dim (``[B, H, ΣD]``); the joint
+observation concatenates every agent's observed features.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from mimicd import keys
+from mimicd.config import DiffusionConfig
+from mimicd.observation import ObservationFunction, agent_entry
+from mimicd.policy import STATE_KEY, DiffusionHead, MultiAgentPolicy
+
+
+class CentralizedDiffusionPolicy(MultiAgentPolicy):
+    """One :class:`~mimicd.policy.DiffusionHead` for all agents jointly."""
+
+    def __init__(
+        self,
+        cfg: DiffusionConfig,
+        agents,
+        joint_obs: ObservationFunction,
+        head: DiffusionHead,
+        action_dims: list[int],
+    ):
+        super().__init__(agents, [joint_obs] * len(agents), cfg.n_action_steps)
+        self.cfg = cfg
+        self.head = head
+        self.action_dims = list(action_dims)
+
+    def _joint(self, td, key) -> torch.Tensor:
+        return torch.cat(
+            [agent_entry(td, self.agents, i, key) for i in range(len(self.agents))], -1
+        )
+
+    def losses(self, batches, generator=None):
+        batch = batches[0]  # one joint sample: per-agent draws do not apply
+        is_pad = agent_entry(batch, self.agents, 0, (keys.ACTION_IS_PAD,))
+        state = self._joint(batch, STATE_KEY) if self.cfg.inpaint_state else None
+        loss = self.head.loss(
+            self.obs_fns[0](batch), self._joint(batch, (keys.ACTION,)), is_pad, state, generator
+        )
+        return {"loss_joint": loss}
+
+    def plan_agents(self, obs, agents):
+        gen = self._generators[0] if self._generators else None
+        state = self._joint(obs, STATE_KEY) if self.cfg.inpaint_state else None
+        joint = self.head.sample(self.obs_fns[0](obs), state, gen)  # [B, h', ΣD]
+        parts = joint.split(self.action_dims, dim=-1)
+        return {i: parts[i] for i in agents}
+
+    def plan(self, i, obs, generator=None):
+        return self.plan_agents(obs, [i])[i]

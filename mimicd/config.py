@@ -1,0 +1,279 @@
+"""Configuration dataclasses: one source of truth for policies, training and the train recipe.
+
+Defaults are the paper's / the official implementation's values (DESIGN.md §1). Every config
+validates itself in ``__post_init__`` with a message naming the field and the value. Recipes parse
+these with draccus (``--policy.diffusion.horizon=16``, ``--config_path=preset.yaml``); the library
+itself never imports the parser: :func:`to_dict` / :func:`from_dict` convert to and from the JSON
+saved next to every checkpoint.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from dataclasses import dataclass, field
+
+METHODS = ("diffusion", "centralized", "bc", "magail")
+SAMPLERS = ("euler", "heun")
+
+
+def _positive(obj, *names: str) -> None:
+    for name in names:
+        value = getattr(obj, name)
+        if value < 1:
+            raise ValueError(f"{type(obj).__name__}.{name} must be >= 1, got {value}")
+
+
+def _choice(obj, name: str, choices) -> None:
+    value = getattr(obj, name)
+    if value not in choices:
+        raise ValueError(f"{type(obj).__name__}.{name} must be one of {choices}, got {value!r}")
+
+
+@dataclass
+class ObservationConfig:
+    """Which dataset features agent i observes: its observation function (o^i)."""
+
+    own_state: bool = True  # agent i's own state
+    other_states: bool = True  # the other agents' current states (MIMIC-D); False = Vanilla
+    own_goal: bool = False  # agent i's goal (the paper's "extrainfo" variants)
+    environment_state: bool = False  # the shared environment state, when the dataset has one
+
+    def __post_init__(self):
+        if not (self.own_state or self.other_states or self.own_goal or self.environment_state):
+            raise ValueError("ObservationConfig selects no feature: enable at least one")
+
+
+@dataclass
+class DenoiserConfig:
+    """Size of each agent's DiT denoiser (paper size by default, ~3.9 M parameters)."""
+
+    width: int = 256  # model width
+    depth: int = 3  # transformer blocks
+    heads: int = 4  # attention heads
+    mlp_ratio: float = 4.0  # MLP hidden width / width
+    obs_token_width: int = 128  # width of the per-scalar observation tokens
+    dropout: float = 0.1
+
+    def __post_init__(self):
+        _positive(self, "width", "depth", "heads", "obs_token_width")
+        if self.width % self.heads:
+            raise ValueError(
+                f"DenoiserConfig.width ({self.width}) must be divisible by heads ({self.heads})"
+            )
+        if not 0 <= self.dropout < 1:
+            raise ValueError(f"DenoiserConfig.dropout must be in [0, 1), got {self.dropout}")
+
+
+@dataclass
+class DiffusionConfig:
+    """Per-agent EDM diffusion heads (MIMIC-D, Vanilla, and the centralized reference)."""
+
+    horizon: int = 25  # H, steps in a plan
+    n_action_steps: int = 1  # h, plan steps executed before replanning
+    denoiser: DenoiserConfig = field(default_factory=DenoiserConfig)
+    sigma_data: float | None = None  # σd; None = measured per agent on its normalised plans
+    P_mean: float = -1.2  # training noise: ln σ ~ N(P_mean, P_std²)
+    P_std: float = 1.2
+    sigma_min: float = 0.001  # Karras schedule
+    sigma_max: float = 50.0
+    rho: float = 7.0
+    num_inference_steps: int = 10  # N, sampler steps
+    sampler: str = "euler"  # "euler" (official) or "heun" (EDM Algorithm 1)
+    # The plan starts at the agent's current state: plan = (s_t, a_t, …, a_{t+H−2}), its first
+    # step forced to s_t while sampling (the official inpainting; needs state dims = action dims).
+    inpaint_state: bool = True
+    endpoint_loss_weight: float = 2.0  # + w·MSE of the denoised first step (official: 2)
+    condition_dropout: float = 0.2  # p of dropping each observation scalar in training
+    guidance_scale: float = 1.0  # classifier-free guidance w; 1 = conditional model only
+
+    def __post_init__(self):
+        _positive(self, "horizon", "n_action_steps", "num_inference_steps")
+        _choice(self, "sampler", SAMPLERS)
+        if self.inpaint_state and self.horizon < 2:
+            raise ValueError("DiffusionConfig.horizon must be >= 2 with inpaint_state")
+        if self.n_action_steps > self.plan_actions:
+            raise ValueError(
+                f"DiffusionConfig.n_action_steps ({self.n_action_steps}) exceeds the actions in a "
+                f"plan ({self.plan_actions} = horizon{' - 1' if self.inpaint_state else ''})"
+            )
+        if not 0 < self.sigma_min < self.sigma_max:
+            raise ValueError(
+                f"DiffusionConfig needs 0 < sigma_min < sigma_max, got {self.sigma_min}, "
+                f"{self.sigma_max}"
+            )
+        if self.sigma_data is not None and self.sigma_data <= 0:
+            raise ValueError(f"DiffusionConfig.sigma_data must be > 0, got {self.sigma_data}")
+        if not 0 <= self.condition_dropout < 1:
+            raise ValueError(
+                f"DiffusionConfig.condition_dropout must be in [0, 1), got {self.condition_dropout}"
+            )
+        if self.guidance_scale != 1 and self.condition_dropout == 0:
+            raise ValueError(
+                "DiffusionConfig.guidance_scale != 1 needs an unconditional model: set "
+                "condition_dropout > 0"
+            )
+
+    @property
+    def plan_actions(self) -> int:
+        """Actions in one plan (the first step of an inpainted plan is the current state)."""
+        return self.horizon - 1 if self.inpaint_state else self.horizon
+
+
+@dataclass
+class BCConfig:
+    """MLP behaviour cloning: one deterministic MLP per agent, trained jointly."""
+
+    horizon: int = 1  # actions predicted per plan (1 = the next waypoint)
+    n_action_steps: int = 1
+    hidden: tuple[int, ...] = (512, 512, 512)
+    dropout: float = 0.0
+
+    def __post_init__(self):
+        _positive(self, "horizon", "n_action_steps")
+        if self.n_action_steps > self.horizon:
+            raise ValueError(
+                f"BCConfig.n_action_steps ({self.n_action_steps}) exceeds horizon ({self.horizon})"
+            )
+        if not self.hidden or min(self.hidden) < 1:
+            raise ValueError(f"BCConfig.hidden must be positive widths, got {self.hidden}")
+
+
+@dataclass
+class GAILConfig:
+    """MA-GAIL as the paper trains it: a conditional GAN on expert (observation, action) pairs,
+    one generator per agent and one discriminator shared by all agents, one summed loss."""
+
+    horizon: int = 1  # actions generated per plan
+    n_action_steps: int = 1
+    generator_hidden: tuple[int, ...] = (512, 512, 512)
+    discriminator_hidden: tuple[int, ...] = (512, 512)
+    noise_dim: int = 0  # latent z fed to the generators; 0 = deterministic (as the official)
+
+    def __post_init__(self):
+        _positive(self, "horizon", "n_action_steps")
+        if self.n_action_steps > self.horizon:
+            raise ValueError(
+                f"GAILConfig.n_action_steps ({self.n_action_steps}) exceeds horizon "
+                f"({self.horizon})"
+            )
+        if self.noise_dim < 0:
+            raise ValueError(f"GAILConfig.noise_dim must be >= 0, got {self.noise_dim}")
+
+
+@dataclass
+class PolicyConfig:
+    """Which method, what each agent observes, and each method's settings."""
+
+    method: str = "diffusion"  # diffusion (MIMIC-D / Vanilla), centralized, bc, magail
+    observation: ObservationConfig = field(default_factory=ObservationConfig)
+    diffusion: DiffusionConfig = field(default_factory=DiffusionConfig)  # diffusion, centralized
+    bc: BCConfig = field(default_factory=BCConfig)
+    magail: GAILConfig = field(default_factory=GAILConfig)
+
+    def __post_init__(self):
+        _choice(self, "method", METHODS)
+
+    @property
+    def horizon(self) -> int:
+        """Length of the training action windows the method needs."""
+        if self.method in ("diffusion", "centralized"):
+            return self.diffusion.horizon
+        return self.bc.horizon if self.method == "bc" else self.magail.horizon
+
+
+@dataclass
+class TrainConfig:
+    """The joint training loop: one optimizer step over every agent's parameters."""
+
+    steps: int = 50_000  # optimizer steps (official: 50 k swap, 250 k road)
+    batch_size: int = 32  # windows per agent per step
+    batching: str = "paired"  # "paired": time-aligned joint windows; "independent": own draws
+    lr: float = 2e-4  # AdamW
+    weight_decay: float = 1e-4
+    betas: tuple[float, float] = (0.9, 0.999)
+    grad_clip: float = 10.0  # max global grad norm (0 = off)
+    ema_decay: float = 0.999  # EMA of the weights (0 = off)
+    lr_schedule: str = "constant"  # "constant" or "cosine" (after warm-up)
+    warmup_steps: int = 0
+    amp: str = "none"  # "none" or "bf16" (autocast; CPU AMX / CUDA)
+    seed: int = 0
+    device: str = "auto"  # "auto" (CUDA when present), "cpu", "cuda", "cuda:1", …
+    num_threads: int | None = None  # torch CPU threads (None: torch's default)
+    log_every: int = 100  # steps between metric records
+    checkpoint_every: int = 5_000  # steps between checkpoints (the last step always saves)
+    keep_last: int = 3  # checkpoints kept
+    progress: bool = True  # tqdm bar
+
+    def __post_init__(self):
+        _positive(self, "steps", "batch_size", "log_every", "checkpoint_every", "keep_last")
+        _choice(self, "batching", ("paired", "independent"))
+        _choice(self, "lr_schedule", ("constant", "cosine"))
+        _choice(self, "amp", ("none", "bf16"))
+        if self.lr <= 0:
+            raise ValueError(f"TrainConfig.lr must be > 0, got {self.lr}")
+        if not 0 <= self.ema_decay < 1:
+            raise ValueError(f"TrainConfig.ema_decay must be in [0, 1), got {self.ema_decay}")
+        if self.warmup_steps < 0 or self.grad_clip < 0 or self.weight_decay < 0:
+            raise ValueError(
+                "TrainConfig.warmup_steps, grad_clip and weight_decay must be >= 0, got "
+                f"{self.warmup_steps}, {self.grad_clip}, {self.weight_decay}"
+            )
+
+
+@dataclass
+class WandbConfig:
+    """Weights & Biases logging; never needs the network unless mode is "online"."""
+
+    mode: str = "disabled"  # "online", "offline" or "disabled"
+    project: str = "mimicd"
+    entity: str | None = None
+    name: str | None = None  # run name (default: the output folder's name)
+
+    def __post_init__(self):
+        _choice(self, "mode", ("online", "offline", "disabled"))
+
+
+@dataclass
+class TrainRunConfig:
+    """Everything ``recipes/train.py`` needs: data, method, loop, logging, where to write."""
+
+    dataset: str = "datasets/swap_expert"  # a mimicd LeRobot-format dataset folder
+    output_dir: str | None = None  # default: outputs/train/<dataset name>-<method>
+    resume: bool = False  # continue from the latest good checkpoint in output_dir
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    wandb: WandbConfig = field(default_factory=WandbConfig)
+
+
+def to_dict(cfg) -> dict:
+    """A config as plain JSON-compatible data."""
+    return dataclasses.asdict(cfg)
+
+
+def from_dict(cls, data: dict):
+    """Rebuild config dataclass ``cls`` from :func:`to_dict`'s output (validation included)."""
+    if not isinstance(data, dict):
+        raise ValueError(f"{cls.__name__}: expected a mapping, got {type(data).__name__}")
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = set(data) - names
+    if unknown:
+        raise ValueError(f"{cls.__name__}: unknown fields {sorted(unknown)}")
+    kwargs = {name: _decode(hints[name], value) for name, value in data.items()}
+    return cls(**kwargs)
+
+
+def _decode(tp, value):
+    if dataclasses.is_dataclass(tp):
+        return from_dict(tp, value)
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        if value is None:
+            return None
+        inner = [a for a in typing.get_args(tp) if a is not type(None)]
+        return _decode(inner[0], value)
+    if origin is tuple:
+        return tuple(value)
+    return value

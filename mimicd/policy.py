@@ -1,0 +1,287 @@
+"""Multi-agent policies with decentralized execution, and MIMIC-D's per-agent diffusion heads.
+
+Every method (MIMIC-D, Vanilla, BC, MA-GAIL, the centralized reference) shares LeRobot's policy
+API through :class:`MultiAgentPolicy`:
+
+=============================  ===========================================================
+``forward(batch)``             TensorDict of ``loss_<agent>`` terms and ``loss`` = their sum
+``predict_action_chunk(obs)``  every agent's next plan of actions, ``[B, h', D]`` per agent
+``select_action(obs)``         one action per agent; agent i replans from its own observation
+                               when its queue is empty (plan, execute h steps, replan)
+``reset(seed)``                empty the queues, reseed each agent's own noise generator
+=============================  ===========================================================
+
+``batch`` holds training windows (:class:`mimicd.data.WindowSampler`): batch ``[B]`` for
+time-aligned joint windows, or ``[N, B]`` for independent per-agent draws, where row i is agent
+i's own batch (the official code's choice). ``obs`` is a TensorDict in the dataset's layout
+(``("agents", "observation", "state")`` ``[B, N, D]`` or per-agent groups), e.g. an environment's
+observation at one time step.
+
+Decentralization is structural: agent i's plan is computed from ``ObservationFunction`` i alone,
+by head i, with agent i's own generator; nothing is shared between agents at execution time.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import torch
+from tensordict import TensorDict
+from torch import nn
+
+from mimicd import edm, keys
+from mimicd.config import DiffusionConfig
+from mimicd.nn.dit import DiT, DiTConfig
+from mimicd.observation import ObservationFunction, agent_entry
+
+STATE_KEY = (keys.OBSERVATION, keys.STATE)
+
+
+class Normalizer(nn.Module):
+    """Per-dim ``(x − mean) / std`` with the statistics held as buffers (saved in checkpoints)."""
+
+    def __init__(self, mean: torch.Tensor, std: torch.Tensor, eps: float = 1e-6):
+        super().__init__()
+        std = torch.where(std < eps, torch.ones_like(std), std)  # constant dims pass through
+        self.register_buffer("mean", mean.detach().float().clone())
+        self.register_buffer("std", std.detach().float().clone())
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return (x - self.mean) / self.std
+
+    def unnormalize(self, x: torch.Tensor) -> torch.Tensor:
+        return x * self.std + self.mean
+
+
+class MultiAgentPolicy(nn.Module):
+    """Base of every method: agent bookkeeping, the summed loss, action queues, noise generators.
+
+    Subclasses implement :meth:`agent_loss` (a dict of scalar terms for agent i; or
+    :meth:`losses` for terms shared between agents) and :meth:`plan` (agent i's plan
+    ``[B, h', D]`` from an observation TensorDict).
+    """
+
+    def __init__(self, agents: list[str], obs_fns: list[ObservationFunction], n_action_steps: int):
+        super().__init__()
+        self.agents = list(agents)
+        self.obs_fns = obs_fns
+        self.n_action_steps = n_action_steps
+        self._queues: list[deque] = [deque() for _ in agents]
+        self._generators: list[torch.Generator] | None = None
+
+    @property
+    def device(self) -> torch.device:
+        return next(self.buffers()).device
+
+    # -- training --------------------------------------------------------------------------
+    def agent_loss(self, i: int, batch: TensorDict, generator=None) -> dict[str, torch.Tensor]:
+        raise NotImplementedError
+
+    def losses(self, batches: list[TensorDict], generator=None) -> dict[str, torch.Tensor]:
+        """Every loss term, from each agent's own batch (override for shared terms)."""
+        terms: dict[str, torch.Tensor] = {}
+        for i, b in enumerate(batches):
+            terms.update(self.agent_loss(i, b, generator))
+        return terms
+
+    def forward(self, batch: TensorDict, generator: torch.Generator | None = None) -> TensorDict:
+        """Joint loss: ``loss_<agent>`` per agent (plus shared terms) and ``loss`` = their sum."""
+        batches = [self.agent_batch(batch, i) for i in range(len(self.agents))]
+        terms = self.losses(batches, generator)
+        loss = sum(terms.values())  # Σ over every term: no agent can be dropped
+        return TensorDict({**terms, "loss": loss}, batch_size=[])
+
+    def agent_batch(self, batch: TensorDict, i: int) -> TensorDict:
+        """Agent i's training windows: the batch itself, or row i of independent draws."""
+        if batch.batch_dims == 2:
+            if batch.batch_size[0] != len(self.agents):
+                raise ValueError(
+                    f"independent per-agent batches need batch [N={len(self.agents)}, B], got "
+                    f"{list(batch.batch_size)}"
+                )
+            return batch[i]
+        return batch
+
+    # -- execution -------------------------------------------------------------------------
+    def plan(self, i: int, obs: TensorDict, generator=None) -> torch.Tensor:
+        raise NotImplementedError
+
+    def plan_agents(self, obs: TensorDict, agents: list[int]) -> dict[int, torch.Tensor]:
+        """Plans of the given agents (each from its own observation and generator)."""
+        gens = self._generators or [None] * len(self.agents)
+        return {i: self.plan(i, obs, gens[i]) for i in agents}
+
+    @torch.no_grad()
+    def predict_action_chunk(self, obs: TensorDict) -> TensorDict:
+        """Every agent's plan, packed like the dataset's actions: ``("agents", "action")``
+        ``[B, N, h', D]`` (stacked layout) or ``(<agent>, "action")`` ``[B, h', D]``."""
+        plans = self.plan_agents(obs, list(range(len(self.agents))))
+        return self._pack(obs, [plans[i] for i in range(len(self.agents))])
+
+    @torch.no_grad()
+    def select_action(self, obs: TensorDict) -> TensorDict:
+        """One action per agent (``[B, N, D]`` or ``[B, D]`` per group); receding horizon."""
+        empty = [i for i, q in enumerate(self._queues) if not q]
+        if empty:
+            for i, plan in self.plan_agents(obs, empty).items():
+                self._queues[i].extend(plan[:, : self.n_action_steps].unbind(1))
+        return self._pack(obs, [q.popleft() for q in self._queues])
+
+    def reset(self, seed: int | None = None) -> None:
+        """Clear the action queues; with ``seed``, give agent i its own generator (seed, i)."""
+        for q in self._queues:
+            q.clear()
+        if seed is None:
+            self._generators = None
+            return
+        self._generators = []
+        for i in range(len(self.agents)):
+            g = torch.Generator(self.device)
+            g.manual_seed(seed * 1_000_003 + i)
+            self._generators.append(g)
+
+    def _pack(self, obs: TensorDict, values: list[torch.Tensor]) -> TensorDict:
+        b = obs.batch_size
+        if keys.AGENTS in obs.keys():
+            stacked = torch.stack(values, dim=len(b))  # [*B, N, ...]
+            group = TensorDict({keys.ACTION: stacked}, batch_size=[*b, len(values)])
+            return TensorDict({keys.AGENTS: group}, batch_size=b)
+        return TensorDict(
+            {(a, keys.ACTION): v for a, v in zip(self.agents, values, strict=True)}, batch_size=b
+        )
+
+
+class DiffusionHead(nn.Module):
+    """One agent's conditional EDM denoiser over its plan, with its own normalisers and σd.
+
+    The plan is the agent's next ``H`` actions, or with ``inpaint_state`` its current state
+    followed by its next ``H − 1`` actions (state normalised with the action statistics: in the
+    navigation tasks both are positions).
+    """
+
+    def __init__(
+        self,
+        cfg: DiffusionConfig,
+        obs_norm: Normalizer,
+        action_norm: Normalizer,
+        sigma_data: float,
+    ):
+        super().__init__()
+        self.cfg = cfg
+        self.obs_norm, self.action_norm = obs_norm, action_norm
+        self.register_buffer("sigma_data", torch.tensor(float(sigma_data)))
+        d = cfg.denoiser
+        self.net = DiT(
+            DiTConfig(
+                action_dim=action_norm.mean.numel(),
+                obs_dim=obs_norm.mean.numel(),
+                horizon=cfg.horizon,
+                width=d.width,
+                depth=d.depth,
+                heads=d.heads,
+                mlp_ratio=d.mlp_ratio,
+                obs_token_width=d.obs_token_width,
+                dropout=d.dropout,
+            )
+        )
+
+    def clean_plan(self, actions: torch.Tensor, state: torch.Tensor | None) -> torch.Tensor:
+        """Normalised training plan ``[B, H, D]`` from raw actions ``[B, H, D]`` and state."""
+        if self.cfg.inpaint_state:
+            actions = torch.cat([state.unsqueeze(1), actions[:, : self.cfg.horizon - 1]], dim=1)
+        return self.action_norm(actions)
+
+    def loss(
+        self,
+        obs: torch.Tensor,
+        actions: torch.Tensor,
+        is_pad: torch.Tensor,
+        state: torch.Tensor | None,
+        generator: torch.Generator | None = None,
+    ) -> torch.Tensor:
+        """Mean EDM loss (+ endpoint term) of raw ``obs`` [B, Do], ``actions`` [B, H, D]."""
+        cfg = self.cfg
+        x0 = self.clean_plan(actions, state)  # [B, H, D]
+        mask = ~is_pad
+        if cfg.inpaint_state:
+            mask = torch.cat([torch.ones_like(mask[:, :1]), mask[:, : cfg.horizon - 1]], dim=1)
+        o = self.obs_norm(obs)  # [B, Do]
+        keep = None
+        if self.training and cfg.condition_dropout > 0:
+            u = torch.rand(o.shape, generator=generator, device=o.device)
+            keep = u >= cfg.condition_dropout  # [B, Do]
+
+        def net(x, c_noise, obs_):
+            return self.net(x, c_noise, obs_, keep)
+
+        sd = self.sigma_data
+        d, sigma = edm.training_denoise(net, x0, o, sd, generator, cfg.P_mean, cfg.P_std)
+        loss = edm.loss_weight(sigma, sd) * edm.masked_mse((d - x0) ** 2, mask)  # [B]
+        if cfg.inpaint_state and cfg.endpoint_loss_weight > 0:
+            loss = loss + cfg.endpoint_loss_weight * ((d[:, 0] - x0[:, 0]) ** 2).mean(-1)
+        return loss.mean()
+
+    def guided_net(self):
+        """F for sampling: conditional, or classifier-free guided when ``guidance_scale`` ≠ 1."""
+        w = self.cfg.guidance_scale
+        if w == 1:
+            return self.net
+
+        def net(x, c_noise, obs):
+            drop = torch.zeros(obs.shape, dtype=torch.bool, device=obs.device)
+            f_u = self.net(x, c_noise, obs, drop)
+            return f_u + w * (self.net(x, c_noise, obs) - f_u)
+
+        return net
+
+    def sample(self, obs: torch.Tensor, state: torch.Tensor | None, generator=None) -> torch.Tensor:
+        """Raw actions ``[B, plan_actions, D]`` for raw observations ``[B, Do]``."""
+        cfg = self.cfg
+        o = self.obs_norm(obs)
+        inpaint = self.action_norm(state) if cfg.inpaint_state else None
+        sigmas = edm.karras_sigmas(cfg.num_inference_steps, cfg.sigma_min, cfg.sigma_max, cfg.rho)
+        x = edm.sample(
+            self.guided_net(),
+            o,
+            (cfg.horizon, self.action_norm.mean.numel()),
+            self.sigma_data,
+            generator=generator,
+            method=cfg.sampler,
+            inpaint=inpaint,
+            sigmas=sigmas,
+        )
+        actions = self.action_norm.unnormalize(x)  # [B, H, D]
+        return actions[:, 1:] if cfg.inpaint_state else actions
+
+
+class DiffusionPolicy(MultiAgentPolicy):
+    """MIMIC-D (and Vanilla diffusion): one :class:`DiffusionHead` per agent, trained jointly.
+
+    The two methods differ only in the observation functions (DESIGN.md §1).
+    """
+
+    def __init__(
+        self,
+        cfg: DiffusionConfig,
+        agents: list[str],
+        obs_fns: list[ObservationFunction],
+        heads: list[DiffusionHead],
+    ):
+        super().__init__(agents, obs_fns, cfg.n_action_steps)
+        self.cfg = cfg
+        self.heads = nn.ModuleList(heads)
+
+    def agent_loss(self, i, batch, generator=None):
+        state = agent_entry(batch, self.agents, i, STATE_KEY) if self.cfg.inpaint_state else None
+        loss = self.heads[i].loss(
+            self.obs_fns[i](batch),
+            agent_entry(batch, self.agents, i, (keys.ACTION,)),
+            agent_entry(batch, self.agents, i, (keys.ACTION_IS_PAD,)),
+            state,
+            generator,
+        )
+        return {f"loss_{self.agents[i]}": loss}
+
+    def plan(self, i, obs, generator=None):
+        state = agent_entry(obs, self.agents, i, STATE_KEY) if self.cfg.inpaint_state else None
+        return self.heads[i].sample(self.obs_fns[i](obs), state, generator)

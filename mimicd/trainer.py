@@ -1,0 +1,231 @@
+"""The joint training loop: Σ_i L_i, one AdamW step over every agent's parameters per iteration.
+
+Per step: draw windows (time-aligned joint windows, or each agent its own batch), compute
+``policy(batch)["loss"]`` (the exact sum of the per-agent terms), clip the global gradient norm,
+step AdamW and the learning-rate schedule, update the EMA of the weights. Library pieces used:
+``torch.optim.AdamW``, ``torch.optim.lr_scheduler`` (``LinearLR`` warm-up, ``CosineAnnealingLR``),
+``torch.optim.swa_utils.AveragedModel`` with ``get_ema_multi_avg_fn`` (the EMA: one averaged copy
+of the whole policy is exactly one EMA per agent, since EMA is elementwise), and
+``torchrl.checkpoint`` through :mod:`mimicd.checkpoint`.
+
+Everything random flows from ``TrainConfig.seed``: the window sampler and the diffusion noise
+have their own generators, dropout uses the global torch RNG; all of them, the optimizer, the
+schedule and the EMA are checkpointed, so on CPU a resumed run reproduces the uninterrupted one
+bit for bit.
+
+Output folder::
+
+    config.json            the resolved run config
+    metrics.jsonl          one record per ``log_every`` steps (mean losses per agent, lr, grad norm)
+    checkpoints/checkpoint-<step>.torchrl   the newest ``keep_last``
+"""
+
+from __future__ import annotations
+
+import json
+import time
+import uuid
+from contextlib import nullcontext
+from pathlib import Path
+
+import torch
+from tensordict import TensorDict
+from torch.optim.lr_scheduler import ConstantLR, CosineAnnealingLR, LinearLR, SequentialLR
+from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
+from tqdm.auto import tqdm
+
+from mimicd import checkpoint as ckpt_io
+from mimicd.config import TrainConfig, WandbConfig
+from mimicd.data.schema import DatasetSpec
+from mimicd.data.windows import WindowSampler
+from mimicd.policy import MultiAgentPolicy
+
+
+def resolve_device(name: str) -> torch.device:
+    """``"auto"``: CUDA when present, else CPU; anything else as given (checked)."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    device = torch.device(name)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"TrainConfig.device is {name!r} but CUDA is not available here")
+    return device
+
+
+def make_scheduler(optimizer: torch.optim.Optimizer, cfg: TrainConfig):
+    """Linear warm-up over ``warmup_steps``, then constant or cosine decay to 0."""
+    rest = max(cfg.steps - cfg.warmup_steps, 1)
+    if cfg.lr_schedule == "cosine":
+        main = CosineAnnealingLR(optimizer, T_max=rest)
+    else:
+        main = ConstantLR(optimizer, factor=1.0, total_iters=0)
+    if cfg.warmup_steps == 0:
+        return main
+    warmup = LinearLR(optimizer, start_factor=1 / cfg.warmup_steps, total_iters=cfg.warmup_steps)
+    return SequentialLR(optimizer, [warmup, main], milestones=[cfg.warmup_steps])
+
+
+class Trainer:
+    """Train ``policy`` on the frames ``data`` (a :func:`mimicd.data.load` TensorDict).
+
+    Args:
+        horizon: window length H the method trains on.
+        run_config: the resolved run config (JSON data), saved with every checkpoint.
+        spec, stats: the dataset's spec and statistics, saved so checkpoints rebuild the policy.
+    """
+
+    def __init__(
+        self,
+        policy: MultiAgentPolicy,
+        data: TensorDict,
+        horizon: int,
+        cfg: TrainConfig,
+        output_dir: str | Path,
+        run_config: dict,
+        spec: DatasetSpec,
+        stats: TensorDict,
+        wandb_cfg: WandbConfig | None = None,
+    ):
+        self.cfg, self.run_config = cfg, run_config
+        self.out = Path(output_dir)
+        self.wandb_cfg = wandb_cfg or WandbConfig()
+        self.device = resolve_device(cfg.device)
+        if cfg.num_threads:
+            torch.set_num_threads(cfg.num_threads)
+        torch.manual_seed(cfg.seed)  # dropout and anything else on the global RNG
+        self.policy = policy.to(self.device).train()
+        self.n_agents = len(policy.agents)
+        self.sampler_gen = torch.Generator().manual_seed(cfg.seed)
+        self.noise_gen = torch.Generator(self.device).manual_seed(cfg.seed + 1)
+        self.sampler = WindowSampler(data, horizon, cfg.batch_size, self.sampler_gen)
+        self.params = [p for p in policy.parameters() if p.requires_grad]
+        self.optimizer = torch.optim.AdamW(
+            self.params, lr=cfg.lr, weight_decay=cfg.weight_decay, betas=cfg.betas
+        )
+        self.scheduler = make_scheduler(self.optimizer, cfg)
+        self.ema = None
+        if cfg.ema_decay > 0:
+            self.ema = AveragedModel(
+                policy, multi_avg_fn=get_ema_multi_avg_fn(cfg.ema_decay), use_buffers=True
+            )
+        self.step = 0
+        self.state = {"step": 0, "run_id": uuid.uuid4().hex[:8]}
+        self.checkpoint = ckpt_io.make_checkpoint(
+            policy=self.policy,
+            optimizer=self.optimizer,
+            scheduler=self.scheduler,
+            generators=ckpt_io.generators_state(
+                {"sampler": self.sampler_gen, "noise": self.noise_gen}
+            ),
+            config=run_config,
+            dataset={"spec": spec.to_json(), "stats": ckpt_io.stats_to_json(stats)},
+            trainer=self.state,
+            **({"ema": self.ema} if self.ema is not None else {}),
+        )
+
+    @property
+    def checkpoint_dir(self) -> Path:
+        return self.out / "checkpoints"
+
+    def next_batch(self) -> TensorDict:
+        if self.cfg.batching == "independent":  # each agent its own draw: batch [N, B]
+            batch = torch.stack([self.sampler.sample() for _ in range(self.n_agents)])
+        else:
+            batch = self.sampler.sample()
+        return batch.to(self.device)
+
+    def train_step(self) -> tuple[TensorDict, torch.Tensor]:
+        """One joint optimizer step; returns the loss terms (detached) and the grad norm."""
+        batch = self.next_batch()
+        amp = (
+            torch.autocast(self.device.type, dtype=torch.bfloat16)
+            if self.cfg.amp == "bf16"
+            else nullcontext()
+        )
+        with amp:
+            out = self.policy(batch, generator=self.noise_gen)
+        self.optimizer.zero_grad(set_to_none=True)
+        out["loss"].backward()
+        clip = self.cfg.grad_clip if self.cfg.grad_clip > 0 else float("inf")
+        grad_norm = torch.nn.utils.clip_grad_norm_(self.params, clip)
+        self.optimizer.step()
+        self.scheduler.step()
+        if self.ema is not None:
+            self.ema.update_parameters(self.policy)
+        self.step += 1
+        return out.detach(), grad_norm.detach()
+
+    def resume(self) -> Path:
+        """Restore the newest good checkpoint of the output folder; returns its path."""
+        path, _ = ckpt_io.load_latest_good(self.checkpoint, self.checkpoint_dir)
+        self.step = int(self.state["step"])
+        self._truncate_metrics()
+        return path
+
+    def save(self) -> Path:
+        self.state["step"] = self.step
+        return ckpt_io.save_checkpoint(
+            self.checkpoint, self.checkpoint_dir, self.step, self.cfg.keep_last
+        )
+
+    def fit(self, stop_after: int | None = None) -> dict:
+        """Train to ``cfg.steps`` (or stop after ``stop_after`` steps, for tests of resume).
+
+        Returns the last logged record.
+        """
+        cfg = self.cfg
+        self.out.mkdir(parents=True, exist_ok=True)
+        (self.out / "config.json").write_text(json.dumps(self.run_config, indent=2) + "\n")
+        end = cfg.steps if stop_after is None else min(cfg.steps, stop_after)
+        run = self._wandb()
+        bar = tqdm(total=cfg.steps, initial=self.step, disable=not cfg.progress, desc="train")
+        sums: dict[str, float] = {}
+        count, t0, record = 0, time.perf_counter(), {}
+        with open(self.out / "metrics.jsonl", "a") as log:
+            while self.step < end:
+                out, grad_norm = self.train_step()
+                for k, v in out.items():
+                    sums[k] = sums.get(k, 0.0) + float(v)
+                sums["grad_norm"] = sums.get("grad_norm", 0.0) + float(grad_norm)
+                count += 1
+                bar.update(1)
+                if self.step % cfg.log_every == 0 or self.step == end:
+                    record = {"step": self.step, **{k: v / count for k, v in sums.items()}}
+                    record["lr"] = self.optimizer.param_groups[0]["lr"]
+                    record["steps_per_s"] = count / (time.perf_counter() - t0)
+                    log.write(json.dumps(record) + "\n")
+                    log.flush()
+                    if run is not None:
+                        run.log(record, step=self.step)
+                    bar.set_postfix({k: f"{v:.4g}" for k, v in record.items() if "loss" in k})
+                    sums, count, t0 = {}, 0, time.perf_counter()
+                if self.step % cfg.checkpoint_every == 0 or self.step == end:
+                    self.save()
+        bar.close()
+        if run is not None:
+            run.finish()
+        return record
+
+    def _truncate_metrics(self) -> None:
+        """Drop metric records past the restored step (written after the checkpoint)."""
+        path = self.out / "metrics.jsonl"
+        if path.exists():
+            lines = [ln for ln in path.read_text().splitlines() if ln.strip()]
+            kept = [ln for ln in lines if json.loads(ln)["step"] <= self.step]
+            path.write_text("".join(ln + "\n" for ln in kept))
+
+    def _wandb(self):
+        w = self.wandb_cfg
+        if w.mode == "disabled":
+            return None
+        import wandb  # imported only when used: it is slow to import
+
+        return wandb.init(
+            project=w.project,
+            entity=w.entity,
+            name=w.name or self.out.name,
+            mode=w.mode,
+            dir=str(self.out),
+            config=self.run_config,
+            id=self.state["run_id"],
+            resume="allow",
+        )
