@@ -5,6 +5,7 @@ Public API (stable names):
 * :func:`load` — a dataset folder -> TensorDict with batch ``[frames]``
 * :func:`read_info` — agents, tasks and episode lengths of a dataset folder
 * :func:`import_official` — official MIMIC-D ``.npy`` files -> a new dataset
+* :func:`resolve_dataset` — a folder, or ``official:<env>`` (imported once, then cached)
 * :func:`to_hdf5` / :func:`from_hdf5` — robomimic-layout HDF5 interop
 * :class:`MultiAgentDatasetWriter` — write joint multi-agent episodes (crash-safe)
 * :class:`WindowSampler` — episode-aware training windows
@@ -12,7 +13,7 @@ Public API (stable names):
 """
 
 from mimicd.data.hdf5 import from_hdf5, to_hdf5
-from mimicd.data.official import import_official
+from mimicd.data.official import import_official, resolve_dataset
 from mimicd.data.reader import DatasetInfo, load, read_info
 from mimicd.data.schema import AgentSpec, DatasetError, DatasetSpec, Obstacle, Scene
 from mimicd.data.stats import compute_stats, load_stats
@@ -35,6 +36,7 @@ __all__ = [
     "load_stats",
     "read_info",
     "recover",
+    "resolve_dataset",
     "to_hdf5",
     "window_table",
 ]

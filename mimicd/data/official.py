@@ -20,6 +20,8 @@ Conventions (arrays are cast from float64 to float32):
 from __future__ import annotations
 
 import hashlib
+import os
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -202,4 +204,31 @@ def import_official(env: str, src: str | Path, dst: str | Path) -> Path:
                 goal=ep.get("goal"),
                 environment_state=ep.get("environment_state"),
             )
+    return dst
+
+
+OFFICIAL_PREFIX = "official:"
+OFFICIAL_CACHE = Path("outputs/official")
+
+
+def resolve_dataset(name: str | Path, cache_dir: str | Path = OFFICIAL_CACHE) -> Path:
+    """A dataset folder from a path, or ``official:<env>`` for the official MIMIC-D demos.
+
+    ``official:swap`` (or ``road``, ``road100``, ``lift``, ``lift_hardware``) imports the files of
+    the reference folder (``$MIMICD_REFERENCE``) once into ``cache_dir/<env>`` and reuses it.
+    """
+    text = str(name)
+    if not text.startswith(OFFICIAL_PREFIX):
+        return Path(name)
+    env = text[len(OFFICIAL_PREFIX) :]
+    if env not in ENVS:
+        raise ValueError(f"{text!r}: the official datasets are {[f'official:{e}' for e in ENVS]}")
+    dst = Path(cache_dir) / env
+    if not (dst / "meta/info.json").exists():
+        from mimicd.reference import ENV_FOLDERS, require_reference_dir
+
+        tmp = Path(cache_dir) / f".{env}.importing-{os.getpid()}"
+        shutil.rmtree(tmp, ignore_errors=True)
+        import_official(env, require_reference_dir() / ENV_FOLDERS[env], tmp)
+        tmp.replace(dst)  # atomic: a half-imported cache is never used
     return dst

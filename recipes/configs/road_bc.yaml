@@ -1,0 +1,11 @@
+# MLP behaviour cloning on the road demos: one deterministic MLP per agent (own + others' states),
+# trained jointly, predicting the next waypoint.
+dataset: official:road
+policy:
+  method: bc
+  observation: {own_state: true, other_states: true}
+  bc: {horizon: 1, n_action_steps: 1, hidden: [512, 512, 512]}
+train:
+  steps: 250000
+  batch_size: 32
+  ema_decay: 0.0

@@ -1,0 +1,14 @@
+# A tiny run that checks an installation in seconds (any dataset: --dataset=DIR).
+dataset: official:swap
+policy:
+  method: diffusion
+  diffusion:
+    horizon: 8
+    denoiser: {width: 32, depth: 1, heads: 2, obs_token_width: 16}
+train:
+  steps: 20
+  batch_size: 8
+  log_every: 5
+  checkpoint_every: 10
+  keep_last: 2
+  device: cpu

@@ -1,0 +1,8 @@
+# Centralized diffusion on the swap demos: one DiT over all agents' plans, conditioned on the
+# joint state. Needs communication at execution: an upper-bound reference, not decentralized.
+dataset: official:swap
+policy:
+  method: centralized
+train:
+  steps: 50000
+  batch_size: 32

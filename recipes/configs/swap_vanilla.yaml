@@ -1,0 +1,9 @@
+# Vanilla diffusion on the swap demos: MIMIC-D's model, but each agent observes only itself.
+dataset: official:swap
+policy:
+  method: diffusion
+  observation: {own_state: true, other_states: false}
+train:
+  steps: 50000
+  batch_size: 32
+  batching: independent
