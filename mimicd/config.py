@@ -198,6 +198,7 @@ class TrainConfig:
     lr_schedule: str = "constant"  # "constant" or "cosine" (after warm-up)
     warmup_steps: int = 0
     amp: str = "none"  # "none" or "bf16" (autocast; CPU AMX / CUDA)
+    compile: bool = False  # torch.compile each network (one-off compile time of ~1 min on CPU)
     seed: int = 0
     device: str = "auto"  # "auto" (CUDA when present), "cpu", "cuda", "cuda:1", …
     num_threads: int | None = None  # torch CPU threads (None: torch's default)

@@ -221,16 +221,19 @@ class DiffusionHead(nn.Module):
             loss = loss + cfg.endpoint_loss_weight * ((d[:, 0] - x0[:, 0]) ** 2).mean(-1)
         return loss.mean()
 
-    def guided_net(self):
-        """F for sampling: conditional, or classifier-free guided when ``guidance_scale`` ≠ 1."""
+    def guided_net(self, obs: torch.Tensor):
+        """F for sampling given normalised ``obs``: conditional, or classifier-free guided when
+        ``guidance_scale`` ≠ 1. The observation is embedded once per plan, not once per step."""
+        e = self.net.obs_embed(obs)  # [B, W]
         w = self.cfg.guidance_scale
         if w == 1:
-            return self.net
+            return lambda x, c_noise, _obs: self.net.forward_embedded(x, c_noise, e)
+        drop = torch.zeros(obs.shape, dtype=torch.bool, device=obs.device)
+        e_u = self.net.obs_embed(obs, drop)  # every scalar dropped: the unconditional model
 
-        def net(x, c_noise, obs):
-            drop = torch.zeros(obs.shape, dtype=torch.bool, device=obs.device)
-            f_u = self.net(x, c_noise, obs, drop)
-            return f_u + w * (self.net(x, c_noise, obs) - f_u)
+        def net(x, c_noise, _obs):
+            f_u = self.net.forward_embedded(x, c_noise, e_u)
+            return f_u + w * (self.net.forward_embedded(x, c_noise, e) - f_u)
 
         return net
 
@@ -241,7 +244,7 @@ class DiffusionHead(nn.Module):
         inpaint = self.action_norm(state) if cfg.inpaint_state else None
         sigmas = edm.karras_sigmas(cfg.num_inference_steps, cfg.sigma_min, cfg.sigma_max, cfg.rho)
         x = edm.sample(
-            self.guided_net(),
+            self.guided_net(o),
             o,
             (cfg.horizon, self.action_norm.mean.numel()),
             self.sigma_data,

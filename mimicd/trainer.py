@@ -38,6 +38,7 @@ from mimicd import checkpoint as ckpt_io
 from mimicd.config import TrainConfig, WandbConfig
 from mimicd.data.schema import DatasetSpec
 from mimicd.data.windows import WindowSampler
+from mimicd.nn import MLP, DiT
 from mimicd.policy import MultiAgentPolicy
 
 
@@ -62,6 +63,13 @@ def make_scheduler(optimizer: torch.optim.Optimizer, cfg: TrainConfig):
         return main
     warmup = LinearLR(optimizer, start_factor=1 / cfg.warmup_steps, total_iters=cfg.warmup_steps)
     return SequentialLR(optimizer, [warmup, main], milestones=[cfg.warmup_steps])
+
+
+def compile_networks(policy: torch.nn.Module) -> None:
+    """``torch.compile`` every DiT / MLP of ``policy`` in place (state-dict keys unchanged)."""
+    for m in policy.modules():
+        if isinstance(m, DiT | MLP):
+            m.compile()
 
 
 class Trainer:
@@ -93,13 +101,15 @@ class Trainer:
             torch.set_num_threads(cfg.num_threads)
         torch.manual_seed(cfg.seed)  # dropout and anything else on the global RNG
         self.policy = policy.to(self.device).train()
+        if cfg.compile:
+            compile_networks(policy)
         self.n_agents = len(policy.agents)
         self.sampler_gen = torch.Generator().manual_seed(cfg.seed)
         self.noise_gen = torch.Generator(self.device).manual_seed(cfg.seed + 1)
         self.sampler = WindowSampler(data, horizon, cfg.batch_size, self.sampler_gen)
         self.params = [p for p in policy.parameters() if p.requires_grad]
         self.optimizer = torch.optim.AdamW(
-            self.params, lr=cfg.lr, weight_decay=cfg.weight_decay, betas=cfg.betas
+            self.params, lr=cfg.lr, weight_decay=cfg.weight_decay, betas=cfg.betas, fused=True
         )
         self.scheduler = make_scheduler(self.optimizer, cfg)
         self.ema = None

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -24,10 +25,56 @@ def run(*args, check=True):
     return proc
 
 
-@pytest.mark.parametrize("recipe", ["recipes/convert.py", "recipes/inspect_dataset.py"])
-def test_help(recipe):
+@pytest.mark.parametrize(
+    ("recipe", "flag"),
+    [
+        ("recipes/convert.py", "--dst"),
+        ("recipes/inspect_dataset.py", "--plot"),
+        ("recipes/train.py", "--policy.diffusion.num_inference_steps"),
+    ],
+)
+def test_help(recipe, flag):
     out = run(recipe, "--help").stdout
-    assert "usage" in out.lower() and "--dst" in out if "convert" in recipe else "--plot" in out
+    assert "usage" in out.lower() and flag in out
+
+
+def test_train_smoke_preset_resume_and_errors(tmp_path):
+    from conftest import make_spec, write_dataset
+
+    from mimicd.checkpoint import load_policy
+
+    write_dataset(tmp_path / "ds", make_spec(2), [30, 40, 20])
+    out = tmp_path / "run"
+    args = ["recipes/train.py", "--config_path=recipes/configs/smoke.yaml"]
+    args += [f"--dataset={tmp_path / 'ds'}", f"--output_dir={out}"]
+    t0 = time.perf_counter()
+    proc = run(*args)
+    assert time.perf_counter() - t0 < 60
+    assert "done in" in proc.stdout and "step 20" in proc.stdout
+    assert (out / "config.yaml").exists() and (out / "metrics.jsonl").exists()
+    policy, cfg = load_policy(out)
+    assert not policy.training and cfg.train.steps == 20 and cfg.policy.diffusion.horizon == 8
+    again = run(*args, check=False)
+    assert again.returncode != 0 and "already holds a run: pass --resume=true" in again.stderr
+    proc = run(*args, "--resume=true", "--train.steps=25")
+    assert "resumed from" in proc.stdout and "(step 20)" in proc.stdout
+    assert "step 25" in proc.stdout
+    bad = run(*args[:2], f"--dataset={tmp_path / 'ds'}", "--policy.method=gail", check=False)
+    assert bad.returncode != 0 and "PolicyConfig.method must be one of" in bad.stderr
+
+
+@pytest.mark.parametrize("preset", sorted((REPO / "recipes/configs").glob("*.yaml")))
+def test_presets_parse(preset):
+    import draccus
+
+    from mimicd.config import TrainRunConfig
+
+    cfg = draccus.parse(TrainRunConfig, config_path=str(preset), args=[])
+    assert cfg.policy.method in ("diffusion", "centralized", "bc", "magail")
+    if "vanilla" in preset.name:
+        assert not cfg.policy.observation.other_states
+    if "mimicd" in preset.name:
+        assert cfg.policy.observation.other_states
 
 
 def test_convert_and_inspect(reference, tmp_path):

@@ -16,7 +16,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
+import torch.nn.functional as F
 from torch import nn
+
+from mimicd.nn.dropout import Dropout
 
 
 @dataclass
@@ -44,7 +47,8 @@ class DiTConfig:
 
 
 def modulate(x: torch.Tensor, shift: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
-    return x * (1 + scale.unsqueeze(1)) + shift.unsqueeze(1)  # x [B, H, W], shift/scale [B, W]
+    # x [B, H, W], shift/scale [B, W]: shift + x·(1 + scale) in one kernel
+    return torch.addcmul(shift.unsqueeze(1), x, 1 + scale.unsqueeze(1))
 
 
 class ObservationEmbedding(nn.Module):
@@ -73,17 +77,41 @@ class ObservationEmbedding(nn.Module):
         return self.proj(tokens.mean(1))  # [B, W]
 
 
+class Attention(nn.Module):
+    """Multi-head self-attention with dropout on the attention weights (as torch's
+    ``MultiheadAttention``), using :class:`~mimicd.nn.dropout.Dropout`'s cheaper masks and
+    ``scaled_dot_product_attention`` when nothing is dropped."""
+
+    def __init__(self, width: int, heads: int, dropout: float):
+        super().__init__()
+        self.heads = heads
+        self.qkv = nn.Linear(width, 3 * width)
+        self.proj = nn.Linear(width, width)
+        self.attn_drop = Dropout(dropout)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        b, h, w = x.shape
+        qkv = self.qkv(x).view(b, h, 3, self.heads, w // self.heads).permute(2, 0, 3, 1, 4)
+        q, k, v = qkv.unbind(0)  # [B, heads, H, W / heads]
+        if self.training and self.attn_drop.p > 0:
+            weights = (q @ k.transpose(-2, -1) * q.shape[-1] ** -0.5).softmax(-1)  # [B, h, H, H]
+            out = self.attn_drop(weights) @ v
+        else:
+            out = F.scaled_dot_product_attention(q, k, v)
+        return self.proj(out.transpose(1, 2).reshape(b, h, w))  # [B, H, W]
+
+
 class DiTBlock(nn.Module):
     def __init__(self, width: int, heads: int, mlp_ratio: float, dropout: float):
         super().__init__()
         self.norm1 = nn.LayerNorm(width, elementwise_affine=False, eps=1e-6)
-        self.attn = nn.MultiheadAttention(width, heads, dropout=dropout, batch_first=True)
+        self.attn = Attention(width, heads, dropout)
         self.norm2 = nn.LayerNorm(width, elementwise_affine=False, eps=1e-6)
         hidden = int(width * mlp_ratio)
         self.mlp = nn.Sequential(
             nn.Linear(width, hidden),
-            nn.GELU(approximate="tanh"),
-            nn.Dropout(dropout),
+            nn.GELU(),  # exact (erf) GELU: 3x faster than the tanh form on this CPU
+            Dropout(dropout),
             nn.Linear(hidden, width),
         )
         self.modulation = nn.Sequential(nn.SiLU(), nn.Linear(width, 6 * width))
@@ -91,7 +119,7 @@ class DiTBlock(nn.Module):
     def forward(self, x: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
         shift1, scale1, gate1, shift2, scale2, gate2 = self.modulation(c).chunk(6, dim=-1)  # [B, W]
         h = modulate(self.norm1(x), shift1, scale1)  # [B, H, W]
-        x = x + gate1.unsqueeze(1) * self.attn(h, h, h, need_weights=False)[0]
+        x = x + gate1.unsqueeze(1) * self.attn(h)
         h = modulate(self.norm2(x), shift2, scale2)
         return x + gate2.unsqueeze(1) * self.mlp(h)  # [B, H, W]
 
@@ -147,8 +175,15 @@ class DiT(nn.Module):
     ) -> torch.Tensor:
         """``obs_keep`` ``[B, Do]`` (bool): observation scalars to keep; the others are replaced
         by a learned null token (condition dropout; all False = the unconditional model)."""
+        return self.forward_embedded(x, c_noise, self.obs_embed(obs, obs_keep))
+
+    def forward_embedded(
+        self, x: torch.Tensor, c_noise: torch.Tensor, obs_embedding: torch.Tensor
+    ) -> torch.Tensor:
+        """:meth:`forward` with the observation already embedded (``[B, W]``, from
+        ``obs_embed``): a sampler computes it once per plan instead of once per step."""
         h = self.action_in(x) + self.position  # [B, H, W]
-        c = self.noise_embed(c_noise.view(-1, 1)) + self.obs_embed(obs, obs_keep)  # [B, W]
+        c = self.noise_embed(c_noise.view(-1, 1)) + obs_embedding  # [B, W]
         for block in self.blocks:
             h = block(h, c)  # [B, H, W]
         shift, scale = self.modulation_out(c).chunk(2, dim=-1)  # [B, W]

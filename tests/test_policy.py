@@ -1,0 +1,331 @@
+"""Multi-agent policies: joint loss, gradient ownership, decentralization, sampling, queues."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from conftest import make_spec, write_dataset
+
+from mimicd import keys
+from mimicd.config import (
+    DenoiserConfig,
+    DiffusionConfig,
+    ObservationConfig,
+    PolicyConfig,
+    TrainRunConfig,
+    from_dict,
+    to_dict,
+)
+from mimicd.data import WindowSampler, compute_stats, load
+from mimicd.factory import make_policy
+from mimicd.observation import ObservationFunction
+
+METHODS = ["diffusion", "centralized", "bc", "magail"]
+TINY = DenoiserConfig(width=32, depth=1, heads=2, obs_token_width=16)
+TINY_NO_DROPOUT = DenoiserConfig(width=32, depth=1, heads=2, obs_token_width=16, dropout=0.0)
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    root = tmp_path_factory.mktemp("policy") / "ds"
+    spec = make_spec(3, goal=True, env_state=True)
+    write_dataset(root, spec, [30, 25, 40])
+    data = load(root)
+    return spec, data, compute_stats(data)
+
+
+def policy_cfg(method="diffusion", other_states=True, **diffusion):
+    diffusion = {"horizon": 6, "denoiser": TINY, **diffusion}
+    return PolicyConfig(
+        method=method,
+        observation=ObservationConfig(other_states=other_states),
+        diffusion=DiffusionConfig(**diffusion),
+    )
+
+
+def build(dataset, cfg: PolicyConfig, seed=0):
+    spec, data, stats = dataset
+    torch.manual_seed(seed)
+    return make_policy(cfg, spec, stats, data)
+
+
+def windows(dataset, horizon, batch=8, seed=0):
+    return WindowSampler(dataset[1], horizon, batch, torch.Generator().manual_seed(seed))
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("independent", [False, True])
+def test_joint_loss_is_the_exact_sum_of_every_agent_term(dataset, method, independent):
+    cfg = policy_cfg(method)
+    policy = build(dataset, cfg)
+    s = windows(dataset, cfg.horizon)
+    batch = torch.stack([s.sample() for _ in range(3)]) if independent else s.sample()
+    out = policy(batch, generator=torch.Generator().manual_seed(1))
+    terms = [k for k in out.keys() if k != "loss"]
+    expected = {
+        "diffusion": ["loss_agent_0", "loss_agent_1", "loss_agent_2"],
+        "bc": ["loss_agent_0", "loss_agent_1", "loss_agent_2"],
+        "magail": ["loss_agent_0", "loss_agent_1", "loss_agent_2", "loss_discriminator"],
+        "centralized": ["loss_joint"],
+    }[method]
+    assert sorted(terms) == expected
+    total = out[terms[0]].clone()
+    for k in terms[1:]:
+        total = total + out[k]
+    assert torch.equal(out["loss"], total)
+    assert all(out[k].ndim == 0 and torch.isfinite(out[k]) and out[k] > 0 for k in terms)
+
+
+def _warm(policy, cfg, dataset, steps=3):
+    """A few optimizer steps, so zero-initialised layers pass gradients on."""
+    opt = torch.optim.AdamW(policy.parameters(), lr=1e-2)
+    s = windows(dataset, cfg.horizon)
+    for _ in range(steps):
+        opt.zero_grad()
+        policy(s.sample())["loss"].backward()
+        opt.step()
+    opt.zero_grad(set_to_none=True)
+    return s
+
+
+@pytest.mark.parametrize("method", ["diffusion", "bc", "magail"])
+def test_gradients_reach_every_head_and_only_its_own(dataset, method):
+    cfg = (
+        policy_cfg(method, denoiser=TINY_NO_DROPOUT)
+        if method == "diffusion"
+        else policy_cfg(method)
+    )
+    policy = build(dataset, cfg)
+    s = _warm(policy, cfg, dataset)
+    batch = s.sample()
+    for i, agent in enumerate(policy.agents):
+        policy.zero_grad(set_to_none=True)
+        policy(batch, generator=torch.Generator().manual_seed(2))[f"loss_{agent}"].backward()
+        for j, head in enumerate(policy.heads):
+            grads = [p.grad for p in head.parameters()]
+            if j == i:
+                assert all(g is not None for g in grads), f"head {j} misses gradients"
+                assert sum(g.abs().sum() for g in grads) > 0
+            else:
+                assert all(g is None or not g.any() for g in grads), f"loss_{agent} reached {j}"
+    if method == "magail":  # the generator terms never train the discriminator, and back
+        policy.zero_grad(set_to_none=True)
+        out = policy(batch)
+        (out["loss_agent_0"] + out["loss_agent_1"] + out["loss_agent_2"]).backward()
+        assert all(p.grad is None or not p.grad.any() for p in policy.discriminator.parameters())
+        policy.zero_grad(set_to_none=True)
+        policy(batch)["loss_discriminator"].backward()
+        assert all(p.grad is None or not p.grad.any() for p in policy.heads.parameters())
+        assert any(p.grad.abs().sum() > 0 for p in policy.discriminator.parameters())
+
+
+def test_diffusion_heads_output_zero_at_init(dataset):
+    policy = build(dataset, policy_cfg())
+    for head in policy.heads:
+        x = torch.randn(4, 6, 2)
+        out = head.net(x, torch.randn(4), torch.randn(4, head.obs_norm.mean.numel()))
+        assert torch.equal(out, torch.zeros_like(out))
+
+
+def test_observation_functions_select_the_configured_features(dataset):
+    spec, data, stats = dataset
+    dims, agents = spec.feature_dims(), spec.agent_names
+    mimic = ObservationFunction(agents, 1, ObservationConfig(), dims)
+    assert mimic.features == [
+        "observation.state.agent_1",
+        "observation.state.agent_0",
+        "observation.state.agent_2",
+    ]
+    vanilla = ObservationFunction(agents, 1, ObservationConfig(other_states=False), dims)
+    assert vanilla.features == ["observation.state.agent_1"]
+    extra = ObservationConfig(other_states=False, own_goal=True, environment_state=True)
+    full = ObservationFunction(agents, 2, extra, dims)
+    assert full.features == [
+        "observation.state.agent_2",
+        "observation.goal.agent_2",
+        "observation.environment_state",
+    ]
+    frames = data[:5]
+    want = torch.cat(
+        [
+            frames["agents", "observation", "state"][:, 2],
+            frames["agents", "observation", "goal"][:, 2],
+            frames["observation", "environment_state"],
+        ],
+        -1,
+    )
+    assert torch.equal(full(frames), want) and full.dim == 7
+    mean, std = full.stats(stats)
+    assert mean.shape == std.shape == (7,)
+    assert torch.allclose(mean[:2], data["agents", "observation", "state"][:, 2].mean(0))
+    assert torch.allclose(std[4:], data["observation", "environment_state"].std(0, correction=0))
+    with pytest.raises(ValueError, match="selects no feature"):
+        ObservationConfig(own_state=False, other_states=False)
+
+
+def test_observation_functions_work_on_per_agent_groups(tmp_path):
+    spec = make_spec(2, goal=False, hetero=True)
+    write_dataset(tmp_path / "ds", spec, [12, 9])
+    data = load(tmp_path / "ds")  # heterogeneous: one group per agent
+    f = ObservationFunction(spec.agent_names, 0, ObservationConfig(), spec.feature_dims())
+    want = torch.cat(
+        [data["agent_0", "observation", "state"], data["agent_1", "observation", "state"]], -1
+    )
+    assert torch.equal(f(data), want)
+    with pytest.raises(ValueError, match="no goals"):
+        ObservationFunction(
+            spec.agent_names, 0, ObservationConfig(own_goal=True), spec.feature_dims()
+        )
+
+
+def _plan(policy, obs, i, seed=7):
+    policy.eval()
+    return policy.plan(i, obs, torch.Generator().manual_seed(seed))
+
+
+def _perturb_everything_but(obs, keep_state_of: list[int]):
+    """Change every feature except the states of the given agents."""
+    out = obs.clone()
+    state = out["agents", "observation", "state"]
+    for j in range(state.shape[1]):
+        if j not in keep_state_of:
+            state[:, j] += 3.0
+    out["agents", "observation", "goal"] += 5.0
+    out["observation", "environment_state"] -= 2.0
+    out["agents", "action"] += 1.0
+    return out
+
+
+def test_decentralization_plans_depend_only_on_the_observation_function(dataset):
+    data = dataset[1]
+    obs = data[:6]
+    for other_states in (True, False):
+        cfg = policy_cfg(other_states=other_states)
+        policy = build(dataset, cfg)
+        _warm(policy, cfg, dataset, steps=5)  # a trained-looking net, not the zero init
+        with torch.no_grad():
+            for i in range(3):
+                base = _plan(policy, obs, i)
+                seen = [i, *([j for j in range(3) if j != i] if other_states else [])]
+                same = _perturb_everything_but(obs, keep_state_of=seen)
+                assert torch.equal(_plan(policy, same, i), base)  # bit-identical
+                others = _perturb_everything_but(obs, keep_state_of=[i])
+                changed = not torch.equal(_plan(policy, others, i), base)
+                assert changed == other_states  # MIMIC-D sees the others; Vanilla does not
+    # agent 0's plan does not depend on whether (or with what noise) the others plan
+    policy.reset(seed=3)
+    chunk = policy.predict_action_chunk(obs)["agents", "action"]
+    policy.reset(seed=3)
+    with torch.no_grad():
+        alone = policy.plan(0, obs, policy._generators[0])
+    assert torch.equal(chunk[:, 0], alone)
+
+
+def test_sampling_is_deterministic_under_a_seed(dataset):
+    policy = build(dataset, policy_cfg())
+    _warm(policy, policy_cfg(), dataset)
+    policy.eval()
+    obs = dataset[1][:4]
+    runs = []
+    for seed in (1, 1, 2):
+        policy.reset(seed=seed)
+        runs.append(policy.predict_action_chunk(obs)["agents", "action"])
+    assert runs[0].shape == (4, 3, 5, 2)  # inpainted plan: H - 1 = 5 actions
+    assert torch.equal(runs[0], runs[1]) and not torch.equal(runs[0], runs[2])
+
+
+def test_select_action_executes_h_steps_then_replans(dataset):
+    cfg = policy_cfg(n_action_steps=3)
+    policy = build(dataset, cfg).eval()
+    obs = dataset[1][:2]
+    calls = []
+    plan = policy.plan
+
+    def counting(i, o, g=None):
+        calls.append(i)
+        return plan(i, o, g)
+
+    policy.plan = counting
+    policy.reset(seed=0)
+    chunk = policy.predict_action_chunk(obs)["agents", "action"]  # [B, N, 5, 2]
+    policy.reset(seed=0)
+    calls.clear()
+    actions = [policy.select_action(obs)["agents", "action"] for _ in range(4)]
+    assert calls == [0, 1, 2, 0, 1, 2]  # each agent replans after 3 executed steps
+    for k in range(3):
+        assert torch.equal(actions[k], chunk[:, :, k])
+    assert actions[0].shape == (2, 3, 2)
+
+
+def test_heterogeneous_agents_and_inpainting_needs_equal_dims(tmp_path):
+    spec = make_spec(2, goal=False, hetero=True)
+    write_dataset(tmp_path / "ds", spec, [12, 9])
+    data = load(tmp_path / "ds")
+    stats = compute_stats(data)
+    with pytest.raises(ValueError, match="agent agent_1 has 2 state and 3 action dims"):
+        make_policy(policy_cfg(), spec, stats, data)
+    for method in ("diffusion", "centralized", "bc", "magail"):
+        policy = make_policy(policy_cfg(method, inpaint_state=False), spec, stats, data)
+        s = WindowSampler(data, 6, 4, torch.Generator().manual_seed(0))
+        assert torch.isfinite(policy(s.sample())["loss"])
+        policy.eval().reset(seed=0)
+        out = policy.predict_action_chunk(data[:3])
+        assert out["agent_0", "action"].shape[-1] == 2 and out["agent_1", "action"].shape[-1] == 3
+
+
+def test_guidance_and_sigma_data(dataset):
+    policy = build(dataset, policy_cfg())
+    sd = [float(h.sigma_data) for h in policy.heads]
+    assert all(0.8 < s < 1.2 for s in sd)  # std of mean/std-normalised plans ≈ 1
+    fixed = build(dataset, policy_cfg(sigma_data=0.5))
+    assert all(float(h.sigma_data) == 0.5 for h in fixed.heads)
+    guided = build(dataset, policy_cfg(guidance_scale=3.0))
+    _warm(guided, policy_cfg(), dataset)
+    obs = dataset[1][:4]
+    with torch.no_grad():
+        a = _plan(guided, obs, 0)
+        guided.heads[0].cfg.guidance_scale = 1.0
+        b = _plan(guided, obs, 0)
+    assert not torch.equal(a, b)
+    with pytest.raises(ValueError, match="condition_dropout > 0"):
+        DiffusionConfig(guidance_scale=2.0, condition_dropout=0.0)
+
+
+def test_one_batch_overfit(dataset):
+    big = DenoiserConfig(width=64, depth=2, heads=4, obs_token_width=16, dropout=0.0)
+    cfg = policy_cfg(denoiser=big, condition_dropout=0.0)
+    policy = build(dataset, cfg)
+    batch = windows(dataset, cfg.horizon, batch=16).sample()
+    opt = torch.optim.AdamW(policy.parameters(), lr=2e-3)
+
+    def loss():  # the same noise every step: a fixed objective
+        return policy(batch, generator=torch.Generator().manual_seed(0))["loss"]
+
+    first = loss().item()
+    for _ in range(200):
+        opt.zero_grad()
+        loss().backward()
+        opt.step()
+    assert loss().item() < first / 10
+
+
+def test_configs_validate_and_round_trip():
+    with pytest.raises(ValueError, match=r"PolicyConfig.method must be one of .* got 'gail'"):
+        PolicyConfig(method="gail")
+    with pytest.raises(ValueError, match=r"n_action_steps .* exceeds the actions in a plan"):
+        DiffusionConfig(horizon=4, n_action_steps=4)
+    with pytest.raises(ValueError, match="sampler"):
+        DiffusionConfig(sampler="ddim")
+    cfg = TrainRunConfig()
+    cfg.policy.bc.hidden = (7, 8)
+    cfg.train.betas = (0.8, 0.9)
+    back = from_dict(TrainRunConfig, to_dict(cfg))
+    assert back == cfg
+    with pytest.raises(ValueError, match="unknown fields"):
+        from_dict(TrainRunConfig, {"polcy": {}})
+
+
+def test_action_keys_match_the_dataset_layout(dataset):
+    policy = build(dataset, policy_cfg("bc"))
+    out = policy.eval().predict_action_chunk(dataset[1][:3])
+    assert out[keys.AGENTS, keys.ACTION].shape == (3, 3, 1, 2)

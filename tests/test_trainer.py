@@ -1,0 +1,194 @@
+"""Trainer and checkpoints: exact resume, corrupt files, atomic saves, loading policies."""
+
+from __future__ import annotations
+
+import json
+import logging
+
+import pytest
+import torch
+from conftest import make_spec, write_dataset
+
+from mimicd.checkpoint import (
+    CheckpointError,
+    checkpoints,
+    load_checkpoint,
+    load_policy,
+)
+from mimicd.config import (
+    DenoiserConfig,
+    DiffusionConfig,
+    PolicyConfig,
+    TrainConfig,
+    TrainRunConfig,
+    WandbConfig,
+    to_dict,
+)
+from mimicd.data import compute_stats, load
+from mimicd.factory import make_policy
+from mimicd.trainer import Trainer
+
+TINY = DenoiserConfig(width=32, depth=1, heads=2, obs_token_width=16)
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    root = tmp_path_factory.mktemp("trainer") / "ds"
+    spec = make_spec(2)
+    write_dataset(root, spec, [30, 40, 20])
+    data = load(root)
+    return root, spec, data, compute_stats(data)
+
+
+def run_cfg(dataset, method="diffusion", **train):
+    train = {
+        "steps": 12,
+        "batch_size": 8,
+        "checkpoint_every": 6,
+        "log_every": 3,
+        "progress": False,
+        "lr_schedule": "cosine",
+        "warmup_steps": 2,
+        **train,
+    }
+    return TrainRunConfig(
+        dataset=str(dataset[0]),
+        policy=PolicyConfig(method=method, diffusion=DiffusionConfig(horizon=6, denoiser=TINY)),
+        train=TrainConfig(**train),
+    )
+
+
+def make_trainer(dataset, out, cfg: TrainRunConfig, wandb=None) -> Trainer:
+    _, spec, data, stats = dataset
+    torch.manual_seed(cfg.train.seed)
+    policy = make_policy(cfg.policy, spec, stats, data)
+    return Trainer(
+        policy, data, cfg.policy.horizon, cfg.train, out, to_dict(cfg), spec, stats, wandb
+    )
+
+
+def params(module) -> dict[str, torch.Tensor]:
+    return {k: v.detach().clone() for k, v in module.state_dict().items()}
+
+
+@pytest.mark.parametrize(
+    ("method", "batching"),
+    [("diffusion", "paired"), ("diffusion", "independent"), ("magail", "paired")],
+)
+def test_resume_reproduces_the_uninterrupted_run_exactly(dataset, tmp_path, method, batching):
+    cfg = run_cfg(dataset, method, batching=batching)
+    full = make_trainer(dataset, tmp_path / "full", cfg)
+    full.fit()
+    part = make_trainer(dataset, tmp_path / "part", cfg)
+    part.fit(stop_after=6)  # "killed" after the checkpoint of step 6
+    resumed = make_trainer(dataset, tmp_path / "part", cfg)
+    assert resumed.resume().name == "checkpoint-000000000006.torchrl"
+    resumed.fit()
+    a, b = params(full.policy), params(resumed.policy)
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    if full.ema is not None:
+        ea, eb = params(full.ema), params(resumed.ema)
+        assert all(torch.equal(ea[k], eb[k]) for k in ea)
+    oa, ob = full.optimizer.state_dict(), resumed.optimizer.state_dict()
+    assert all(
+        torch.equal(oa["state"][k]["exp_avg"], ob["state"][k]["exp_avg"]) for k in oa["state"]
+    )
+    records = [json.loads(x) for x in (tmp_path / "part/metrics.jsonl").read_text().splitlines()]
+    full_records = [
+        json.loads(x) for x in (tmp_path / "full/metrics.jsonl").read_text().splitlines()
+    ]
+    assert [r["step"] for r in records] == [3, 6, 9, 12]
+    assert [r["loss"] for r in records] == [r["loss"] for r in full_records]
+
+
+def test_the_loss_goes_down_and_checkpoints_rotate(dataset, tmp_path):
+    cfg = run_cfg(dataset, steps=60, checkpoint_every=10, keep_last=2, log_every=20, lr=2e-3)
+    t = make_trainer(dataset, tmp_path, cfg)
+    t.fit()
+    names = [p.name for p in checkpoints(tmp_path / "checkpoints")]
+    assert names == ["checkpoint-000000000050.torchrl", "checkpoint-000000000060.torchrl"]
+    records = [json.loads(x) for x in (tmp_path / "metrics.jsonl").read_text().splitlines()]
+    assert records[-1]["loss"] < records[0]["loss"]
+    assert {"loss_agent_0", "loss_agent_1", "grad_norm", "lr", "steps_per_s"} <= set(records[0])
+    assert json.loads((tmp_path / "config.json").read_text())["train"]["steps"] == 60
+
+
+def test_corrupt_checkpoints_give_a_clear_error_and_resume_uses_the_last_good_one(
+    dataset, tmp_path, caplog
+):
+    cfg = run_cfg(dataset)
+    make_trainer(dataset, tmp_path, cfg).fit()
+    ckpts = checkpoints(tmp_path / "checkpoints")
+    assert len(ckpts) == 2
+    newest = ckpts[-1]
+    raw = bytearray(newest.read_bytes())
+    raw[len(raw) // 2] ^= 0xFF  # one flipped byte inside a tensor payload
+    newest.write_bytes(bytes(raw))
+    t = make_trainer(dataset, tmp_path, cfg)
+    with pytest.raises(CheckpointError, match=f"checkpoint {newest} is truncated or corrupt"):
+        load_checkpoint(t.checkpoint, newest)
+    with caplog.at_level(logging.WARNING):
+        assert t.resume() == ckpts[0]  # falls back to step 6
+    assert t.step == 6 and "skipping checkpoint-000000000012.torchrl" in caplog.text
+    newest.write_bytes(bytes(raw[: len(raw) // 3]))  # truncated
+    with pytest.raises(CheckpointError, match="truncated or corrupt"):
+        load_checkpoint(t.checkpoint, newest)
+    with pytest.raises(CheckpointError, match="does not exist"):
+        load_checkpoint(t.checkpoint, tmp_path / "nope.torchrl")
+
+
+def test_a_failed_save_never_replaces_the_last_good_checkpoint(dataset, tmp_path):
+    cfg = run_cfg(dataset, steps=6)
+    t = make_trainer(dataset, tmp_path, cfg)
+    t.fit()
+    good = checkpoints(tmp_path / "checkpoints")
+    before = {p.name: p.read_bytes() for p in good}
+
+    class Exploding:
+        def state_dict(self):
+            raise OSError("disk full")
+
+        def load_state_dict(self, state):
+            pass
+
+    t.checkpoint.register("zz_explodes", Exploding())
+    t.step = 12
+    with pytest.raises(CheckpointError, match="could not write the checkpoint of step 12"):
+        t.save()
+    after = {p.name: p.read_bytes() for p in checkpoints(tmp_path / "checkpoints")}
+    assert after == before
+    leftovers = [p.name for p in (tmp_path / "checkpoints").iterdir()]
+    assert leftovers == list(before)  # no half-written staging folder either
+
+
+def test_load_policy_rebuilds_the_trained_policy_without_code(dataset, tmp_path):
+    cfg = run_cfg(dataset)
+    t = make_trainer(dataset, tmp_path, cfg)
+    t.fit()
+    policy, run = load_policy(tmp_path)  # the run folder: its newest checkpoint
+    assert run == cfg and not policy.training
+    ema = params(t.ema.module)
+    assert all(torch.equal(v, ema[k]) for k, v in params(policy).items())
+    raw, _ = load_policy(tmp_path, ema=False)
+    assert all(torch.equal(v, params(t.policy)[k]) for k, v in params(raw).items())
+    obs = dataset[2][:4]
+    policy.reset(seed=0)
+    assert policy.predict_action_chunk(obs)["agents", "action"].shape == (4, 2, 5, 2)
+    with pytest.raises(CheckpointError, match="neither a checkpoint file nor a folder"):
+        load_policy(tmp_path / "empty")
+
+
+def test_ema_follows_the_weights(dataset, tmp_path):
+    t = make_trainer(dataset, tmp_path, run_cfg(dataset, steps=3, ema_decay=0.5))
+    t.fit()
+    w, e = params(t.policy), params(t.ema.module)
+    moved = [k for k in w if w[k].is_floating_point() and not torch.equal(w[k], e[k])]
+    assert moved  # the EMA lags the weights ...
+    assert all(torch.equal(w[k], e[k]) for k in w if "_norm." in k)  # ... normalisers stay
+
+
+def test_wandb_offline_writes_a_local_run(dataset, tmp_path):
+    t = make_trainer(dataset, tmp_path, run_cfg(dataset, steps=3), WandbConfig(mode="offline"))
+    t.fit()
+    runs = list((tmp_path / "wandb").glob("offline-run-*"))
+    assert len(runs) == 1 and any(runs[0].rglob("*.wandb"))
