@@ -21,6 +21,7 @@ STATE = "state"  # (OBSERVATION, STATE): what the agent measures of itself
 GOAL = "goal"  # (OBSERVATION, GOAL): optional goal of the agent
 ACTION = "action"  # the command the agent issued at t (a chunk [H, D] in training windows)
 ACTION_IS_PAD = "action_is_pad"  # bool [H]: True where the chunk was end-padded
+REWARD = "reward"  # environments: ("agents", "reward") [E, N, 1]
 ENVIRONMENT_STATE = "environment_state"  # (OBSERVATION, ENVIRONMENT_STATE) at the root
 
 # --- root entries -----------------------------------------------------------------------------
