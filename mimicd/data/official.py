@@ -64,19 +64,25 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def _positions(trajs: list[np.ndarray]) -> dict[str, list[dict[str, np.ndarray]]]:
+def position_episode(paths: np.ndarray) -> dict[str, dict[str, np.ndarray]]:
+    """State / action / goal per agent from one demo's ``(N, T, 2)`` positions.
+
+    The navigation convention: state = p_t, action = p_{t+1} (the last frame repeats p_{T−1}:
+    the agent stays), goal = the final position. Shared by the importers and the collectors.
+    """
+    state, action, goal = {}, {}, {}
+    for k, traj in enumerate(paths):
+        p = np.asarray(traj, dtype=np.float32)  # (T, 2)
+        agent = f"agent_{k}"
+        state[agent] = p
+        action[agent] = np.concatenate([p[1:], p[-1:]])  # target of t+1; stay at the end
+        goal[agent] = np.broadcast_to(p[-1], p.shape).copy()
+    return {"state": state, "action": action, "goal": goal}
+
+
+def _positions(trajs: list[np.ndarray]) -> list[dict[str, dict[str, np.ndarray]]]:
     """Per demo: state / action / goal of each agent from ``(n, T, 2)`` position arrays."""
-    out = []
-    for i in range(trajs[0].shape[0]):
-        state, action, goal = {}, {}, {}
-        for k, traj in enumerate(trajs):
-            p = traj[i].astype(np.float32)  # (T, 2)
-            agent = f"agent_{k}"
-            state[agent] = p
-            action[agent] = np.concatenate([p[1:], p[-1:]])  # target of t+1; stay at the end
-            goal[agent] = np.broadcast_to(p[-1], p.shape).copy()
-        out.append({"state": state, "action": action, "goal": goal})
-    return out
+    return [position_episode([t[i] for t in trajs]) for i in range(trajs[0].shape[0])]
 
 
 def _previous_target(actions: np.ndarray) -> np.ndarray:

@@ -287,6 +287,15 @@ class MultiAgentDatasetWriter:
         return index
 
     # --- closing ------------------------------------------------------------------------------
+    def update_card(self, **fields) -> None:
+        """Merge ``fields`` into the dataset-card metadata (written to README.md on close)."""
+        path = self.root / CARD_META_PATH
+        meta = json.loads(path.read_text()) if path.exists() else {}
+        meta.update(fields)
+        tmp = path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(meta, indent=2) + "\n")
+        tmp.replace(path)
+
     def close(self) -> None:
         """Finalize LeRobot's files and the dataset card. Unsaved frames are discarded."""
         if self._closed:

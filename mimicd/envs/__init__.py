@@ -3,4 +3,12 @@
 from mimicd.envs.navigation import NavigationConfig, NavigationEnv, pair_distances
 from mimicd.envs.tasks import ROAD, SWAP, make_env, task_config
 
-__all__ = ["ROAD", "SWAP", "NavigationConfig", "NavigationEnv", "make_env", "pair_distances", "task_config"]
+__all__ = [
+    "ROAD",
+    "SWAP",
+    "NavigationConfig",
+    "NavigationEnv",
+    "make_env",
+    "pair_distances",
+    "task_config",
+]

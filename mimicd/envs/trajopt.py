@@ -95,7 +95,9 @@ class _Model:
     def objective(self, c):
         cc = self.coef(c)
         quad = np.einsum("ndk,kl,ndl->", cc, self.Hk, cc)
-        return 0.5 * quad + np.sum(self.gk * cc), (np.einsum("kl,ndl->ndk", self.Hk, cc) + self.gk).ravel()
+        return 0.5 * quad + np.sum(self.gk * cc), (
+            np.einsum("kl,ndl->ndk", self.Hk, cc) + self.gk
+        ).ravel()
 
     def _jac_points(self, grad_p: np.ndarray, agents: list[int], mat: np.ndarray) -> np.ndarray:
         """Jacobian rows of constraints g(p_a(t)) given dg/dp ``[A, T', 2]`` of agents ``a``."""

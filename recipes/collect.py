@@ -1,0 +1,67 @@
+"""Collect scripted expert demonstrations (swap or road) into a multi-agent LeRobot dataset.
+
+    uv run python recipes/collect.py --env swap --n_episodes 300 --out datasets/swap_expert \
+        --workers 2
+    uv run python recipes/collect.py --env road --n_episodes 400 --out datasets/road_expert \
+        --workers 2
+    # after an interruption: the same command with --resume true continues where it stopped
+    uv run python recipes/collect.py --env swap --n_episodes 300 --out DIR --resume true
+
+Episode i's seeds depend only on --seed and i, so any number of workers and any number of
+interruptions give the same dataset. Prints a summary (episodes, failed attempts retried, the
+task/mode histogram, wall time); the dataset card holds the same facts.
+"""
+
+from __future__ import annotations
+
+import shlex
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import draccus
+
+from mimicd.collect import collect
+from mimicd.data import DatasetError
+
+
+@dataclass
+class CollectConfig:
+    env: str = "swap"  # swap | road
+    n_episodes: int = 300  # episodes the dataset should hold at the end
+    out: Path = Path("outputs/swap_expert")  # the dataset folder (new, or existing with --resume)
+    workers: int = 1  # expert processes
+    seed: int = 0  # base seed: episode i, attempt a uses episode_seed(seed, i, a)
+    resume: bool = False  # continue an existing (possibly interrupted) collection
+    max_attempts: int = 50  # per episode, before giving up
+    progress: bool = True
+
+    def __post_init__(self):
+        if self.env not in ("swap", "road"):
+            raise ValueError(f"--env must be 'swap' or 'road', got {self.env!r}")
+        if self.n_episodes < 1 or self.workers < 1 or self.max_attempts < 1:
+            raise ValueError("--n_episodes, --workers and --max_attempts must be >= 1")
+
+
+def main(cfg: CollectConfig):
+    command = "uv run python recipes/collect.py " + shlex.join(sys.argv[1:])
+    summary = collect(
+        cfg.env,
+        cfg.n_episodes,
+        cfg.out,
+        workers=cfg.workers,
+        seed=cfg.seed,
+        resume=cfg.resume,
+        max_attempts=cfg.max_attempts,
+        progress=cfg.progress,
+        command=command,
+    )
+    print(summary)
+    return summary
+
+
+if __name__ == "__main__":
+    try:
+        main(draccus.parse(CollectConfig))
+    except (DatasetError, FileExistsError, ValueError, RuntimeError) as e:
+        sys.exit(f"error: {e}")
