@@ -18,8 +18,10 @@ a local solver keeps the guess's homotopy class (side of the obstacle, who passe
   and goals perturbed by U(−0.6, 0.6)² (redrawn until pairs are > 0.75 apart). Episode i is
   steered into one of the 6 orders in which the agents pass the junction (``i mod 6``): in the
   initial guess the first agent departs first and the last one waits. The order is measured on
-  the result (who is closest to the junction centre first) and recorded as the task; a demo
-  with another order is rejected.
+  the result (who is closest to the junction centre first) and recorded as the task. Some
+  orders are rarely feasible (agent_1 first, then agent_0: agent_1's goal lies next to
+  agent_0's start), so the optimiser may settle on another order; the demo is kept with its
+  true order rather than rejected, so the order mix is varied but not uniform.
 """
 
 from __future__ import annotations
@@ -167,10 +169,8 @@ class RoadExpert:
         sol = solve(pb, fit_guess(pb, self._guess(target, starts, goals, rng)))
         if not sol.success:
             raise ExpertFailure(f"solver: {sol.message} (violation {sol.violation:.2e})")
-        order = self.crossing_order(sol.paths)
-        if order != target:
-            raise ExpertFailure(f"steered to order {target} but the demo has order {order}")
-        info = {"order": list(order), "iterations": sol.iterations}
+        order = self.crossing_order(sol.paths)  # usually the target; some are rarely feasible
+        info = {"order": list(order), "target_order": list(target), "iterations": sol.iterations}
         return Demo(sol.paths.astype(np.float32), self.order_task(order), info)
 
     @staticmethod

@@ -183,6 +183,30 @@ class NavigationEnv(EnvBase):
             out[keys.AGENTS, "heading"] = heading
         return out
 
+    # -- episodes -------------------------------------------------------------------------
+    @staticmethod
+    def trajectories(rollout: TensorDict) -> torch.Tensor:
+        """Positions ``[E, N, T, 2]`` of a rollout TensorDict (batch ``[E, T − 1]``)."""
+        key = (keys.AGENTS, keys.OBSERVATION, keys.STATE)
+        first = rollout[key][:, :1]  # [E, 1, N, 2]
+        rest = rollout["next", *key]  # [E, T-1, N, 2]
+        return torch.cat([first, rest], dim=1).transpose(1, 2)
+
+    def summarize(
+        self, trajs, thresholds=(1.0,), obstacle_radius: float | None = None
+    ) -> dict[float, dict[str, int]]:
+        """Colliding episodes per agent-agent threshold (:func:`mimicd.metrics.count_collisions`).
+
+        ``obstacle_radius`` overrides the obstacles' radius (the paper: 4 − 0.1 for the swap).
+        """
+        from mimicd.metrics import collision_sweep
+
+        obstacles = [
+            (float(cx), float(cy), float(r if obstacle_radius is None else obstacle_radius))
+            for cx, cy, r in self.obstacles.tolist()
+        ]
+        return collision_sweep(torch.as_tensor(trajs).cpu().numpy(), thresholds, obstacles)
+
     # -- helpers --------------------------------------------------------------------------
     def sample_starts(self, e: int) -> torch.Tensor:
         """Nominal starts + noise ``[E, N, 2]``, redrawn until pairs are separated enough."""

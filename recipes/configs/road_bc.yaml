@@ -1,6 +1,6 @@
 # MLP behaviour cloning on the road demos: one deterministic MLP per agent (own + others' states),
 # trained jointly, predicting the next waypoint.
-dataset: official:road
+dataset: datasets/road_expert  # or official:road (the official 400 demos)
 policy:
   method: bc
   observation: {own_state: true, other_states: true}

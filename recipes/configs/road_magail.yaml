@@ -1,6 +1,6 @@
 # MA-GAIL on the road demos as the paper trains it: per-agent generators and one shared
 # discriminator on expert (observation, next waypoint) pairs, no environment rollouts.
-dataset: official:road
+dataset: datasets/road_expert  # or official:road (the official 400 demos)
 policy:
   method: magail
   observation: {own_state: true, other_states: true}

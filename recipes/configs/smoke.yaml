@@ -1,5 +1,5 @@
 # A tiny run that checks an installation in seconds (any dataset: --dataset=DIR).
-dataset: official:swap
+dataset: datasets/swap_expert
 policy:
   method: diffusion
   diffusion:

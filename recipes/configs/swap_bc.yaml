@@ -1,6 +1,6 @@
 # MLP behaviour cloning on the swap demos: one deterministic MLP per agent (own + others' states),
 # trained jointly, predicting the next waypoint.
-dataset: official:swap
+dataset: datasets/swap_expert  # or official:swap (the official 100 demos)
 policy:
   method: bc
   observation: {own_state: true, other_states: true}

@@ -1,6 +1,6 @@
 # MA-GAIL on the swap demos as the paper trains it: per-agent generators and one shared
 # discriminator on expert (observation, next waypoint) pairs, no environment rollouts.
-dataset: official:swap
+dataset: datasets/swap_expert  # or official:swap (the official 100 demos)
 policy:
   method: magail
   observation: {own_state: true, other_states: true}

@@ -1,6 +1,6 @@
 # MIMIC-D on the swap demos: each agent's DiT sees its own and the other agents' current states.
-# Paper settings (official schedule: 50 k steps; about 0.1 s per step on a 2-core CPU with bf16).
-dataset: official:swap
+# Paper settings (official schedule: 50 k steps: ~0.2 s per step, about 3 h, on a 2-core CPU).
+dataset: datasets/swap_expert  # or official:swap (the official 100 demos)
 policy:
   method: diffusion
   observation: {own_state: true, other_states: true}

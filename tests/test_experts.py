@@ -1,0 +1,161 @@
+"""Scripted experts and the collector: constraints, modes, seeds, parallel and resumed runs."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mimicd.collect import collect, episode_seed
+from mimicd.data import load, read_info
+from mimicd.envs.experts import ExpertFailure, RoadExpert, SwapExpert
+from mimicd.modes import swap_mode_task, swap_modes
+
+REPO = Path(__file__).resolve().parents[1]
+DATASETS = REPO / "datasets"
+
+
+def swap_violations(paths: np.ndarray) -> dict[str, float]:
+    """Smallest obstacle distance, pairwise distance and largest |y| of ``[..., 2, T, 2]``."""
+    obstacle = np.linalg.norm(paths - np.array([10.0, 0.0]), axis=-1).min()
+    pair = np.linalg.norm(paths[..., 0, :, :] - paths[..., 1, :, :], axis=-1).min()
+    return {
+        "obstacle": float(obstacle),
+        "pair": float(pair),
+        "y": float(np.abs(paths[..., 1]).max()),
+    }
+
+
+def road_min_pair(paths: np.ndarray) -> float:
+    pairs = [(0, 1), (0, 2), (1, 2)]
+    return min(
+        float(np.linalg.norm(paths[..., i, :, :] - paths[..., j, :, :], axis=-1).min())
+        for i, j in pairs
+    )
+
+
+def test_swap_expert_reaches_every_mode_within_the_constraints():
+    expert = SwapExpert()
+    for episode in range(6):
+        demo = expert.demonstrate(episode, seed=episode_seed(0, episode, 0))
+        p = demo.paths
+        assert p.shape == (2, 100, 2) and p.dtype == np.float32
+        v = swap_violations(p)
+        assert v["obstacle"] >= 4 - 1e-3 and v["pair"] >= 3 - 1e-3 and v["y"] <= 7 + 1e-3
+        assert int(swap_modes(p[0], p[1])) == episode + 1
+        assert demo.task == swap_mode_task(episode + 1)
+        assert np.linalg.norm(np.diff(p, axis=1), axis=-1).max() <= 0.5 + 1e-3
+    again = expert.demonstrate(3, seed=episode_seed(0, 3, 0))
+    assert np.array_equal(again.paths, expert.demonstrate(3, episode_seed(0, 3, 0)).paths)
+
+
+def test_road_expert_keeps_clearance_and_varies_the_order():
+    expert = RoadExpert()
+    orders = set()
+    for episode in range(12):
+        for attempt in range(30):
+            try:
+                demo = expert.demonstrate(episode, episode_seed(0, episode, attempt))
+                break
+            except ExpertFailure as e:
+                assert "solver" in str(e)
+        assert road_min_pair(demo.paths) >= 0.75 - 1e-3
+        orders.add(tuple(demo.info["order"]))
+        assert demo.task == RoadExpert.order_task(tuple(demo.info["order"]))
+    assert len(orders) >= 4  # not one fixed pattern
+
+
+def test_collect_is_deterministic_across_workers(tmp_path):
+    one = collect("swap", 4, tmp_path / "one", workers=1, progress=False)
+    two = collect("swap", 4, tmp_path / "two", workers=2, progress=False)
+    assert one.episodes == two.episodes == 4 and one.written == 4
+    assert (load(tmp_path / "one") == load(tmp_path / "two")).all()
+    log = [
+        json.loads(x) for x in (tmp_path / "one/meta/mimicd_collect.jsonl").read_text().splitlines()
+    ]
+    assert [r["episode"] for r in log] == [0, 1, 2, 3]
+    assert log[2]["seed"] == episode_seed(0, 2, log[2]["attempts"] - 1)
+    card = (tmp_path / "one/README.md").read_text()
+    assert "SwapExpert" in card and "task_histogram" in card
+    with pytest.raises(FileExistsError, match="already exists"):
+        collect("swap", 4, tmp_path / "one", progress=False)
+    with pytest.raises(ValueError, match="resume with the same --env and --seed"):
+        collect("swap", 5, tmp_path / "one", seed=1, resume=True, progress=False)
+
+
+def test_killed_collection_resumes_to_exactly_the_requested_episodes(tmp_path):
+    out = tmp_path / "killed"
+    args = [
+        sys.executable,
+        "recipes/collect.py",
+        "--env",
+        "swap",
+        "--n_episodes",
+        "10",
+        "--out",
+        str(out),
+        "--progress",
+        "false",
+    ]
+    proc = subprocess.Popen(args, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    log = out / "meta/mimicd_collect.jsonl"
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        if log.exists() and len(log.read_text().splitlines()) >= 3:
+            break
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    partial = read_info(out).num_episodes  # recovers the completed episodes
+    assert 2 <= partial < 10
+    done = subprocess.run(
+        [*args, "--resume", "true"], cwd=REPO, capture_output=True, text=True, timeout=300
+    )
+    assert done.returncode == 0, done.stderr
+    assert "10 episodes" in done.stdout
+    ref = collect("swap", 10, tmp_path / "ref", progress=False)
+    assert ref.episodes == 10
+    got, want = load(out), load(tmp_path / "ref")
+    assert got.batch_size == want.batch_size and (got == want).all()  # none missing or repeated
+    lines = [json.loads(x) for x in log.read_text().splitlines()]
+    assert [r["episode"] for r in lines] == list(range(10))
+
+
+@pytest.mark.parametrize("name", ["swap_expert", "road_expert"])
+def test_shipped_datasets_satisfy_their_constraints(name):
+    root = DATASETS / name
+    info = read_info(root)
+    td = load(root)
+    state = td["agents", "observation", "state"].numpy()  # [F, N, 2]
+    goal = td["agents", "observation", "goal"].numpy()
+    lengths = np.array(info.episode_lengths)
+    assert (lengths == 100).all()
+    paths = state.reshape(len(lengths), 100, *state.shape[1:]).transpose(0, 2, 1, 3)  # [E, N, T, 2]
+    goals = goal.reshape(len(lengths), 100, *goal.shape[1:])[:, 0]  # [E, N, 2]
+    assert np.abs(paths[:, :, -1] - goals).max() < 1e-5  # every agent ends at its goal
+    if name == "swap_expert":
+        assert info.num_episodes >= 300
+        for e in range(len(paths)):
+            v = swap_violations(paths[e])
+            assert v["obstacle"] >= 4 - 1e-3 and v["pair"] >= 3 - 1e-3 and v["y"] <= 7 + 1e-3, e
+        nominal = np.array([[20.0, 0.0], [0.0, 0.0]])
+        assert np.abs(goals - nominal).max() <= 1.0 + 1e-5
+        modes = swap_modes(paths[:, 0], paths[:, 1])
+        share = np.bincount(modes, minlength=7)[1:] / len(modes)
+        assert ((share >= 0.12) & (share <= 0.22)).all(), share
+        assert [swap_mode_task(int(m)) for m in modes] == list(info.episode_tasks)
+    else:
+        assert info.num_episodes >= 400
+        for e in range(len(paths)):
+            assert road_min_pair(paths[e]) >= 0.75 - 1e-3, e
+        nominal = np.array([[2.0, 0.0], [0.5, 2.0], [1.75, 0.75]])
+        assert np.abs(goals - nominal).max() <= 0.6 + 1e-5
+        counts = np.unique(np.array(info.episode_tasks), return_counts=True)[1]
+        assert len(counts) >= 4 and counts.max() <= 0.5 * len(paths)  # varied orders
