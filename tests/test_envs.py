@@ -53,7 +53,8 @@ def test_crafted_positions_give_hand_computed_distances_and_collisions():
     roll = env.rollout(99, policy=hold, tensordict=td, auto_reset=False)
     trajs = env.trajectories(roll)
     assert trajs.shape == (e, 2, 100, 2) and bool(roll["next", "truncated"][:, -1].all())
-    # pairs closer than 2.7: 0.025 + 0.05·e < 2.7 for e = 0..53 (0.5: e = 0..9); obstacle 3.505 + 0.01·e < 3.9: e = 0..39
+    # pairs closer than 2.7: 0.025 + 0.05·e < 2.7 for e = 0..53 (0.5: e = 0..9);
+    # obstacle: 3.505 + 0.01·e < 3.9 for e = 0..39
     summary = env.summarize(trajs, thresholds=(2.7, 0.5), obstacle_radius=3.9)
     assert summary[2.7] == {"agent": 54, "obstacle": 40, "total": 54}
     assert summary[0.5] == {"agent": 10, "obstacle": 40, "total": 40}
