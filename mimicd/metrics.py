@@ -1,4 +1,9 @@
-"""Evaluation metrics on trajectories ``(episodes, agents, T, 2)``.
+"""Evaluation metrics on trajectories ``(episodes, agents, T, 2)``: collisions, discrete Fréchet
+distances and their EMD, swap coordination modes, goal success.
+
+The Fréchet dynamic programme is written with numba (no well-kept library computes a whole
+matrix of discrete Fréchet distances fast: 100 × 100 pairs of 100-step paths is 10⁸ cell updates);
+the optimal transport is POT's exact ``ot.emd2``.
 
 Collision conventions follow the paper's charts (reference README §6): every step counts,
 including t = 0, and comparisons are strict (``<``). An episode collides between agents when any
@@ -10,6 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import numba
 import numpy as np
 
 
@@ -60,3 +66,85 @@ def collision_sweep(
 ) -> dict[float, dict[str, int]]:
     """:func:`count_collisions` at every threshold."""
     return {float(t): count_collisions(trajs, t, obstacles) for t in thresholds}
+
+
+# -- discrete Fréchet distance and EMD ----------------------------------------------------------
+@numba.njit(cache=True, fastmath=False)
+def _frechet(a: np.ndarray, b: np.ndarray) -> float:
+    """Discrete Fréchet distance of two polylines ``[T, d]``, ``[T', d]`` (Eiter & Mannila),
+    dynamic programme over one row at a time. It runs on squared distances (min and max commute
+    with the square root), taking one square root at the end."""
+    n, m = a.shape[0], b.shape[0]
+    prev = np.empty(m)
+    cur = np.empty(m)
+    for i in range(n):
+        for j in range(m):
+            s = 0.0
+            for k in range(a.shape[1]):
+                diff = a[i, k] - b[j, k]
+                s += diff * diff
+            d = s
+            if i == 0 and j == 0:
+                cur[j] = d
+            elif i == 0:
+                cur[j] = max(cur[j - 1], d)
+            elif j == 0:
+                cur[j] = max(prev[j], d)
+            else:
+                cur[j] = max(min(prev[j], prev[j - 1], cur[j - 1]), d)
+        prev, cur = cur, prev
+    return np.sqrt(prev[m - 1])
+
+
+@numba.njit(parallel=True, cache=True)
+def _frechet_all(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    n, m = A.shape[0], B.shape[0]
+    out = np.empty((n, m))
+    for k in numba.prange(n * m):
+        i, j = k // m, k % m
+        out[i, j] = _frechet(A[i], B[j])
+    return out
+
+
+def frechet_matrix(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Discrete Fréchet distance between every trajectory of ``A`` ``(n, T, d)`` and of ``B``
+    ``(m, T', d)``: ``(n, m)``. Compiled with numba (parallel over pairs); float64."""
+    A = np.ascontiguousarray(A, dtype=np.float64)
+    B = np.ascontiguousarray(B, dtype=np.float64)
+    if A.ndim != 3 or B.ndim != 3 or A.shape[-1] != B.shape[-1]:
+        raise ValueError(f"need (n, T, d) and (m, T', d) arrays, got {A.shape} and {B.shape}")
+    return _frechet_all(A, B)
+
+
+def frechet_emd(A: np.ndarray, B: np.ndarray) -> float:
+    """Earth Mover's Distance between the trajectory sets ``A`` and ``B`` with uniform weights
+    and the discrete Fréchet distance as ground cost (exact optimal transport, POT ``ot.emd2``)."""
+    import ot
+
+    cost = frechet_matrix(A, B)
+    a = np.full(cost.shape[0], 1.0 / cost.shape[0])
+    b = np.full(cost.shape[1], 1.0 / cost.shape[1])
+    return float(ot.emd2(a, b, cost))
+
+
+# -- modes and success ------------------------------------------------------------------------
+def mode_histogram(trajs: np.ndarray) -> np.ndarray:
+    """Fractions of swap episodes ``(E, 2, T, 2)`` in modes 1..6 (:func:`mimicd.modes.swap_modes`)."""
+    from mimicd.modes import swap_modes
+
+    trajs = np.asarray(trajs)
+    modes = swap_modes(trajs[:, 0], trajs[:, 1])
+    return np.bincount(modes, minlength=7)[1:] / max(len(modes), 1)
+
+
+def total_variation(p: np.ndarray, q: np.ndarray) -> float:
+    """½ Σ |p − q| between two histograms (each normalised to sum 1)."""
+    p, q = np.asarray(p, dtype=np.float64), np.asarray(q, dtype=np.float64)
+    return 0.5 * float(np.abs(p / p.sum() - q / q.sum()).sum())
+
+
+def goal_reached(trajs: np.ndarray, goals: np.ndarray, tolerance: float) -> float:
+    """Share of episodes whose every agent ends within ``tolerance`` of its goal ``(E, N, 2)``."""
+    end = np.asarray(trajs)[:, :, -1]  # [E, N, 2]
+    ok = np.linalg.norm(end - np.asarray(goals), axis=-1) <= tolerance  # [E, N]
+    return float(ok.all(axis=1).mean())

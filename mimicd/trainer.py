@@ -4,8 +4,8 @@ Per step: draw windows (time-aligned joint windows, or each agent its own batch)
 ``policy(batch)["loss"]`` (the exact sum of the per-agent terms), clip the global gradient norm,
 step AdamW and the learning-rate schedule, update the EMA of the weights. Library pieces used:
 ``torch.optim.AdamW``, ``torch.optim.lr_scheduler`` (``LinearLR`` warm-up, ``CosineAnnealingLR``),
-``torch.optim.swa_utils.AveragedModel`` with ``get_ema_multi_avg_fn`` (the EMA: one averaged copy
-of the whole policy is exactly one EMA per agent, since EMA is elementwise), and
+``torch.optim.swa_utils.AveragedModel`` (the EMA: one averaged copy of the whole policy is
+exactly one EMA per agent, since EMA is elementwise; :func:`ema_update` adds the warm-up), and
 ``torchrl.checkpoint`` through :mod:`mimicd.checkpoint`.
 
 Everything random flows from ``TrainConfig.seed``: the window sampler and the diffusion noise
@@ -31,7 +31,7 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict
 from torch.optim.lr_scheduler import ConstantLR, CosineAnnealingLR, LinearLR, SequentialLR
-from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
+from torch.optim.swa_utils import AveragedModel
 from tqdm.auto import tqdm
 
 from mimicd import checkpoint as ckpt_io
@@ -63,6 +63,19 @@ def make_scheduler(optimizer: torch.optim.Optimizer, cfg: TrainConfig):
         return main
     warmup = LinearLR(optimizer, start_factor=1 / cfg.warmup_steps, total_iters=cfg.warmup_steps)
     return SequentialLR(optimizer, [warmup, main], milestones=[cfg.warmup_steps])
+
+
+def ema_update(decay: float, warmup: bool):
+    """``multi_avg_fn`` of ``AveragedModel``: EMA with decay ``min(decay, (1 + n) / (10 + n))``
+    at update n when ``warmup`` (torch's ``get_ema_multi_avg_fn`` has a fixed decay)."""
+
+    @torch.no_grad()
+    def update(ema: list[torch.Tensor], current: list[torch.Tensor], n_averaged) -> None:
+        n = int(n_averaged)
+        d = min(decay, (1 + n) / (10 + n)) if warmup else decay
+        torch._foreach_lerp_(ema, current, 1 - d)
+
+    return update
 
 
 def compile_networks(policy: torch.nn.Module) -> None:
@@ -115,7 +128,7 @@ class Trainer:
         self.ema = None
         if cfg.ema_decay > 0:
             self.ema = AveragedModel(
-                policy, multi_avg_fn=get_ema_multi_avg_fn(cfg.ema_decay), use_buffers=True
+                policy, multi_avg_fn=ema_update(cfg.ema_decay, cfg.ema_warmup), use_buffers=True
             )
         self.step = 0
         self.state = {"step": 0, "run_id": uuid.uuid4().hex[:8]}

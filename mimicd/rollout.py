@@ -1,0 +1,94 @@
+"""Decentralized receding-horizon execution of any method, batched over E episodes.
+
+At every step each agent builds its own observation from the environment's state (its
+observation function), and, when its action queue is empty, samples a plan from its own head
+with its own noise generator and queues the first h actions (``policy.select_action``). One call
+plans for all E episodes at once, per agent. The same executor runs MIMIC-D, Vanilla, BC,
+MA-GAIL and the centralized reference; only the centralized one shares anything (by design).
+
+``tracking="env"`` executes each waypoint with the environment's dynamics (speed-limited single
+integrator, or unicycle); ``"perfect"`` moves the agent exactly to its waypoint, as the official
+evaluation does (it has no simulator).
+"""
+
+from __future__ import annotations
+
+import time
+from contextlib import nullcontext
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from mimicd import keys
+from mimicd.envs.navigation import NavigationEnv
+from mimicd.envs.tasks import task_config
+from mimicd.policy import MultiAgentPolicy
+
+
+@dataclass
+class RolloutConfig:
+    """Where and how to execute a policy."""
+
+    env: str = "swap"  # swap | road
+    convention: str = "paper"  # start convention: "paper" (evaluation) or "data" (demos)
+    n_episodes: int = 100  # E, run at once
+    seed: int = 0  # starts and every agent's noise
+    tracking: str = "perfect"  # "perfect" (the official evaluation) or "env" (dynamics)
+    amp: str = "none"  # "none" or "bf16" (autocast while planning)
+    progress: bool = True
+
+    def __post_init__(self):
+        if self.tracking not in ("perfect", "env"):
+            raise ValueError(
+                f"RolloutConfig.tracking must be 'perfect' or 'env', got {self.tracking!r}"
+            )
+        if self.amp not in ("none", "bf16"):
+            raise ValueError(f"RolloutConfig.amp must be 'none' or 'bf16', got {self.amp!r}")
+        if self.n_episodes < 1:
+            raise ValueError(f"RolloutConfig.n_episodes must be >= 1, got {self.n_episodes}")
+
+
+def make_eval_env(cfg: RolloutConfig, device="cpu") -> NavigationEnv:
+    task = task_config(cfg.env, cfg.convention)
+    if cfg.tracking == "perfect":
+        task = replace(task, max_step=1e9, dynamics="integrator")
+    return NavigationEnv(task, cfg.n_episodes, device=device, seed=cfg.seed)
+
+
+@torch.no_grad()
+def rollout(policy: MultiAgentPolicy, cfg: RolloutConfig) -> dict[str, np.ndarray]:
+    """Run ``policy`` decentralized in ``cfg.env``; returns ``trajs`` ``(E, N, T, 2)``, the
+    ``goals`` ``(E, N, 2)`` and ``seconds`` (wall time of the loop)."""
+    device = policy.device
+    env = make_eval_env(cfg, device)
+    policy.eval()
+    policy.reset(seed=cfg.seed)
+    td = env.reset()
+    steps = env.cfg.steps
+    states = [td[keys.AGENTS, keys.OBSERVATION, keys.STATE]]
+    amp = torch.autocast(device.type, dtype=torch.bfloat16) if cfg.amp == "bf16" else nullcontext()
+    t0 = time.perf_counter()
+    for _ in tqdm(range(steps - 1), disable=not cfg.progress, desc=f"rollout {cfg.env}"):
+        with amp:
+            action = policy.select_action(td)[keys.AGENTS, keys.ACTION].float()  # [E, N, D]
+        td[keys.AGENTS, keys.ACTION] = action
+        td = env.step(td)["next"]
+        states.append(td[keys.AGENTS, keys.OBSERVATION, keys.STATE])
+    seconds = time.perf_counter() - t0
+    trajs = torch.stack(states, dim=2)  # [E, N, T, 2]
+    return {
+        "trajs": trajs.cpu().numpy(),
+        "goals": td[keys.AGENTS, keys.OBSERVATION, keys.GOAL].cpu().numpy(),
+        "seconds": np.array(seconds),
+    }
+
+
+def save_trajectories(path: str | Path, arrays: dict[str, np.ndarray]) -> Path:
+    """Write ``{name: (E, N, T, 2)}`` as ``.npz`` in the reference package's layout."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez(path, **{k: v.astype(np.float32) for k, v in arrays.items()})
+    return path

@@ -1,0 +1,144 @@
+"""Metrics: collisions, discrete Fréchet, EMD, modes; exact against the official rollouts."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mimicd.metrics import (
+    count_collisions,
+    frechet_emd,
+    frechet_matrix,
+    goal_reached,
+    mode_histogram,
+    total_variation,
+)
+
+SWAP_OBSTACLE = [(10.0, 0.0, 3.9)]
+
+
+def brute_frechet(a, b):
+    n, m = len(a), len(b)
+    c = np.zeros((n, m))
+    for i in range(n):
+        for j in range(m):
+            d = np.linalg.norm(a[i] - b[j])
+            if i == 0 and j == 0:
+                c[i, j] = d
+            elif i == 0:
+                c[i, j] = max(c[i, j - 1], d)
+            elif j == 0:
+                c[i, j] = max(c[i - 1, j], d)
+            else:
+                c[i, j] = max(min(c[i - 1, j], c[i - 1, j - 1], c[i, j - 1]), d)
+    return c[-1, -1]
+
+
+def test_frechet_matches_the_definition_and_its_properties():
+    rng = np.random.default_rng(0)
+    a, b = rng.standard_normal((3, 12, 2)), rng.standard_normal((4, 9, 2))
+    m = frechet_matrix(a, b)
+    assert m.shape == (3, 4)
+    assert np.allclose(m, [[brute_frechet(x, y) for y in b] for x in a])
+    assert np.allclose(frechet_matrix(a, a).diagonal(), 0)
+    shifted = a + np.array([3.0, 4.0])  # a rigid shift by 5
+    assert np.allclose(frechet_matrix(a, shifted).diagonal(), 5.0)
+    assert np.isclose(frechet_emd(a, a), 0.0)
+    # EMD of equal-size uniform sets = mean cost of the optimal assignment
+    from scipy.optimize import linear_sum_assignment
+
+    c = frechet_matrix(a, a[::-1] + 0.1)
+    r, k = linear_sum_assignment(c)
+    assert np.isclose(frechet_emd(a, a[::-1] + 0.1), c[r, k].mean())
+    with pytest.raises(ValueError, match="need"):
+        frechet_matrix(a[0], b)
+
+
+def test_collisions_are_strict_and_count_every_step():
+    t = np.zeros((3, 2, 5, 2))
+    t[:, 1, :, 0] = 5.0  # agents 5 apart
+    t[0, 1, 0, 0] = 1.0  # episode 0: 1 apart at t = 0 only
+    t[1, 1, 2, 0] = 2.7  # episode 1: exactly 2.7 apart: not a collision (strict)
+    t[2, 0, 4] = (10.0, 3.0)  # episode 2: inside the obstacle at the last step
+    assert count_collisions(t, 2.7, SWAP_OBSTACLE) == {"agent": 1, "obstacle": 1, "total": 2}
+    with pytest.raises(ValueError, match="episodes, agents, T, 2"):
+        count_collisions(t[0], 2.7)
+
+
+def test_modes_tv_and_success():
+    h = mode_histogram(np.zeros((4, 2, 10, 2)))
+    assert np.allclose(h, [1, 0, 0, 0, 0, 0])  # equal means: mode 1
+    assert total_variation([1, 0], [0, 1]) == 1.0 and total_variation([1, 1], [2, 2]) == 0.0
+    trajs = np.zeros((2, 2, 3, 2))
+    trajs[1, 1, -1] = 1.0
+    assert goal_reached(trajs, np.zeros((2, 2, 2)), 0.5) == 0.5
+
+
+# The paper's charts and the reference README §6 values, from the official stored rollouts.
+SWAP_TOTAL = {"ours": 15, "vanillaCTDE": 52, "bc": 98, "magail": 99}
+SWAP_SPLIT = {"ours": (12, 3), "vanillaCTDE": (52, 1), "bc": (18, 98), "magail": (97, 99)}
+ROAD_0675 = {"ours": 14, "vanillaCTDE": 93, "bc": 94, "magail": 92}
+ROAD_SWEEP = {  # thresholds 0.75 / 0.74 / 0.675 / 0.5625 / 0.5 / 0.375
+    "ours": (100, 95, 14, 1, 1, 0),
+    "vanillaCTDE": (97, 96, 93, 85, 73, 61),
+    "bc": (99, 99, 94, 81, 70, 55),
+    "magail": (95, 95, 92, 68, 53, 32),
+}
+SWAP_EMD = {
+    "ours": (1.9916, 0.9361),
+    "vanillaCTDE": (1.0857, 1.4136),
+    "bc": (2.0738, 2.0684),
+    "magail": (4.8659, 7.9236),
+    "magail_static": (4.8757, 9.9612),
+}
+ROAD_EMD = {
+    "ours": (0.3290, 0.4184, 0.2971),
+    "vanillaCTDE": (0.4271, 0.4831, 0.3387),
+    "bc": (0.4447, 1.1673, 0.3917),
+    "magail": (1.2821, 1.5306, 0.5511),
+    "magail_static": (2.6950, 3.3406, 1.4561),
+}
+SWAP_OURS_SEEDS = (15, 17, 23, 18, 19, 15, 19, 15, 22, 17)
+
+
+def test_swap_collisions_reproduce_the_paper(reference):
+    s = np.load(reference / "swap_sampled.npz")
+    for method, total in SWAP_TOTAL.items():
+        c = count_collisions(s[f"{method}_seed0"], 2.7, SWAP_OBSTACLE)
+        assert c["total"] == total and (c["agent"], c["obstacle"]) == SWAP_SPLIT[method]
+    per_seed = [
+        count_collisions(s[f"ours_seed{k}"], 2.7, SWAP_OBSTACLE)["total"] for k in range(0, 100, 10)
+    ]
+    assert tuple(per_seed) == SWAP_OURS_SEEDS
+    assert count_collisions(s["ours_seed0"], 0.75)["agent"] == 8
+    assert count_collisions(s["bc_seed0"], 2.7, [(10.0, 0.0, 3.6)])["total"] == 92
+    counts = np.round(mode_histogram(s["ours_seed0"]) * 100).astype(int)
+    assert tuple(counts) == (17, 50, 3, 3, 5, 22)
+
+
+def test_road_collisions_reproduce_the_paper(reference):
+    s = np.load(reference / "road_sampled.npz")
+    for method, sweep in ROAD_SWEEP.items():
+        got = [
+            count_collisions(s[f"{method}_seed0"], t)["agent"]
+            for t in (0.75, 0.74, 0.675, 0.5625, 0.5, 0.375)
+        ]
+        assert tuple(got) == sweep and got[2] == ROAD_0675[method]
+
+
+def test_frechet_emd_reproduces_the_reference_targets(reference):
+    s = np.load(reference / "swap_sampled.npz")
+    ref = [np.load(reference / f"swap/expert_data{k}_100_traj.npy") for k in (1, 2)]
+    for method, target in SWAP_EMD.items():
+        x = s[f"{method}_seed0"].astype(np.float64)
+        got = [frechet_emd(ref[k], x[:, k]) for k in range(2)]
+        assert np.allclose(got, target, atol=1e-3), (method, got)
+    r = np.load(reference / "road_sampled.npz")
+    rows = np.random.RandomState(0).choice(400, 100, replace=False)
+    ref = [
+        np.load(reference / f"road/expert_data{k}_400_traj_06_noise.npy")[rows] for k in (1, 2, 3)
+    ]
+    for method, target in ROAD_EMD.items():
+        x = r[f"{method}_seed0"].astype(np.float64)
+        got = [frechet_emd(ref[k], x[:, k]) for k in range(3)]
+        assert np.allclose(got, target, atol=1e-3), (method, got)
