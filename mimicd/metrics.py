@@ -129,7 +129,7 @@ def frechet_emd(A: np.ndarray, B: np.ndarray) -> float:
 
 # -- modes and success ------------------------------------------------------------------------
 def mode_histogram(trajs: np.ndarray) -> np.ndarray:
-    """Fractions of swap episodes ``(E, 2, T, 2)`` in modes 1..6 (:func:`mimicd.modes.swap_modes`)."""
+    """Fractions of swap episodes ``(E, 2, T, 2)`` in modes 1..6 (``mimicd.modes.swap_modes``)."""
     from mimicd.modes import swap_modes
 
     trajs = np.asarray(trajs)
