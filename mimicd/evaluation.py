@@ -1,0 +1,145 @@
+"""Score trajectory sets the paper's way and write its tables.
+
+``score(trajs, env, reference)`` gives, for one seed's ``(E, N, T, 2)`` rollouts: collisions
+(agent / obstacle / total at the paper's thresholds, plus a sweep), the Fréchet-EMD per agent
+against the expert ``reference`` set, the swap mode histogram and its total-variation distance to
+the reference's. :func:`table` aggregates seeds (mean ± population std) into markdown.
+
+Conventions (reference README §6): swap total collisions = agents closer than 2.7 or an agent
+closer than 3.9 to (10, 0); road collisions = a pair closer than 0.675; every step counts.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from mimicd.metrics import count_collisions, frechet_emd, mode_histogram, total_variation
+
+PAPER = {
+    "swap": {"threshold": 2.7, "obstacles": [(10.0, 0.0, 3.9)], "sweep": (2.7, 2.25, 0.75)},
+    "road": {"threshold": 0.675, "obstacles": [], "sweep": (0.75, 0.74, 0.675, 0.5625, 0.5, 0.375)},
+}
+
+
+def official_reference(env: str, reference_root: Path) -> np.ndarray:
+    """The expert set the reference README's deterministic EMD targets use: ``(100, N, T, 2)``.
+
+    swap: all 100 official demos; road: rows ``RandomState(0).choice(400, 100, replace=False)``
+    of the 400-demo set.
+    """
+    if env == "swap":
+        files = [reference_root / f"swap/expert_data{k}_100_traj.npy" for k in (1, 2)]
+        return np.stack([np.load(f) for f in files], axis=1)
+    rows = np.random.RandomState(0).choice(400, 100, replace=False)
+    files = [reference_root / f"road/expert_data{k}_400_traj_06_noise.npy" for k in (1, 2, 3)]
+    return np.stack([np.load(f)[rows] for f in files], axis=1)
+
+
+def dataset_reference(root: str | Path, n: int = 100) -> np.ndarray:
+    """Expert trajectories ``(n, N, T, 2)`` of a mimicd dataset (``RandomState(0)`` sample of
+    ``n`` episodes when it has more; every episode must have the same length)."""
+    from mimicd.data import load, read_info
+
+    info = read_info(root)
+    lengths = set(info.episode_lengths)
+    if len(lengths) != 1:
+        raise ValueError(f"{root}: episodes of different lengths {sorted(lengths)[:5]} ...")
+    t = lengths.pop()
+    state = load(root, group="stack")["agents", "observation", "state"].numpy()  # [F, N, 2]
+    trajs = state.reshape(info.num_episodes, t, *state.shape[1:]).transpose(0, 2, 1, 3)
+    if len(trajs) > n:
+        trajs = trajs[np.random.RandomState(0).choice(len(trajs), n, replace=False)]
+    return trajs
+
+
+def score(trajs: np.ndarray, env: str, reference: np.ndarray | None = None) -> dict:
+    """Every metric of one seed's rollouts ``(E, N, T, 2)`` (see the module docstring)."""
+    p = PAPER[env]
+    out: dict = {"episodes": int(trajs.shape[0])}
+    out["collisions"] = count_collisions(trajs, p["threshold"], p["obstacles"])
+    out["sweep"] = {str(t): count_collisions(trajs, t, p["obstacles"])["agent"] for t in p["sweep"]}
+    if reference is not None:
+        out["emd"] = [
+            frechet_emd(reference[:, k].astype(np.float64), trajs[:, k].astype(np.float64))
+            for k in range(trajs.shape[1])
+        ]
+    if env == "swap":
+        hist = mode_histogram(trajs)
+        out["modes"] = hist.tolist()
+        if reference is not None:
+            out["mode_tv"] = total_variation(hist, mode_histogram(reference))
+    return out
+
+
+def _ms(values: Sequence[float], digits: int) -> str:
+    v = np.asarray(values, dtype=np.float64)
+    if len(v) == 1:
+        return f"{v[0]:.{digits}f}"
+    return f"{v.mean():.{digits}f} ± {v.std():.{digits}f}"
+
+
+def table(results: Mapping[str, Sequence[dict]], env: str) -> str:
+    """Markdown tables in the paper's form: ``results[method]`` = one :func:`score` per seed."""
+    p = PAPER[env]
+    lines = []
+    n_seeds = {m: len(r) for m, r in results.items()}
+    if env == "swap":
+        head = "| method | seeds | agent | obstacle | total |"
+    else:
+        head = "| method | seeds | collisions |"
+    episodes = next(iter(results.values()))[0]["episodes"]
+    caption = f"Collisions (episodes of {episodes}; mean ± std over seeds), threshold "
+    caption += str(p["threshold"])
+    if p["obstacles"]:
+        caption += f", obstacle radius {p['obstacles'][0][2]}"
+    lines += [caption, "", head, "|" + "---|" * (head.count("|") - 1)]
+    for m, rs in results.items():
+        c = [r["collisions"] for r in rs]
+        if env == "swap":
+            lines.append(
+                f"| {m} | {n_seeds[m]} | {_ms([x['agent'] for x in c], 1)} | "
+                f"{_ms([x['obstacle'] for x in c], 1)} | {_ms([x['total'] for x in c], 1)} |"
+            )
+        else:
+            lines.append(f"| {m} | {n_seeds[m]} | {_ms([x['agent'] for x in c], 1)} |")
+    sweep = list(next(iter(results.values()))[0]["sweep"])
+    lines += [
+        "",
+        "Agent-agent collisions per threshold",
+        "",
+        "| method | " + " | ".join(sweep) + " |",
+        "|---|" + "---|" * len(sweep),
+    ]
+    for m, rs in results.items():
+        lines.append(
+            f"| {m} | " + " | ".join(_ms([r["sweep"][t] for r in rs], 1) for t in sweep) + " |"
+        )
+    if all("emd" in r for rs in results.values() for r in rs):
+        n = len(next(iter(results.values()))[0]["emd"])
+        lines += [
+            "",
+            "Fréchet-EMD to the expert set, per agent (lower is better)",
+            "",
+            "| method | " + " | ".join(f"agent_{k}" for k in range(n)) + " |",
+            "|---|" + "---|" * n,
+        ]
+        for m, rs in results.items():
+            lines.append(
+                f"| {m} | " + " | ".join(_ms([r["emd"][k] for r in rs], 4) for k in range(n)) + " |"
+            )
+    if env == "swap":
+        lines += [
+            "",
+            "Swap coordination modes (% of episodes, mean over seeds)",
+            "",
+            "| method | m1 | m2 | m3 | m4 | m5 | m6 | TV to expert |",
+            "|---|" + "---|" * 7,
+        ]
+        for m, rs in results.items():
+            h = np.mean([r["modes"] for r in rs], axis=0) * 100
+            tv = _ms([r["mode_tv"] for r in rs], 3) if "mode_tv" in rs[0] else "—"
+            lines.append(f"| {m} | " + " | ".join(f"{x:.1f}" for x in h) + f" | {tv} |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,142 @@
+"""Evaluate decentralized policies, or score trajectories produced elsewhere, the paper's way.
+
+    # a trained run: roll it out decentralized over seeds x episodes, then score
+    uv run python recipes/evaluate.py --checkpoint outputs/train/swap_mimicd --seeds 0,10,20
+    # stored rollouts (e.g. the official ones): every <method>_seed<s> array of the file
+    uv run python recipes/evaluate.py --env swap \
+        --trajectories $MIMICD_REFERENCE/swap_sampled.npz --methods ours,vanillaCTDE,bc,magail
+
+Writes ``--out`` (default ``outputs/eval/<name>``): ``metrics.json`` (every number, per seed),
+``table.md`` (collisions: agent / obstacle / total; collisions per threshold; Fréchet-EMD per
+agent; swap mode histogram; mean ± std over seeds), ``trajectories.png`` and, for
+``--checkpoint``, ``trajectories.npz`` in the reference layout ``(episodes, agents, T, 2)``.
+``--reference`` picks the expert set for EMD: ``official`` (the reference README's deterministic
+sets) or a dataset folder.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import draccus
+import numpy as np
+
+from mimicd.checkpoint import CheckpointError, load_policy
+from mimicd.data import DatasetError
+from mimicd.data.schema import Scene
+from mimicd.envs.render import render_png
+from mimicd.envs.tasks import task_config
+from mimicd.evaluation import dataset_reference, official_reference, score, table
+from mimicd.reference import require_reference_dir
+from mimicd.rollout import RolloutConfig, rollout, save_trajectories
+
+
+@dataclass
+class EvaluateConfig:
+    checkpoint: str | None = None  # a run folder or checkpoint file to roll out
+    trajectories: str | None = None  # or a .npz of (episodes, agents, T, 2) arrays to score
+    env: str | None = None  # swap | road (default: the checkpoint's dataset scene)
+    methods: str | None = None  # comma-separated method prefixes of --trajectories arrays
+    seeds: str = "0"  # comma-separated rollout seeds (--checkpoint)
+    n_episodes: int = 100  # episodes per seed
+    convention: str = "paper"  # start convention of the rollouts: paper | data
+    tracking: str = "perfect"  # perfect (the official evaluation) | env (speed-limited)
+    amp: str = "none"  # none | bf16 (planning in bf16 autocast)
+    ema: bool = True  # evaluate the EMA weights
+    reference: str = "official"  # expert set for EMD: official | a dataset folder | none
+    out: str | None = None  # output folder (default outputs/eval/<name>)
+
+    def __post_init__(self):
+        if (self.checkpoint is None) == (self.trajectories is None):
+            raise ValueError("give exactly one of --checkpoint and --trajectories")
+        if self.trajectories is not None and self.env not in ("swap", "road"):
+            raise ValueError("--trajectories needs --env swap or --env road")
+
+
+def load_arrays(path: str, methods: str | None) -> dict[str, list[tuple[int, np.ndarray]]]:
+    """``{method: [(seed, (E, N, T, 2)), ...]}`` from ``<method>_seed<s>`` arrays."""
+    data = np.load(path)
+    wanted = methods.split(",") if methods else None
+    out: dict[str, list] = {}
+    for name in data.files:
+        m = re.fullmatch(r"(.+)_seed(\d+)", name)
+        method, seed = (m.group(1), int(m.group(2))) if m else (name, 0)
+        if wanted is None or method in wanted:
+            out.setdefault(method, []).append((seed, data[name]))
+    if not out:
+        raise ValueError(f"{path} has no arrays for methods {wanted} (it has {data.files[:6]} ...)")
+    return {m: sorted(v, key=lambda x: x[0]) for m, v in out.items()}
+
+
+def expert_set(cfg: EvaluateConfig, env: str):
+    if cfg.reference == "none":
+        return None
+    if cfg.reference == "official":
+        return official_reference(env, require_reference_dir())
+    return dataset_reference(cfg.reference)
+
+
+def main(cfg: EvaluateConfig) -> Path:
+    t0 = time.time()
+    runs: dict[str, list[tuple[int, np.ndarray]]] = {}
+    if cfg.checkpoint:
+        policy, run = load_policy(cfg.checkpoint, ema=cfg.ema)
+        env = cfg.env or policy_env(run)
+        name = f"{Path(cfg.checkpoint).name}"
+        for s in (int(x) for x in cfg.seeds.split(",")):
+            rc = RolloutConfig(env=env, convention=cfg.convention, n_episodes=cfg.n_episodes,
+                               seed=s, tracking=cfg.tracking, amp=cfg.amp)
+            res = rollout(policy, rc)
+            print(f"seed {s}: {cfg.n_episodes} episodes in {float(res['seconds']):.1f} s")
+            runs.setdefault(run.policy.method, []).append((s, res["trajs"]))
+    else:
+        env = cfg.env
+        name = Path(cfg.trajectories).stem
+        runs = load_arrays(cfg.trajectories, cfg.methods)
+    out = Path(cfg.out or f"outputs/eval/{name}")
+    out.mkdir(parents=True, exist_ok=True)
+    reference = expert_set(cfg, env)
+    results = {m: [score(t, env, reference) | {"seed": s} for s, t in v] for m, v in runs.items()}
+    (out / "metrics.json").write_text(json.dumps({"env": env, "results": results}, indent=2))
+    text = table(results, env)
+    (out / "table.md").write_text(text)
+    if cfg.checkpoint:
+        save_trajectories(out / "trajectories.npz",
+                          {f"{m}_seed{s}": t for m, v in runs.items() for s, t in v})
+    first_method, first = next(iter(runs.items()))
+    scene = task_config(env).scene
+    plot_all(first[0][1], scene, out / "trajectories.png", f"{first_method} seed {first[0][0]}")
+    print(text)
+    print(f"wrote {out} in {time.time() - t0:.1f} s")
+    return out
+
+
+def policy_env(run) -> str:
+    from mimicd.data import read_info, resolve_dataset
+
+    scene_env = read_info(resolve_dataset(run.dataset)).spec.scene.env
+    if scene_env not in ("swap", "road"):
+        raise ValueError(f"cannot tell the environment of {run.dataset}: pass --env swap|road")
+    return scene_env
+
+
+def plot_all(trajs: np.ndarray, scene: Scene, path: Path, title: str) -> None:
+    """Every episode's paths overlaid (agent colours), like the paper's trajectory figures."""
+    e, n = trajs.shape[:2]
+    stacked = trajs.transpose(1, 0, 2, 3).reshape(n, e * trajs.shape[2], 2)
+    # one polyline per agent and episode: separate them with NaNs
+    gaps = np.full((n, e, 1, 2), np.nan)
+    joined = np.concatenate([trajs.transpose(1, 0, 2, 3), gaps], axis=2).reshape(n, -1, 2)
+    render_png(joined if e > 1 else stacked, scene, path, title=title)
+
+
+if __name__ == "__main__":
+    try:
+        main(draccus.parse(EvaluateConfig))
+    except (DatasetError, CheckpointError, FileNotFoundError, ValueError) as e:
+        sys.exit(f"error: {e}")
