@@ -196,7 +196,7 @@ class TrainConfig:
     grad_clip: float = 10.0  # max global grad norm (0 = off)
     ema_decay: float = 0.999  # EMA of the weights (0 = off)
     # decay min(ema_decay, (1 + n) / (10 + n)) at update n, so short runs are not dominated by
-    # the initial weights (0.999 alone keeps 37 % of them after 1,000 steps); False = official
+    # the initial weights (0.999 alone keeps 37 percent of them after 1,000 steps); False = official
     ema_warmup: bool = True
     lr_schedule: str = "constant"  # "constant" or "cosine" (after warm-up)
     warmup_steps: int = 0

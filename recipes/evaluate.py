@@ -42,7 +42,7 @@ class EvaluateConfig:
     trajectories: str | None = None  # or a .npz of (episodes, agents, T, 2) arrays to score
     env: str | None = None  # swap | road (default: the checkpoint's dataset scene)
     methods: str | None = None  # comma-separated method prefixes of --trajectories arrays
-    seeds: str = "0"  # comma-separated rollout seeds (--checkpoint)
+    seeds: str | None = None  # comma-separated seeds: rollouts (default 0), or arrays to keep
     n_episodes: int = 100  # episodes per seed
     convention: str = "paper"  # start convention of the rollouts: paper | data
     tracking: str = "perfect"  # perfect (the official evaluation) | env (speed-limited)
@@ -58,15 +58,16 @@ class EvaluateConfig:
             raise ValueError("--trajectories needs --env swap or --env road")
 
 
-def load_arrays(path: str, methods: str | None) -> dict[str, list[tuple[int, np.ndarray]]]:
+def load_arrays(path: str, methods: str | None, seeds: str | None):
     """``{method: [(seed, (E, N, T, 2)), ...]}`` from ``<method>_seed<s>`` arrays."""
     data = np.load(path)
     wanted = methods.split(",") if methods else None
+    keep = {int(x) for x in seeds.split(",")} if seeds else None
     out: dict[str, list] = {}
     for name in data.files:
         m = re.fullmatch(r"(.+)_seed(\d+)", name)
         method, seed = (m.group(1), int(m.group(2))) if m else (name, 0)
-        if wanted is None or method in wanted:
+        if (wanted is None or method in wanted) and (keep is None or seed in keep):
             out.setdefault(method, []).append((seed, data[name]))
     if not out:
         raise ValueError(f"{path} has no arrays for methods {wanted} (it has {data.files[:6]} ...)")
@@ -88,16 +89,22 @@ def main(cfg: EvaluateConfig) -> Path:
         policy, run = load_policy(cfg.checkpoint, ema=cfg.ema)
         env = cfg.env or policy_env(run)
         name = f"{Path(cfg.checkpoint).name}"
-        for s in (int(x) for x in cfg.seeds.split(",")):
-            rc = RolloutConfig(env=env, convention=cfg.convention, n_episodes=cfg.n_episodes,
-                               seed=s, tracking=cfg.tracking, amp=cfg.amp)
+        for s in (int(x) for x in (cfg.seeds or "0").split(",")):
+            rc = RolloutConfig(
+                env=env,
+                convention=cfg.convention,
+                n_episodes=cfg.n_episodes,
+                seed=s,
+                tracking=cfg.tracking,
+                amp=cfg.amp,
+            )
             res = rollout(policy, rc)
             print(f"seed {s}: {cfg.n_episodes} episodes in {float(res['seconds']):.1f} s")
             runs.setdefault(run.policy.method, []).append((s, res["trajs"]))
     else:
         env = cfg.env
         name = Path(cfg.trajectories).stem
-        runs = load_arrays(cfg.trajectories, cfg.methods)
+        runs = load_arrays(cfg.trajectories, cfg.methods, cfg.seeds)
     out = Path(cfg.out or f"outputs/eval/{name}")
     out.mkdir(parents=True, exist_ok=True)
     reference = expert_set(cfg, env)
@@ -106,8 +113,9 @@ def main(cfg: EvaluateConfig) -> Path:
     text = table(results, env)
     (out / "table.md").write_text(text)
     if cfg.checkpoint:
-        save_trajectories(out / "trajectories.npz",
-                          {f"{m}_seed{s}": t for m, v in runs.items() for s, t in v})
+        save_trajectories(
+            out / "trajectories.npz", {f"{m}_seed{s}": t for m, v in runs.items() for s, t in v}
+        )
     first_method, first = next(iter(runs.items()))
     scene = task_config(env).scene
     plot_all(first[0][1], scene, out / "trajectories.png", f"{first_method} seed {first[0][0]}")
@@ -128,11 +136,10 @@ def policy_env(run) -> str:
 def plot_all(trajs: np.ndarray, scene: Scene, path: Path, title: str) -> None:
     """Every episode's paths overlaid (agent colours), like the paper's trajectory figures."""
     e, n = trajs.shape[:2]
-    stacked = trajs.transpose(1, 0, 2, 3).reshape(n, e * trajs.shape[2], 2)
-    # one polyline per agent and episode: separate them with NaNs
+    # one polyline per agent and episode: separate the episodes with NaNs
     gaps = np.full((n, e, 1, 2), np.nan)
     joined = np.concatenate([trajs.transpose(1, 0, 2, 3), gaps], axis=2).reshape(n, -1, 2)
-    render_png(joined if e > 1 else stacked, scene, path, title=title)
+    render_png(joined, scene, path, title=title)
 
 
 if __name__ == "__main__":

@@ -142,3 +142,43 @@ def test_frechet_emd_reproduces_the_reference_targets(reference):
         x = r[f"{method}_seed0"].astype(np.float64)
         got = [frechet_emd(ref[k], x[:, k]) for k in range(3)]
         assert np.allclose(got, target, atol=1e-3), (method, got)
+
+
+def test_evaluate_recipe_scores_the_official_rollouts(reference, tmp_path):
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parents[1]
+    cases = (("swap", "swap_sampled.npz", SWAP_TOTAL), ("road", "road_sampled.npz", ROAD_0675))
+    for env, npz, want in cases:
+        out = tmp_path / env
+        proc = subprocess.run(
+            [
+                sys.executable,
+                "recipes/evaluate.py",
+                "--env",
+                env,
+                "--trajectories",
+                str(reference / npz),
+                "--methods",
+                ",".join(want),
+                "--seeds",
+                "0",
+                "--out",
+                str(out),
+            ],
+            cwd=repo,
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert proc.returncode == 0, proc.stderr
+        results = json.loads((out / "metrics.json").read_text())["results"]
+        assert {m: r[0]["collisions"]["total"] for m, r in results.items()} == want
+        emd = SWAP_EMD if env == "swap" else ROAD_EMD
+        for m in want:
+            assert np.allclose(results[m][0]["emd"], emd[m], atol=1e-3)
+        table = (out / "table.md").read_text()
+        assert "Fréchet-EMD" in table and (out / "trajectories.png").stat().st_size > 10_000
