@@ -1,0 +1,75 @@
+"""The training pipeline behind ``recipes/train.py`` (and the reproduction recipe): dataset ->
+statistics -> policy -> :class:`~mimicd.trainer.Trainer` -> checkpoints, for one run config."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import torch
+
+from mimicd.checkpoint import CheckpointError
+from mimicd.config import TrainRunConfig, to_dict
+from mimicd.data import compute_stats, load, read_info, resolve_dataset
+from mimicd.factory import make_policy
+from mimicd.trainer import Trainer
+
+
+def output_dir(cfg: TrainRunConfig) -> Path:
+    if cfg.output_dir:
+        return Path(cfg.output_dir)
+    name = str(cfg.dataset).rstrip("/").replace("official:", "official_").split("/")[-1]
+    return Path("outputs/train") / f"{name}-{cfg.policy.method}"
+
+
+def check_output(out: Path, cfg: TrainRunConfig) -> None:
+    """Refuse to mix runs: a used folder needs --resume, and then the same method settings."""
+    saved = out / "config.json"
+    if not saved.exists():
+        if cfg.resume:
+            raise CheckpointError(f"--resume=true but {out} holds no run to resume")
+        return
+    if not cfg.resume:
+        raise FileExistsError(
+            f"{out} already holds a run: pass --resume=true to continue it, or choose another "
+            "--output_dir"
+        )
+    before = json.loads(saved.read_text())
+    now = json.loads(json.dumps(to_dict(cfg.policy)))  # tuples -> lists, as saved
+    if before["policy"] != now or before["dataset"] != str(cfg.dataset):
+        raise ValueError(
+            f"--resume: the dataset or policy settings differ from the run in {saved}; resume "
+            "with the same --config_path and overrides"
+        )
+
+
+def train_run(cfg: TrainRunConfig, echo: Callable[[str], None] = print) -> tuple[Path, dict]:
+    """Train (or resume) the run ``cfg``; returns its output folder and last metrics record."""
+    t0 = time.time()
+    out = output_dir(cfg)
+    check_output(out, cfg)
+    root = resolve_dataset(cfg.dataset)
+    info = read_info(root)
+    data = load(root)
+    stats = compute_stats(data)
+    torch.manual_seed(cfg.train.seed)
+    policy = make_policy(cfg.policy, info.spec, stats, data)
+    n_params = sum(p.numel() for p in policy.parameters())
+    echo(
+        f"{cfg.policy.method} on {root}: {info.num_episodes} episodes, {info.num_frames} frames, "
+        f"agents {info.spec.agent_names}; {n_params / 1e6:.2f} M parameters"
+    )
+    run_config = to_dict(cfg) | {"dataset": str(cfg.dataset), "output_dir": str(out)}
+    trainer = Trainer(
+        policy, data, cfg.policy.horizon, cfg.train, out, run_config, info.spec, stats, cfg.wandb
+    )
+    if cfg.resume:
+        echo(f"resumed from {trainer.resume()} (step {trainer.step})")
+    echo(f"device {trainer.device}, {cfg.train.steps} steps, batch {cfg.train.batch_size}/agent")
+    record = trainer.fit()
+    losses = ", ".join(f"{k} {v:.4f}" for k, v in record.items() if k.startswith("loss"))
+    echo(f"done in {time.time() - t0:.1f} s: step {trainer.step}, {losses}")
+    echo(f"checkpoints in {trainer.checkpoint_dir}")
+    return out, record | {"wall_s": time.time() - t0, "parameters": n_params}
