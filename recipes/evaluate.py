@@ -28,8 +28,7 @@ import numpy as np
 
 from mimicd.checkpoint import CheckpointError, load_policy
 from mimicd.data import DatasetError
-from mimicd.data.schema import Scene
-from mimicd.envs.render import render_png
+from mimicd.envs.render import render_overlay
 from mimicd.envs.tasks import task_config
 from mimicd.evaluation import dataset_reference, official_reference, score, table
 from mimicd.reference import require_reference_dir
@@ -118,7 +117,8 @@ def main(cfg: EvaluateConfig) -> Path:
         )
     first_method, first = next(iter(runs.items()))
     scene = task_config(env).scene
-    plot_all(first[0][1], scene, out / "trajectories.png", f"{first_method} seed {first[0][0]}")
+    title = f"{first_method} seed {first[0][0]}"
+    render_overlay(first[0][1], scene, out / "trajectories.png", title)
     print(text)
     print(f"wrote {out} in {time.time() - t0:.1f} s")
     return out
@@ -131,15 +131,6 @@ def policy_env(run) -> str:
     if scene_env not in ("swap", "road"):
         raise ValueError(f"cannot tell the environment of {run.dataset}: pass --env swap|road")
     return scene_env
-
-
-def plot_all(trajs: np.ndarray, scene: Scene, path: Path, title: str) -> None:
-    """Every episode's paths overlaid (agent colours), like the paper's trajectory figures."""
-    e, n = trajs.shape[:2]
-    # one polyline per agent and episode: separate the episodes with NaNs
-    gaps = np.full((n, e, 1, 2), np.nan)
-    joined = np.concatenate([trajs.transpose(1, 0, 2, 3), gaps], axis=2).reshape(n, -1, 2)
-    render_png(joined, scene, path, title=title)
 
 
 if __name__ == "__main__":

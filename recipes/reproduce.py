@@ -9,7 +9,8 @@
 For each dataset and method (MIMIC-D, Vanilla, MLP BC, MA-GAIL, centralized) it trains with the
 settings below, rolls the EMA policy out with the paper's start convention over ``--seeds`` x
 ``--n_episodes`` (perfect tracking, as the official evaluation), scores collisions, Fréchet-EMD
-against the official expert set and the swap modes, and writes ``--results`` (default
+against the official expert set and the swap modes, plots each run's first seed
+(``--out/<env>/<run>/trajectories.png``), and writes ``--results`` (default
 ``benchmarks/results/<env>.md``) with the tables, the exact command, the seeds, model sizes,
 steps and wall times. CPU preset: the paper's DiT at width 128 (depth 3, 4 heads; the paper uses
 256), 8,000 steps of batch 32 per agent with bf16 autocast; the paper trains 50 k (swap) and 250 k
@@ -37,10 +38,12 @@ from mimicd.config import (
     TrainConfig,
     TrainRunConfig,
 )
-from mimicd.data import DatasetError
-from mimicd.evaluation import official_reference, score, table
+from mimicd.data import DatasetError, resolve_dataset
+from mimicd.envs.render import render_overlay
+from mimicd.envs.tasks import task_config
+from mimicd.evaluation import dataset_reference, official_reference, score, table
 from mimicd.pipeline import train_run
-from mimicd.reference import require_reference_dir
+from mimicd.reference import reference_dir, require_reference_dir
 from mimicd.rollout import RolloutConfig, rollout, save_trajectories
 from mimicd.trainer import resolve_device
 
@@ -61,6 +64,9 @@ class ReproduceConfig:
     out: Path = Path("outputs/reproduce")
     results: Path | None = None  # default benchmarks/results/<env>.md
     threads: int = 2
+    # expert set for EMD: auto (official when $MIMICD_REFERENCE is found, else the first
+    # dataset), official, or a dataset folder
+    reference: str = "auto"
 
     def __post_init__(self):
         if self.env not in ("swap", "road"):
@@ -68,6 +74,13 @@ class ReproduceConfig:
         bad = set(self.methods.split(",")) - set(METHODS)
         if bad:
             raise ValueError(f"--methods: unknown {sorted(bad)}; choose from {METHODS}")
+
+
+def expert_set(cfg: ReproduceConfig, datasets: list[str]):
+    if cfg.reference == "official" or (cfg.reference == "auto" and reference_dir() is not None):
+        return official_reference(cfg.env, require_reference_dir()), "the official expert set"
+    folder = datasets[0] if cfg.reference == "auto" else cfg.reference
+    return dataset_reference(resolve_dataset(folder)), f"{folder} (100 episodes, RandomState(0))"
 
 
 def run_config(cfg: ReproduceConfig, dataset: str, method: str, out: Path) -> TrainRunConfig:
@@ -97,7 +110,7 @@ def main(cfg: ReproduceConfig) -> Path:
     torch.set_num_threads(cfg.threads)
     datasets = (cfg.datasets or f"official:{cfg.env}").split(",")
     seeds = [int(s) for s in cfg.seeds.split(",")]
-    reference = official_reference(cfg.env, require_reference_dir())
+    reference, reference_name = expert_set(cfg, datasets)
     results, facts = {}, []
     for dataset in datasets:
         tag = dataset.replace("official:", "official_").rstrip("/").split("/")[-1]
@@ -127,20 +140,30 @@ def main(cfg: ReproduceConfig) -> Path:
                 arrays[f"{method}_seed{s}"] = roll["trajs"]
                 scores.append(score(roll["trajs"], cfg.env, reference) | {"seed": s})
             save_trajectories(out / "trajectories.npz", arrays)
+            first = next(iter(arrays))
+            render_overlay(
+                arrays[first],
+                task_config(cfg.env).scene,
+                out / "trajectories.png",
+                title=f"{method} ({tag}), {first}",
+            )
             eval_s = time.time() - t1
             name = f"{method} ({tag})"
             results[name] = scores
             facts.append((name, n_params, cfg.steps, train_s, eval_s, time.time() - t0))
-            print(f"[{tag}/{method}] train {train_s:.0f} s, eval {eval_s:.0f} s")
+            print(
+                f"[{tag}/{method}] train {train_s:.0f} s, eval {eval_s:.0f} s; plot "
+                f"{out / 'trajectories.png'}"
+            )
             (cfg.out / cfg.env / "results.json").write_text(json.dumps(results, indent=2))
     path = cfg.results or Path(f"benchmarks/results/{cfg.env}.md")
-    write_report(path, cfg, results, facts, seeds, time.time() - t_all)
+    write_report(path, cfg, results, facts, seeds, time.time() - t_all, reference_name)
     print(table(results, cfg.env))
     print(f"wrote {path} ({time.time() - t_all:.0f} s in all)")
     return path
 
 
-def write_report(path: Path, cfg, results, facts, seeds, wall) -> None:
+def write_report(path: Path, cfg, results, facts, seeds, wall, reference_name) -> None:
     command = "uv run python recipes/reproduce.py " + shlex.join(sys.argv[1:])
     device = "CUDA" if torch.cuda.is_available() else f"CPU ({cfg.threads} threads)"
     lines = [
@@ -149,8 +172,8 @@ def write_report(path: Path, cfg, results, facts, seeds, wall) -> None:
         f"Command: `{command}`",
         "",
         f"Device: {device}. Evaluation: the paper's start convention, perfect tracking, "
-        f"seeds {seeds}, {cfg.n_episodes} episodes each; EMD against the official expert set "
-        "(reference README §6.1). Total wall time: "
+        f"seeds {seeds}, {cfg.n_episodes} episodes each; EMD against {reference_name}. "
+        "Total wall time: "
         f"{wall / 60:.1f} min.",
         "",
         "| run | parameters | steps | train | evaluate | total |",

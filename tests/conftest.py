@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +17,23 @@ from mimicd.data import AgentSpec, DatasetSpec, MultiAgentDatasetWriter, Obstacl
 from mimicd.reference import ENV_VAR, reference_dir
 
 XY = ("x", "y")
+REPO = Path(__file__).resolve().parents[1]
+
+
+def run_recipe(*args, check: bool = True, timeout: int = 600) -> subprocess.CompletedProcess:
+    """Run ``python <recipe> <args>`` from the repository root, as the README shows it."""
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    proc = subprocess.run(
+        [sys.executable, *map(str, args)],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+    if check and proc.returncode != 0:
+        raise AssertionError(f"{args} failed:\n{proc.stdout}\n{proc.stderr}")
+    return proc
 
 
 def make_spec(

@@ -146,35 +146,25 @@ def test_frechet_emd_reproduces_the_reference_targets(reference):
 
 def test_evaluate_recipe_scores_the_official_rollouts(reference, tmp_path):
     import json
-    import subprocess
-    import sys
-    from pathlib import Path
 
-    repo = Path(__file__).resolve().parents[1]
+    from conftest import run_recipe
+
     cases = (("swap", "swap_sampled.npz", SWAP_TOTAL), ("road", "road_sampled.npz", ROAD_0675))
     for env, npz, want in cases:
         out = tmp_path / env
-        proc = subprocess.run(
-            [
-                sys.executable,
-                "recipes/evaluate.py",
-                "--env",
-                env,
-                "--trajectories",
-                str(reference / npz),
-                "--methods",
-                ",".join(want),
-                "--seeds",
-                "0",
-                "--out",
-                str(out),
-            ],
-            cwd=repo,
-            capture_output=True,
-            text=True,
-            timeout=300,
+        run_recipe(
+            "recipes/evaluate.py",
+            "--env",
+            env,
+            "--trajectories",
+            reference / npz,
+            "--methods",
+            ",".join(want),
+            "--seeds",
+            0,
+            "--out",
+            out,
         )
-        assert proc.returncode == 0, proc.stderr
         results = json.loads((out / "metrics.json").read_text())["results"]
         assert {m: r[0]["collisions"]["total"] for m, r in results.items()} == want
         emd = SWAP_EMD if env == "swap" else ROAD_EMD

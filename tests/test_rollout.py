@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+from conftest import run_recipe
 
 from mimicd.config import DenoiserConfig, DiffusionConfig, PolicyConfig
 from mimicd.data import compute_stats, load
@@ -69,39 +68,57 @@ def test_perfect_tracking_executes_the_planned_waypoint(swap_data):
 
 def test_evaluate_recipe_on_a_trained_run(tmp_path):
     run = tmp_path / "run"
-    train = [
-        sys.executable,
+    run_recipe(
         "recipes/train.py",
         "--config_path=recipes/configs/smoke.yaml",
         f"--output_dir={run}",
         "--train.steps=10",
-    ]
-    subprocess.run(train, cwd=REPO, check=True, capture_output=True, timeout=300)
-    out = tmp_path / "eval"
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "recipes/evaluate.py",
-            "--checkpoint",
-            str(run),
-            "--seeds",
-            "0,1",
-            "--n_episodes",
-            "5",
-            "--reference",
-            str(SWAP),
-            "--out",
-            str(out),
-        ],
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=300,
     )
-    assert proc.returncode == 0, proc.stderr
+    out = tmp_path / "eval"
+    run_recipe(
+        "recipes/evaluate.py",
+        "--checkpoint",
+        run,
+        "--seeds",
+        "0,1",
+        "--n_episodes",
+        5,
+        "--reference",
+        SWAP,
+        "--out",
+        out,
+    )
     results = json.loads((out / "metrics.json").read_text())["results"]["diffusion"]
     assert [r["seed"] for r in results] == [0, 1] and all(len(r["emd"]) == 2 for r in results)
     trajs = np.load(out / "trajectories.npz")
     assert sorted(trajs.files) == ["diffusion_seed0", "diffusion_seed1"]
     assert trajs["diffusion_seed0"].shape == (5, 2, 100, 2)
     assert "± " in (out / "table.md").read_text()
+
+
+def test_reproduce_recipe_smoke(tmp_path):
+    results = tmp_path / "swap.md"
+    run_recipe(
+        "recipes/reproduce.py",
+        "--env",
+        "swap",
+        "--datasets",
+        SWAP,
+        "--methods",
+        "mimicd,bc",
+        "--steps",
+        20,
+        "--width",
+        32,
+        "--seeds",
+        0,
+        "--n_episodes",
+        3,
+        "--out",
+        tmp_path / "runs",
+        "--results",
+        results,
+    )
+    text = results.read_text()
+    assert "mimicd (swap_expert)" in text and "bc (swap_expert)" in text and "Fréchet-EMD" in text
+    assert (tmp_path / "runs/swap/swap_expert-mimicd/trajectories.png").exists()

@@ -78,3 +78,13 @@ def render_mp4(paths: np.ndarray, scene: Scene, path: str | Path, fps: int = 10)
             container.mux(packet)
     plt.close(fig)
     return path
+
+
+def render_overlay(trajs: np.ndarray, scene: Scene, path: str | Path, title: str = "") -> Path:
+    """Every episode's paths ``(E, N, T, 2)`` overlaid, one colour per agent (the paper's
+    trajectory figures)."""
+    trajs = np.asarray(trajs)
+    e, n = trajs.shape[:2]
+    gaps = np.full((n, e, 1, 2), np.nan)  # separate the episodes' polylines
+    joined = np.concatenate([trajs.transpose(1, 0, 2, 3), gaps], axis=2).reshape(n, -1, 2)
+    return render_png(joined, scene, path, title=title)
