@@ -3,6 +3,7 @@ paper-size MIMIC-D, in fp32 and in bf16 autocast; and what bf16 changes in the m
 
     uv run python benchmarks/eval_speed.py --checkpoint outputs/train/swap_mimicd
     uv run python benchmarks/eval_speed.py            # untrained paper-size model (speed only)
+    uv run python benchmarks/eval_speed.py --precisions bf16
 
 Target: <= 60 s per seed on the 2-core CPU (the official loop: 8.2 s per episode, 13.7 min).
 """
@@ -27,6 +28,7 @@ def main():
     ap.add_argument("--checkpoint", default=None)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--episodes", type=int, default=100)
+    ap.add_argument("--precisions", default="none,bf16", help="comma-separated: none, bf16")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     if args.checkpoint:
@@ -37,7 +39,8 @@ def main():
         policy = make_policy(PolicyConfig(), read_info(root).spec, compute_stats(data), data)
     reference = dataset_reference("datasets/swap_expert")
     scores = {}
-    for amp in ("none", "bf16"):
+    precisions = args.precisions.split(",")
+    for amp in precisions:
         out = rollout(policy, RolloutConfig(n_episodes=args.episodes, amp=amp, progress=False))
         scores[amp] = score(out["trajs"], "swap", reference)
         print(
@@ -45,9 +48,10 @@ def main():
             f"x 2 agents; collisions {scores[amp]['collisions']}, EMD "
             f"{np.round(scores[amp]['emd'], 4).tolist()}"
         )
-    d = np.abs(np.array(scores["bf16"]["emd"]) - np.array(scores["none"]["emd"]))
-    dc = scores["bf16"]["collisions"]["total"] - scores["none"]["collisions"]["total"]
-    print(f"bf16 - fp32: total collisions {dc:+d}, EMD |difference| {np.round(d, 4).tolist()}")
+    if len(scores) == 2:
+        d = np.abs(np.array(scores["bf16"]["emd"]) - np.array(scores["none"]["emd"]))
+        dc = scores["bf16"]["collisions"]["total"] - scores["none"]["collisions"]["total"]
+        print(f"bf16 - fp32: total collisions {dc:+d}, EMD |difference| {np.round(d, 4).tolist()}")
 
 
 if __name__ == "__main__":
