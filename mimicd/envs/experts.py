@@ -65,9 +65,10 @@ def _spec(cfg) -> DatasetSpec:
     return DatasetSpec(agents=agents, fps=10, scene=cfg.scene)
 
 
-def _min_jerk(tau: np.ndarray) -> np.ndarray:
+def _progress(tau: np.ndarray) -> np.ndarray:
+    """Progress profile of the initial guesses (the optimiser's own profile is in trajopt)."""
     tau = np.clip(tau, 0.0, 1.0)
-    return 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+    return tau + tau**2 - tau**3
 
 
 class SwapExpert:
@@ -125,7 +126,7 @@ class SwapExpert:
         paths = []
         for k in range(2):
             lag = rng.uniform(-0.08, 0.08) if mode in (1, 2) else rng.uniform(-0.03, 0.03)
-            phase = _min_jerk(tau + lag * np.sin(np.pi * tau))
+            phase = _progress(tau + lag * np.sin(np.pi * tau))
             p = starts[k] + (goals[k] - starts[k]) * phase[:, None]
             bump = np.sin(np.pi * phase) ** 2  # y offset peaks where the agent is at x ≈ 10
             p[:, 1] += side[k] * height[mode][k] * bump
@@ -190,7 +191,7 @@ class RoadExpert:
         for rank, k in enumerate(order):
             t0 = rng.uniform(0.0, 0.08) + 0.17 * rank
             t1 = min(t0 + rng.uniform(0.5, 0.6), 1.0)
-            phase = _min_jerk((tau - t0) / (t1 - t0))
+            phase = _progress((tau - t0) / (t1 - t0))
             paths[k] = starts[k] + (goals[k] - starts[k]) * phase[:, None]
         return np.stack(paths)
 

@@ -4,8 +4,11 @@ Every agent's path over T steps is a smooth start-to-goal motion plus K sine mod
 
     p_i(τ) = s_i + (g_i − s_i)·φ(τ) + Σ_k c_ik · sin(kπτ)·sin(πτ),     τ = t / (T − 1)
 
-with φ the minimum-jerk profile 10τ³ − 15τ⁴ + 6τ⁵. Every term has zero velocity at both ends,
-so each demo starts and stops smoothly, and the endpoints are exact. The unknowns are the
+with φ(τ) = τ + τ² − τ³, the cubic that leaves the start at the mean speed (φ'(0) = 1) and
+stops at the goal (φ'(1) = 0), like the official demos (they are already moving at t = 0 and
+come to rest at the end). A profile starting from rest would make the first states of every
+demo nearly identical: a receding-horizon policy that sees only positions then learns to stand
+still at its start. The sine modes have zero velocity at both ends and the endpoints are exact. The unknowns are the
 coefficients c (N agents × K modes × 2 dims: 40 numbers for the swap at K = 10), and positions,
 velocities and accelerations are linear in them, so the objective (Σ speed² + w·Σ accel²) is a
 quadratic with analytic gradient and every constraint has an analytic Jacobian:
@@ -58,9 +61,9 @@ class Solution:
 
 
 def basis(steps: int, modes: int) -> tuple[np.ndarray, np.ndarray]:
-    """``(φ [T], B [T, K])``: the minimum-jerk profile and the sine modes."""
+    """``(φ [T], B [T, K])``: the start-to-goal profile and the sine modes."""
     tau = np.linspace(0.0, 1.0, steps)
-    phi = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+    phi = tau + tau**2 - tau**3
     k = np.arange(1, modes + 1)
     return phi, np.sin(np.pi * np.outer(tau, k)) * np.sin(np.pi * tau)[:, None]
 
