@@ -9,9 +9,10 @@ stops at the goal (φ'(1) = 0), like the official demos (they are already moving
 come to rest at the end). A profile starting from rest would make the first states of every
 demo nearly identical: a receding-horizon policy that sees only positions then learns to stand
 still at its start. The sine modes have zero velocity at both ends and the endpoints are exact.
-The unknowns are the coefficients c (N agents × K modes × 2 dims: 40 numbers for the swap at K = 10), and positions,
-velocities and accelerations are linear in them, so the objective (Σ speed² + w·Σ accel²) is a
-quadratic with analytic gradient and every constraint has an analytic Jacobian:
+The unknowns are the coefficients c (N agents × K modes × 2 dims: 40 numbers for the swap at
+K = 10), and positions, velocities and accelerations are linear in them, so the objective
+(Σ speed² + w·Σ accel²) is a quadratic with analytic gradient and every constraint has an
+analytic Jacobian:
 
 * disc obstacles: |p_i(t) − o| ≥ r for every step (squared form),
 * agent pairs: |p_i(t) − p_j(t)| ≥ d for every step,
