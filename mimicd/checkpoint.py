@@ -13,7 +13,7 @@ What mimicd adds by hand:
   truncated or bit-flipped file is *detected* on load instead of silently giving wrong tensors;
 * :func:`load_checkpoint` turns every failure into one :class:`CheckpointError` naming the file,
   and :func:`load_latest_good` falls back to the newest checkpoint that loads;
-* :class:`StateOf` wraps generators and stats so they checkpoint like modules;
+* :class:`StateOf` wraps the torch generators so they checkpoint like modules;
 * :func:`load_policy`, which rebuilds a policy from the stored config, dataset spec and
   statistics (no code in the file) and loads its raw or EMA weights.
 """
@@ -60,19 +60,6 @@ def generators_state(gens: dict[str, torch.Generator]) -> StateOf:
             g.set_state(state[name].cpu())
 
     return StateOf(lambda: {name: g.get_state() for name, g in gens.items()}, set_)
-
-
-def tensordict_state(td: TensorDict) -> StateOf:
-    """A TensorDict (e.g. dataset statistics) as a flat ``{"a.b.c": tensor}`` state, in place."""
-
-    def get():
-        return {".".join(k): v for k, v in td.items(include_nested=True, leaves_only=True)}
-
-    def set_(state):
-        for k, v in state.items():
-            td[tuple(k.split("."))] = v
-
-    return StateOf(get, set_)
 
 
 def make_checkpoint(**components) -> Checkpoint:

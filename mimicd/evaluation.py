@@ -16,7 +16,13 @@ from pathlib import Path
 
 import numpy as np
 
-from mimicd.metrics import count_collisions, frechet_emd, mode_histogram, total_variation
+from mimicd.metrics import (
+    collision_sweep,
+    count_collisions,
+    frechet_emd,
+    mode_histogram,
+    total_variation,
+)
 
 PAPER = {
     "swap": {"threshold": 2.7, "obstacles": [(10.0, 0.0, 3.9)], "sweep": (2.7, 2.25, 0.75)},
@@ -60,7 +66,8 @@ def score(trajs: np.ndarray, env: str, reference: np.ndarray | None = None) -> d
     p = PAPER[env]
     out: dict = {"episodes": int(trajs.shape[0])}
     out["collisions"] = count_collisions(trajs, p["threshold"], p["obstacles"])
-    out["sweep"] = {str(t): count_collisions(trajs, t, p["obstacles"])["agent"] for t in p["sweep"]}
+    sweep = collision_sweep(trajs, p["sweep"], p["obstacles"])
+    out["sweep"] = {str(t): c["agent"] for t, c in sweep.items()}
     if reference is not None:
         out["emd"] = [
             frechet_emd(reference[:, k].astype(np.float64), trajs[:, k].astype(np.float64))

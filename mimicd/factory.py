@@ -16,14 +16,12 @@ from mimicd.baselines.magail import GAILPolicy, GeneratorHead
 from mimicd.config import PolicyConfig
 from mimicd.data.schema import DatasetSpec
 from mimicd.data.windows import window_table
-from mimicd.observation import ObservationFunction, Part, agent_entry, feature_stat
+from mimicd.observation import ObservationFunction, Part, agent_entry, parts_stats
 from mimicd.policy import STATE_KEY, DiffusionHead, DiffusionPolicy, MultiAgentPolicy, Normalizer
 
 
 def _norm(stats: TensorDict, agents: list[str], parts: list[Part]) -> Normalizer:
-    mean = torch.cat([feature_stat(stats, agents, p, "mean") for p in parts])
-    std = torch.cat([feature_stat(stats, agents, p, "std") for p in parts])
-    return Normalizer(mean, std)
+    return Normalizer(*parts_stats(stats, agents, parts))
 
 
 def measure_sigma_data(head: DiffusionHead, data: TensorDict, agents: list[str], idx) -> float:

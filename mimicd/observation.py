@@ -113,10 +113,16 @@ class ObservationFunction:
     def stats(self, stats: TensorDict) -> tuple[torch.Tensor, torch.Tensor]:
         """Mean and std ``[Do]`` of the observation, block by block, from dataset statistics
         (the layout of :func:`mimicd.data.compute_stats`)."""
-        out = []
-        for s in ("mean", "std"):
-            out.append(torch.cat([feature_stat(stats, self.agents, p, s) for p in self.parts]))
-        return out[0], out[1]
+        return parts_stats(stats, self.agents, self.parts)
+
+
+def parts_stats(
+    stats: TensorDict, agents: list[str], parts: tuple[Part, ...] | list[Part]
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Mean and std of the concatenation of feature blocks ``parts``, block by block."""
+    mean = torch.cat([feature_stat(stats, agents, p, "mean") for p in parts])
+    std = torch.cat([feature_stat(stats, agents, p, "std") for p in parts])
+    return mean, std
 
 
 def feature_stat(stats: TensorDict, agents: list[str], p: Part, stat: str) -> torch.Tensor:

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import time
 from contextlib import nullcontext
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +24,7 @@ from tqdm.auto import tqdm
 
 from mimicd import keys
 from mimicd.envs.navigation import NavigationEnv
-from mimicd.envs.tasks import task_config
+from mimicd.envs.tasks import make_env
 from mimicd.policy import MultiAgentPolicy
 
 
@@ -52,10 +52,8 @@ class RolloutConfig:
 
 
 def make_eval_env(cfg: RolloutConfig, device="cpu") -> NavigationEnv:
-    task = task_config(cfg.env, cfg.convention)
-    if cfg.tracking == "perfect":
-        task = replace(task, max_step=1e9, dynamics="integrator")
-    return NavigationEnv(task, cfg.n_episodes, device=device, seed=cfg.seed)
+    perfect = {"max_step": 1e9, "dynamics": "integrator"} if cfg.tracking == "perfect" else {}
+    return make_env(cfg.env, cfg.n_episodes, cfg.convention, device, cfg.seed, **perfect)
 
 
 @torch.no_grad()
