@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 
 METHODS = ("diffusion", "centralized", "bc", "magail")
 SAMPLERS = ("euler", "heun")
+PLAN_FRAMES = ("absolute", "relative")
 
 
 def _positive(obj, *names: str) -> None:
@@ -84,13 +85,22 @@ class DiffusionConfig:
     # The plan starts at the agent's current state: plan = (s_t, a_t, …, a_{t+H−2}), its first
     # step forced to s_t while sampling (the official inpainting; needs state dims = action dims).
     inpaint_state: bool = True
+    # "absolute" (official): plans are positions, normalised per dim. "relative": plans are
+    # offsets from the current state, normalised per plan step and dim (the next waypoint is
+    # then resolved at unit scale; needs state dims = action dims).
+    plan_frame: str = "absolute"
     endpoint_loss_weight: float = 2.0  # + w·MSE of the denoised first step (official: 2)
     condition_dropout: float = 0.2  # p of dropping each observation scalar in training
+    # std of Gaussian noise added to every agent's observed state in training (state units),
+    # the target plans kept clean: the policy learns to steer back onto the demonstrations.
+    # 0 = off (official).
+    state_noise: float = 0.0
     guidance_scale: float = 1.0  # classifier-free guidance w; 1 = conditional model only
 
     def __post_init__(self):
         _positive(self, "horizon", "n_action_steps", "num_inference_steps")
         _choice(self, "sampler", SAMPLERS)
+        _choice(self, "plan_frame", PLAN_FRAMES)
         if self.inpaint_state and self.horizon < 2:
             raise ValueError("DiffusionConfig.horizon must be >= 2 with inpaint_state")
         if self.n_action_steps > self.plan_actions:
@@ -105,6 +115,8 @@ class DiffusionConfig:
             )
         if self.sigma_data is not None and self.sigma_data <= 0:
             raise ValueError(f"DiffusionConfig.sigma_data must be > 0, got {self.sigma_data}")
+        if self.state_noise < 0:
+            raise ValueError(f"DiffusionConfig.state_noise must be >= 0, got {self.state_noise}")
         if not 0 <= self.condition_dropout < 1:
             raise ValueError(
                 f"DiffusionConfig.condition_dropout must be in [0, 1), got {self.condition_dropout}"
@@ -114,6 +126,11 @@ class DiffusionConfig:
                 "DiffusionConfig.guidance_scale != 1 needs an unconditional model: set "
                 "condition_dropout > 0"
             )
+
+    @property
+    def uses_state(self) -> bool:
+        """Whether the plan is built from the agent's current state (inpainting or offsets)."""
+        return self.inpaint_state or self.plan_frame == "relative"
 
     @property
     def plan_actions(self) -> int:

@@ -38,6 +38,26 @@ def measure_sigma_data(head: DiffusionHead, data: TensorDict, agents: list[str],
     return float(plans.double().std())
 
 
+def relative_plan_norm(
+    dc, data: TensorDict | None, agents: list[str], idx, dims: int
+) -> Normalizer:
+    """Per-step statistics ``[H, D]`` of the plans' offsets from the current state, over every
+    window of ``data`` (``plan_frame="relative"``); placeholders when ``data`` is None (the
+    buffers then come from a checkpoint)."""
+    h = dc.horizon
+    if data is None:
+        return Normalizer(torch.zeros(h, dims), torch.ones(h, dims))
+    idx = [idx] if isinstance(idx, int) else list(idx)
+    table, _ = window_table(data[keys.EPISODE], h)  # [F, H]
+    actions = torch.cat([agent_entry(data, agents, i, (keys.ACTION,)) for i in idx], -1)
+    state = torch.cat([agent_entry(data, agents, i, STATE_KEY) for i in idx], -1)
+    plans = actions[table].double()  # [F, H, D]
+    if dc.inpaint_state:
+        plans = torch.cat([state.double().unsqueeze(1), plans[:, : h - 1]], dim=1)
+    offsets = plans - state.double().unsqueeze(1)
+    return Normalizer(offsets.mean(0), offsets.std(0))
+
+
 def make_policy(
     cfg: PolicyConfig,
     spec: DatasetSpec,
@@ -60,13 +80,22 @@ def make_policy(
     action_dims = [len(a.action_names) for a in spec.agents]
     state_dims = [len(a.state_names) for a in spec.agents]
     dc = cfg.diffusion
-    if cfg.method in ("diffusion", "centralized") and dc.inpaint_state:
+    if cfg.method in ("diffusion", "centralized") and dc.uses_state:
         for a, ds, da in zip(agents, state_dims, action_dims, strict=True):
             if ds != da:
                 raise ValueError(
-                    f"diffusion.inpaint_state needs state dims = action dims, but agent {a} has "
-                    f"{ds} state and {da} action dims: set --policy.diffusion.inpaint_state=false"
+                    f"diffusion.inpaint_state and plan_frame=relative need state dims = action "
+                    f"dims, but agent {a} has {ds} state and {da} action dims: set "
+                    "--policy.diffusion.inpaint_state=false --policy.diffusion.plan_frame=absolute"
                 )
+    relative = cfg.method in ("diffusion", "centralized") and dc.plan_frame == "relative"
+    if relative and measure and data is None:
+        raise ValueError("plan_frame=relative measures plan statistics: no training data given")
+    if relative:
+        data_ = data if measure else None
+        action_norms = [
+            relative_plan_norm(dc, data_, agents, i, d) for i, d in enumerate(action_dims)
+        ]
     measure = measure and dc.sigma_data is None
     if measure and data is None and cfg.method in ("diffusion", "centralized"):
         raise ValueError("sigma_data is None (measure it) but no training data was given")
@@ -87,6 +116,8 @@ def make_policy(
         joint = ObservationFunction(agents, None, cfg.observation, dims)
         joint_parts = [Part(keys.FEATURE_ACTION, i) for i in range(n)]
         joint_norm = _norm(stats, agents, joint_parts)
+        if relative:
+            joint_norm = relative_plan_norm(dc, data_, agents, list(range(n)), sum(action_dims))
         head = sigma(
             lambda s: DiffusionHead(dc, _norm(stats, agents, list(joint.parts)), joint_norm, s),
             list(range(n)),

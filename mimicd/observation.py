@@ -41,6 +41,25 @@ def agent_entry(td: TensorDict, agents: list[str], i: int, key: tuple[str, ...])
     return td.get((agents[i], *key))
 
 
+def perturb_states(
+    td: TensorDict, agents: list[str], std: float, generator: torch.Generator | None = None
+) -> TensorDict:
+    """A copy of ``td`` with N(0, std²) noise added to every agent's ``("observation",
+    "state")`` (both layouts); everything else, the actions included, is unchanged.
+
+    Training on perturbed states with clean target plans teaches a policy to steer back to the
+    demonstrations from where its own execution errors take it (DART-style noise injection).
+    """
+    out = td.clone()
+    names = [keys.AGENTS] if keys.AGENTS in td.keys() else agents
+    for name in names:
+        key = (name, keys.OBSERVATION, keys.STATE)
+        x = out.get(key)
+        noise = torch.randn(x.shape, generator=generator, device=x.device, dtype=x.dtype)
+        out.set(key, x + std * noise)
+    return out
+
+
 @dataclass(frozen=True)
 class Part:
     """One block of an observation vector: an agent's feature, or a shared feature."""

@@ -32,7 +32,7 @@ from torch import nn
 from mimicd import edm, keys
 from mimicd.config import DiffusionConfig
 from mimicd.nn.dit import DiT, DiTConfig
-from mimicd.observation import ObservationFunction, agent_entry
+from mimicd.observation import ObservationFunction, agent_entry, perturb_states
 
 STATE_KEY = (keys.OBSERVATION, keys.STATE)
 
@@ -173,7 +173,7 @@ class DiffusionHead(nn.Module):
         d = cfg.denoiser
         self.net = DiT(
             DiTConfig(
-                action_dim=action_norm.mean.numel(),
+                action_dim=action_norm.mean.shape[-1],
                 obs_dim=obs_norm.mean.numel(),
                 horizon=cfg.horizon,
                 width=d.width,
@@ -189,7 +189,16 @@ class DiffusionHead(nn.Module):
         """Normalised training plan ``[B, H, D]`` from raw actions ``[B, H, D]`` and state."""
         if self.cfg.inpaint_state:
             actions = torch.cat([state.unsqueeze(1), actions[:, : self.cfg.horizon - 1]], dim=1)
+        if self.cfg.plan_frame == "relative":
+            actions = actions - state.unsqueeze(1)
         return self.action_norm(actions)
+
+    def raw_plan(self, x: torch.Tensor, state: torch.Tensor | None) -> torch.Tensor:
+        """Inverse of :meth:`clean_plan` on a normalised plan ``[B, H, D]``."""
+        actions = self.action_norm.unnormalize(x)
+        if self.cfg.plan_frame == "relative":
+            actions = actions + state.unsqueeze(1)
+        return actions
 
     def loss(
         self,
@@ -241,19 +250,25 @@ class DiffusionHead(nn.Module):
         """Raw actions ``[B, plan_actions, D]`` for raw observations ``[B, Do]``."""
         cfg = self.cfg
         o = self.obs_norm(obs)
-        inpaint = self.action_norm(state) if cfg.inpaint_state else None
+        inpaint = None
+        if cfg.inpaint_state:  # the plan's first step is the current state
+            if cfg.plan_frame == "relative":  # offset 0, normalised with step 0's statistics
+                mean, std = self.action_norm.mean[0], self.action_norm.std[0]
+                inpaint = ((torch.zeros_like(state) - mean) / std).to(o.dtype)
+            else:
+                inpaint = self.action_norm(state)
         sigmas = edm.karras_sigmas(cfg.num_inference_steps, cfg.sigma_min, cfg.sigma_max, cfg.rho)
         x = edm.sample(
             self.guided_net(o),
             o,
-            (cfg.horizon, self.action_norm.mean.numel()),
+            (cfg.horizon, self.action_norm.mean.shape[-1]),
             self.sigma_data,
             generator=generator,
             method=cfg.sampler,
             inpaint=inpaint,
             sigmas=sigmas,
         )
-        actions = self.action_norm.unnormalize(x)  # [B, H, D]
+        actions = self.raw_plan(x, state)  # [B, H, D]
         return actions[:, 1:] if cfg.inpaint_state else actions
 
 
@@ -275,7 +290,9 @@ class DiffusionPolicy(MultiAgentPolicy):
         self.heads = nn.ModuleList(heads)
 
     def agent_loss(self, i, batch, generator=None):
-        state = agent_entry(batch, self.agents, i, STATE_KEY) if self.cfg.inpaint_state else None
+        if self.training and self.cfg.state_noise > 0:
+            batch = perturb_states(batch, self.agents, self.cfg.state_noise, generator)
+        state = agent_entry(batch, self.agents, i, STATE_KEY) if self.cfg.uses_state else None
         loss = self.heads[i].loss(
             self.obs_fns[i](batch),
             agent_entry(batch, self.agents, i, (keys.ACTION,)),
@@ -286,5 +303,5 @@ class DiffusionPolicy(MultiAgentPolicy):
         return {f"loss_{self.agents[i]}": loss}
 
     def plan(self, i, obs, generator=None):
-        state = agent_entry(obs, self.agents, i, STATE_KEY) if self.cfg.inpaint_state else None
+        state = agent_entry(obs, self.agents, i, STATE_KEY) if self.cfg.uses_state else None
         return self.heads[i].sample(self.obs_fns[i](obs), state, generator)

@@ -37,6 +37,7 @@ from mimicd.config import (
     PolicyConfig,
     TrainConfig,
     TrainRunConfig,
+    to_dict,
 )
 from mimicd.data import DatasetError, resolve_dataset
 from mimicd.envs.render import render_overlay
@@ -59,6 +60,10 @@ class ReproduceConfig:
     width: int = 128  # DiT width of the diffusion methods (paper: 256)
     batch_size: int = 32
     amp: str = "bf16"  # training and planning precision: bf16 | none
+    # diffusion plans: offsets from the current state, normalised per step (official: absolute)
+    plan_frame: str = "relative"
+    state_noise: float = 0.05  # training noise on the observed states (official: 0)
+    condition_dropout: float = 0.0  # (official: 0.2, although it samples without guidance)
     seeds: str = "0,10,20,30,40,50,60,70,80,90"  # evaluation seeds (the paper's stored seeds)
     n_episodes: int = 100
     out: Path = Path("outputs/reproduce")
@@ -88,7 +93,12 @@ def run_config(cfg: ReproduceConfig, dataset: str, method: str, out: Path) -> Tr
     policy = PolicyConfig(
         method={"mimicd": "diffusion", "vanilla": "diffusion"}.get(method, method),
         observation=ObservationConfig(other_states=method != "vanilla"),
-        diffusion=DiffusionConfig(denoiser=denoiser),
+        diffusion=DiffusionConfig(
+            denoiser=denoiser,
+            plan_frame=cfg.plan_frame,
+            state_noise=cfg.state_noise,
+            condition_dropout=cfg.condition_dropout,
+        ),
     )
     train = TrainConfig(
         steps=cfg.steps,
@@ -105,6 +115,21 @@ def run_config(cfg: ReproduceConfig, dataset: str, method: str, out: Path) -> Tr
     return TrainRunConfig(dataset=dataset, output_dir=str(out), policy=policy, train=train)
 
 
+def check_reusable(out: Path, rc: TrainRunConfig) -> None:
+    """A run found in ``--out`` is reused only when it was trained with these settings."""
+    saved = json.loads((out / "config.json").read_text())
+    wanted = json.loads(json.dumps(to_dict(rc)))  # tuples -> lists, as saved
+    for run in (saved, wanted):  # how it ran, not what it learned
+        for key in ("progress", "num_threads", "device"):
+            run["train"].pop(key, None)
+    for section in ("dataset", "policy", "train"):
+        if saved.get(section) != wanted[section]:
+            raise ValueError(
+                f"{out} holds a run trained with other {section} settings than this command's: "
+                "delete it or choose another --out"
+            )
+
+
 def main(cfg: ReproduceConfig) -> Path:
     t_all = time.time()
     torch.set_num_threads(cfg.threads)
@@ -118,6 +143,8 @@ def main(cfg: ReproduceConfig) -> Path:
             out = cfg.out / cfg.env / f"{tag}-{method}"
             rc = run_config(cfg, dataset, method, out)
             done = (out / "checkpoints").is_dir() and any((out / "checkpoints").iterdir())
+            if done:
+                check_reusable(out, rc)
             t0 = time.time()
             if not done:
                 prefix = f"[{tag}/{method}]"
@@ -175,6 +202,11 @@ def write_report(path: Path, cfg, results, facts, seeds, wall, reference_name) -
         f"seeds {seeds}, {cfg.n_episodes} episodes each; EMD against {reference_name}. "
         "Total wall time: "
         f"{wall / 60:.1f} min.",
+        "",
+        f"Diffusion methods: DiT width {cfg.width}, depth 3, 4 heads, H = 25, h = 1, N = 10 Euler "
+        f"steps, plan frame {cfg.plan_frame}, state noise {cfg.state_noise}, condition dropout "
+        f"{cfg.condition_dropout}, {cfg.steps} steps of batch {cfg.batch_size} per agent, "
+        f"precision {cfg.amp}.",
         "",
         "| run | parameters | steps | train | evaluate | total |",
         "|---|---|---|---|---|---|",

@@ -18,7 +18,7 @@ from mimicd.config import (
 )
 from mimicd.data import WindowSampler, compute_stats, load
 from mimicd.factory import make_policy
-from mimicd.observation import ObservationFunction
+from mimicd.observation import ObservationFunction, perturb_states
 
 METHODS = ["diffusion", "centralized", "bc", "magail"]
 TINY = DenoiserConfig(width=32, depth=1, heads=2, obs_token_width=16)
@@ -196,11 +196,12 @@ def _perturb_everything_but(obs, keep_state_of: list[int]):
     return out
 
 
-def test_decentralization_plans_depend_only_on_the_observation_function(dataset):
+@pytest.mark.parametrize("plan_frame", ["absolute", "relative"])
+def test_decentralization_plans_depend_only_on_the_observation_function(dataset, plan_frame):
     data = dataset[1]
     obs = data[:6]
     for other_states in (True, False):
-        cfg = policy_cfg(other_states=other_states)
+        cfg = policy_cfg(other_states=other_states, plan_frame=plan_frame, state_noise=0.1)
         policy = build(dataset, cfg)
         _warm(policy, cfg, dataset, steps=5)  # a trained-looking net, not the zero init
         with torch.no_grad():
@@ -329,3 +330,62 @@ def test_action_keys_match_the_dataset_layout(dataset):
     policy = build(dataset, policy_cfg("bc"))
     out = policy.eval().predict_action_chunk(dataset[1][:3])
     assert out[keys.AGENTS, keys.ACTION].shape == (3, 3, 1, 2)
+
+
+def test_relative_plan_frame_round_trips_and_restores_from_a_state_dict(dataset):
+    spec, data, stats = dataset
+    cfg = policy_cfg(plan_frame="relative")
+    policy = build(dataset, cfg)
+    head = policy.heads[1]
+    assert head.action_norm.mean.shape == (6, 2)  # per plan step and dim
+    assert torch.equal(head.action_norm.mean[0], torch.zeros(2))  # step 0 is the state itself
+    assert torch.equal(head.action_norm.std[0], torch.ones(2))
+    batch = windows(dataset, 6).sample()
+    actions = batch["agents", "action"][:, 1]
+    state = batch["agents", "observation", "state"][:, 1]
+    plan = torch.cat([state.unsqueeze(1), actions[:, :5]], dim=1)
+    x0 = head.clean_plan(actions, state)
+    torch.testing.assert_close(head.raw_plan(x0, state), plan)
+    torch.testing.assert_close(x0[:, 0], torch.zeros_like(x0[:, 0]))
+    # offsets from the state are normalised to unit scale at every step past the first
+    windows_all = windows(dataset, 6, batch=4000).sample()
+    offsets = head.clean_plan(
+        windows_all["agents", "action"][:, 1], windows_all["agents", "observation", "state"][:, 1]
+    )
+    assert 0.7 < float(offsets[:, 1:].std()) < 1.3
+    _warm(policy, cfg, dataset, steps=3)
+    restored = make_policy(cfg, spec, stats, data=None, measure=False)
+    restored.load_state_dict(policy.state_dict())
+    obs = data[:5]
+    for i in range(3):
+        torch.testing.assert_close(_plan(restored, obs, i), _plan(policy, obs, i), rtol=0, atol=0)
+    with pytest.raises(ValueError, match="relative"):
+        make_policy(cfg, spec, stats, data=None)
+
+
+def test_state_noise_perturbs_only_states_and_only_in_training(dataset):
+    batch = windows(dataset, 6, batch=512).sample()
+    noisy = perturb_states(batch, [], 0.25, torch.Generator().manual_seed(0))
+    delta = noisy["agents", "observation", "state"] - batch["agents", "observation", "state"]
+    assert 0.22 < float(delta.std()) < 0.28 and abs(float(delta.mean())) < 0.03
+    for key in [("agents", "action"), ("agents", "observation", "goal")]:
+        assert torch.equal(noisy[key], batch[key])
+    cfg = policy_cfg(state_noise=0.25, condition_dropout=0.0, denoiser=TINY_NO_DROPOUT)
+    policy = build(dataset, cfg)
+    _warm(policy, cfg, dataset, steps=3)
+    small = batch[:16]
+
+    def loss(p):
+        return p(small, torch.Generator().manual_seed(1))["loss"]
+
+    policy.train()
+    noisy_loss = loss(policy)
+    policy.cfg.state_noise = 0.0
+    clean_loss = loss(policy)
+    assert not torch.equal(noisy_loss, clean_loss)
+    policy.eval()  # evaluation losses never see the noise
+    eval_clean = loss(policy)
+    policy.cfg.state_noise = 0.25
+    assert torch.equal(loss(policy), eval_clean)
+    with pytest.raises(ValueError, match="state_noise"):
+        DiffusionConfig(state_noise=-1.0)

@@ -12,7 +12,7 @@ import torch
 
 from mimicd import keys
 from mimicd.config import DiffusionConfig
-from mimicd.observation import ObservationFunction, agent_entry
+from mimicd.observation import ObservationFunction, agent_entry, perturb_states
 from mimicd.policy import STATE_KEY, DiffusionHead, MultiAgentPolicy
 
 
@@ -39,8 +39,10 @@ class CentralizedDiffusionPolicy(MultiAgentPolicy):
 
     def losses(self, batches, generator=None):
         batch = batches[0]  # one joint sample: per-agent draws do not apply
+        if self.training and self.cfg.state_noise > 0:
+            batch = perturb_states(batch, self.agents, self.cfg.state_noise, generator)
         is_pad = agent_entry(batch, self.agents, 0, (keys.ACTION_IS_PAD,))
-        state = self._joint(batch, STATE_KEY) if self.cfg.inpaint_state else None
+        state = self._joint(batch, STATE_KEY) if self.cfg.uses_state else None
         loss = self.head.loss(
             self.obs_fns[0](batch), self._joint(batch, (keys.ACTION,)), is_pad, state, generator
         )
@@ -48,7 +50,7 @@ class CentralizedDiffusionPolicy(MultiAgentPolicy):
 
     def plan_agents(self, obs, agents):
         gen = self._generators[0] if self._generators else None
-        state = self._joint(obs, STATE_KEY) if self.cfg.inpaint_state else None
+        state = self._joint(obs, STATE_KEY) if self.cfg.uses_state else None
         joint = self.head.sample(self.obs_fns[0](obs), state, gen)  # [B, h', ΣD]
         parts = joint.split(self.action_dims, dim=-1)
         return {i: parts[i] for i in agents}
