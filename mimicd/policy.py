@@ -157,6 +157,14 @@ class DiffusionHead(nn.Module):
     The plan is the agent's next ``H`` actions, or with ``inpaint_state`` its current state
     followed by its next ``H − 1`` actions (state normalised with the action statistics: in the
     navigation tasks both are positions).
+
+    ``plan_frame="absolute"`` (the official choice) normalises the plan per dim with the
+    dataset's action statistics. ``"relative"`` subtracts the current state first and
+    normalises each plan step with its own statistics (``action_norm`` then holds ``[H, D]``):
+    the next waypoint, a step of about 0.25 in a 20-unit swap world, is resolved at unit scale
+    instead of 1/25 of it. On the official swap demos, 1,000 training steps give a teacher-forced
+    next-waypoint error of 0.07 (relative) against 0.46 (absolute), for a demonstrated step of
+    0.23 (``benchmarks/next_waypoint.py``; ``benchmarks/README.md``).
     """
 
     def __init__(
