@@ -1,5 +1,6 @@
 """One seed of the swap evaluation: 100 episodes x 99 replans x 2 agents (h = 1, N = 10 Euler),
-paper-size MIMIC-D, in fp32 and in bf16 autocast; and what bf16 changes in the metrics.
+paper-size MIMIC-D, in fp32, in bf16 autocast and with a compiled planner (bf16); and what each
+changes in the metrics against fp32.
 
     uv run python benchmarks/eval_speed.py --checkpoint outputs/train/swap_mimicd
     uv run python benchmarks/eval_speed.py            # untrained paper-size model (speed only)
@@ -11,6 +12,8 @@ Target: <= 60 s per seed on the 2-core CPU (the official loop: 8.2 s per episode
 from __future__ import annotations
 
 import argparse
+import time
+from contextlib import nullcontext
 
 import numpy as np
 import torch
@@ -20,7 +23,7 @@ from mimicd.config import PolicyConfig
 from mimicd.data import compute_stats, load, read_info
 from mimicd.evaluation import dataset_reference, score
 from mimicd.factory import make_policy
-from mimicd.rollout import RolloutConfig, rollout
+from mimicd.rollout import RolloutConfig, make_eval_env, rollout
 
 
 def main():
@@ -28,7 +31,12 @@ def main():
     ap.add_argument("--checkpoint", default=None)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--episodes", type=int, default=100)
-    ap.add_argument("--precisions", default="none,bf16", help="comma-separated: none, bf16")
+    ap.add_argument(
+        "--precisions",
+        default="none,bf16,bf16+compile",
+        help="comma-separated: none, bf16, none+compile, bf16+compile (compiled planners are "
+        "warmed up before timing; the compile time is printed apart)",
+    )
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     if args.checkpoint:
@@ -40,18 +48,43 @@ def main():
     reference = dataset_reference("datasets/swap_expert")
     scores = {}
     precisions = args.precisions.split(",")
-    for amp in precisions:
-        out = rollout(policy, RolloutConfig(n_episodes=args.episodes, amp=amp, progress=False))
-        scores[amp] = score(out["trajs"], "swap", reference)
-        print(
-            f"{amp:5s}: {float(out['seconds']):6.1f} s for {args.episodes} episodes x 99 steps "
-            f"x 2 agents; collisions {scores[amp]['collisions']}, EMD "
-            f"{np.round(scores[amp]['emd'], 4).tolist()}"
+    for variant in precisions:
+        amp, _, compiled = variant.partition("+")
+        cfg = RolloutConfig(
+            n_episodes=args.episodes, amp=amp, compile=bool(compiled), progress=False
         )
-    if len(scores) == 2:
-        d = np.abs(np.array(scores["bf16"]["emd"]) - np.array(scores["none"]["emd"]))
-        dc = scores["bf16"]["collisions"]["total"] - scores["none"]["collisions"]["total"]
-        print(f"bf16 - fp32: total collisions {dc:+d}, EMD |difference| {np.round(d, 4).tolist()}")
+        if compiled:
+            print(f"{variant}: compiled in {warm_up(policy, cfg):.1f} s")
+        out = rollout(policy, cfg)
+        scores[variant] = score(out["trajs"], "swap", reference)
+        print(
+            f"{variant:12s}: {float(out['seconds']):6.1f} s for {args.episodes} episodes x 99 "
+            f"steps x 2 agents; collisions {scores[variant]['collisions']}, EMD "
+            f"{np.round(scores[variant]['emd'], 4).tolist()}"
+        )
+    if "none" in scores:
+        for variant in scores:
+            if variant == "none":
+                continue
+            d = np.abs(np.array(scores[variant]["emd"]) - np.array(scores["none"]["emd"]))
+            dc = scores[variant]["collisions"]["total"] - scores["none"]["collisions"]["total"]
+            print(
+                f"{variant} - fp32: total collisions {dc:+d}, EMD |difference| "
+                f"{np.round(d, 4).tolist()}"
+            )
+
+
+def warm_up(policy, cfg: RolloutConfig) -> float:
+    """Compile the planner for this batch size and precision; returns the seconds it took."""
+    t0 = time.perf_counter()
+    policy.eval()
+    policy.compile_planner()
+    policy.reset(seed=cfg.seed)
+    obs = make_eval_env(cfg).reset()
+    amp = torch.autocast("cpu", dtype=torch.bfloat16) if cfg.amp == "bf16" else nullcontext()
+    with amp:
+        policy.predict_action_chunk(obs)
+    return time.perf_counter() - t0
 
 
 if __name__ == "__main__":

@@ -6,9 +6,11 @@
 Training: one joint step (both heads on 32 windows each, independent draws, backward, grad clip,
 fused AdamW, EMA) through :class:`mimicd.trainer.Trainer`, in fp32, with bf16 autocast, and with
 bf16 + ``torch.compile``. Planning: one plan of one agent (N = 10 Euler steps, inpainting) at
-batch 1 and at batch 100, fp32 and bf16 autocast. The variants are timed in turn within each
-repeat (these machines are noisy) and the medians printed. Data: 100 synthetic 2-agent episodes
-of 100 frames (speed does not depend on the values).
+batch 1 and at batch 100, fp32 and bf16 autocast, eager and through the compiled planner
+(``policy.compile_planner()``: Inductor with frozen weights; compiled during warm-up). The
+variants are timed in turn within each repeat (these machines are noisy) and the medians
+printed. Data: 100 synthetic 2-agent episodes of 100 frames (speed does not depend on the
+values).
 """
 
 from __future__ import annotations
@@ -95,20 +97,25 @@ def main():
                 f"train step  {name:13s} {t * 1e3:7.1f} ms  ({2 * 32 / t:5.0f} samples/s; "
                 f"2 agents x batch 32; {n / 1e6:.2f} M params per agent; {args.threads} threads)"
             )
-        policy = policies["fp32"].eval()
+        eager = policies["fp32"].eval()
+        compiled = policies["bf16"].eval()
+        compiled.compile_planner()  # Inductor, frozen weights (compiles at the first plan)
         for b in (1, 100):
             obs = data[:b]
             plans = {}
-            for amp in ("fp32", "bf16"):
+            for name in ("fp32", "bf16", "fp32+compile", "bf16+compile"):
                 ctx = (
-                    torch.autocast("cpu", dtype=torch.bfloat16) if amp == "bf16" else nullcontext()
+                    torch.autocast("cpu", dtype=torch.bfloat16)
+                    if name.startswith("bf16")
+                    else nullcontext()
                 )
+                policy = compiled if name.endswith("compile") else eager
 
-                def plan(obs=obs, ctx=ctx):
+                def plan(obs=obs, ctx=ctx, policy=policy):
                     with ctx, torch.inference_mode():
                         policy.plan(0, obs, None)
 
-                plans[amp] = plan
+                plans[name] = plan
             for name, t in interleaved(plans, args.repeats if b == 1 else 5).items():
                 print(f"plan        {name:13s} {t * 1e3:7.1f} ms  (one agent, batch {b}, N = 10)")
 

@@ -127,6 +127,13 @@ class MultiAgentPolicy(nn.Module):
                 self._queues[i].extend(plan[:, : self.n_action_steps].unbind(1))
         return self._pack(obs, [q.popleft() for q in self._queues])
 
+    def compile_planner(self, enable: bool = True) -> None:
+        """Compile every diffusion head's denoiser for planning (see
+        :meth:`DiffusionHead.compile_planner`); methods without one plan eagerly."""
+        for m in self.modules():
+            if isinstance(m, DiffusionHead):
+                m.compile_planner(enable)
+
     def reset(self, seed: int | None = None) -> None:
         """Clear the action queues; with ``seed``, give agent i its own generator (seed, i)."""
         for q in self._queues:
@@ -238,19 +245,40 @@ class DiffusionHead(nn.Module):
             loss = loss + cfg.endpoint_loss_weight * ((d[:, 0] - x0[:, 0]) ** 2).mean(-1)
         return loss.mean()
 
+    def compile_planner(self, enable: bool = True) -> None:
+        """Plan through a ``torch.compile``-d denoiser (Inductor, weights frozen into the graph
+        as constants at the first plan, C++ wrapper): for inference with final weights only.
+        Training, or any call with gradients enabled, keeps using the eager network. Calling it
+        again is a no-op; ``enable=False`` goes back to eager planning. Each new batch size
+        compiles once (seconds)."""
+        if not enable:
+            self.__dict__.pop("_compiled", None)
+            return
+        if self.__dict__.get("_compiled") is not None:
+            return
+        options = {"freezing": True, "cpp_wrapper": True}
+        self._compiled = torch.compile(self.net.forward_embedded, options=options, dynamic=False)
+
+    def _denoiser(self):
+        compiled = self.__dict__.get("_compiled")
+        if compiled is not None and not self.training and not torch.is_grad_enabled():
+            return compiled
+        return self.net.forward_embedded
+
     def guided_net(self, obs: torch.Tensor):
         """F for sampling given normalised ``obs``: conditional, or classifier-free guided when
         ``guidance_scale`` ≠ 1. The observation is embedded once per plan, not once per step."""
         e = self.net.obs_embed(obs)  # [B, W]
         w = self.cfg.guidance_scale
+        f = self._denoiser()
         if w == 1:
-            return lambda x, c_noise, _obs: self.net.forward_embedded(x, c_noise, e)
+            return lambda x, c_noise, _obs: f(x, c_noise, e)
         drop = torch.zeros(obs.shape, dtype=torch.bool, device=obs.device)
         e_u = self.net.obs_embed(obs, drop)  # every scalar dropped: the unconditional model
 
         def net(x, c_noise, _obs):
-            f_u = self.net.forward_embedded(x, c_noise, e_u)
-            return f_u + w * (self.net.forward_embedded(x, c_noise, e) - f_u)
+            f_u = f(x, c_noise, e_u)
+            return f_u + w * (f(x, c_noise, e) - f_u)
 
         return net
 

@@ -38,6 +38,7 @@ class RolloutConfig:
     seed: int = 0  # starts and every agent's noise
     tracking: str = "perfect"  # "perfect" (the official evaluation) or "env" (dynamics)
     amp: str = "none"  # "none" or "bf16" (autocast while planning)
+    compile: bool = False  # plan through torch.compile-d denoisers (policy.compile_planner)
     progress: bool = True
 
     def __post_init__(self):
@@ -63,6 +64,7 @@ def rollout(policy: MultiAgentPolicy, cfg: RolloutConfig) -> dict[str, np.ndarra
     device = policy.device
     env = make_eval_env(cfg, device)
     policy.eval()
+    policy.compile_planner(cfg.compile)
     policy.reset(seed=cfg.seed)
     td = env.reset()
     steps = env.cfg.steps

@@ -46,6 +46,7 @@ class EvaluateConfig:
     convention: str = "paper"  # start convention of the rollouts: paper | data
     tracking: str = "perfect"  # perfect (the official evaluation) | env (speed-limited)
     amp: str = "none"  # none | bf16 (planning in bf16 autocast)
+    compile: bool = False  # plan through torch.compile-d denoisers (compiles once, seconds)
     ema: bool = True  # evaluate the EMA weights
     reference: str = "official"  # expert set for EMD: official | a dataset folder | none
     out: str | None = None  # output folder (default outputs/eval/<name>)
@@ -96,6 +97,7 @@ def main(cfg: EvaluateConfig) -> Path:
                 seed=s,
                 tracking=cfg.tracking,
                 amp=cfg.amp,
+                compile=cfg.compile,
             )
             res = rollout(policy, rc)
             print(f"seed {s}: {cfg.n_episodes} episodes in {float(res['seconds']):.1f} s")

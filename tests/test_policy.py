@@ -389,3 +389,27 @@ def test_state_noise_perturbs_only_states_and_only_in_training(dataset):
     assert torch.equal(loss(policy), eval_clean)
     with pytest.raises(ValueError, match="state_noise"):
         DiffusionConfig(state_noise=-1.0)
+
+
+def test_compiled_planner_matches_eager_planning_and_leaves_training_eager(dataset):
+    cfg = policy_cfg()
+    policy = build(dataset, cfg)
+    _warm(policy, cfg, dataset, steps=3)
+    policy.eval()
+    obs = dataset[1][:4]
+    eager = [_plan(policy, obs, i) for i in range(2)]
+    policy.compile_planner()
+    with torch.no_grad():  # each head compiles at its first plan: two heads, two compiles
+        compiled = [_plan(policy, obs, i) for i in range(2)]
+    for a, b in zip(eager, compiled, strict=True):
+        torch.testing.assert_close(b, a, rtol=1e-4, atol=1e-4)
+    assert policy.heads[0]._denoiser() is not policy.heads[0].net.forward_embedded
+    policy.train()  # training never goes through the frozen graph
+    assert policy.heads[0]._denoiser() == policy.heads[0].net.forward_embedded
+    loss = policy(windows(dataset, 6).sample())["loss"]
+    loss.backward()
+    assert all(p.grad is not None for p in policy.heads[0].net.parameters() if p.requires_grad)
+    policy.compile_planner(False)
+    policy.eval()
+    with torch.no_grad():
+        assert policy.heads[0]._denoiser() == policy.heads[0].net.forward_embedded
