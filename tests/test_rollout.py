@@ -121,4 +121,10 @@ def test_reproduce_recipe_smoke(tmp_path):
     )
     text = results.read_text()
     assert "mimicd (swap_expert)" in text and "bc (swap_expert)" in text and "Fréchet-EMD" in text
+    assert "plan frame relative, state noise 0.05" in text
     assert (tmp_path / "runs/swap/swap_expert-mimicd/trajectories.png").exists()
+    # a run trained with other settings is never reused silently
+    args = ["--env", "swap", "--datasets", SWAP, "--methods", "mimicd", "--steps", 20]
+    args += ["--width", 32, "--seeds", 0, "--n_episodes", 3, "--out", tmp_path / "runs"]
+    proc = run_recipe("recipes/reproduce.py", *args, "--state_noise", 0.1, check=False)
+    assert proc.returncode != 0 and "other policy settings" in proc.stderr
