@@ -37,6 +37,7 @@ def main():
         help="comma-separated: none, bf16, none+compile, bf16+compile (compiled planners are "
         "warmed up before timing; the compile time is printed apart)",
     )
+    ap.add_argument("--repeats", type=int, default=1, help="runs per variant (median printed)")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     if args.checkpoint:
@@ -46,22 +47,27 @@ def main():
         data = load(root)
         policy = make_policy(PolicyConfig(), read_info(root).spec, compute_stats(data), data)
     reference = dataset_reference("datasets/swap_expert")
-    scores = {}
+    scores, seconds = {}, {}
     precisions = args.precisions.split(",")
-    for variant in precisions:
-        amp, _, compiled = variant.partition("+")
-        cfg = RolloutConfig(
-            n_episodes=args.episodes, amp=amp, compile=bool(compiled), progress=False
-        )
-        if compiled:
-            print(f"{variant}: compiled in {warm_up(policy, cfg):.1f} s")
-        out = rollout(policy, cfg)
-        scores[variant] = score(out["trajs"], "swap", reference)
-        print(
-            f"{variant:12s}: {float(out['seconds']):6.1f} s for {args.episodes} episodes x 99 "
-            f"steps x 2 agents; collisions {scores[variant]['collisions']}, EMD "
-            f"{np.round(scores[variant]['emd'], 4).tolist()}"
-        )
+    for _ in range(args.repeats):  # variants in turn within each repeat: the machine is noisy
+        for variant in precisions:
+            amp, _, compiled = variant.partition("+")
+            cfg = RolloutConfig(
+                n_episodes=args.episodes, amp=amp, compile=bool(compiled), progress=False
+            )
+            if compiled:
+                print(f"{variant}: compiled in {warm_up(policy, cfg):.1f} s")
+            out = rollout(policy, cfg)
+            scores[variant] = score(out["trajs"], "swap", reference)
+            seconds.setdefault(variant, []).append(float(out["seconds"]))
+            print(
+                f"{variant:12s}: {seconds[variant][-1]:6.1f} s for {args.episodes} episodes x 99 "
+                f"steps x 2 agents; collisions {scores[variant]['collisions']}, EMD "
+                f"{np.round(scores[variant]['emd'], 4).tolist()}"
+            )
+    if args.repeats > 1:
+        for variant, ts in seconds.items():
+            print(f"{variant:12s}: median {np.median(ts):6.1f} s over {len(ts)} runs")
     if "none" in scores:
         for variant in scores:
             if variant == "none":
