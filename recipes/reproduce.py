@@ -14,7 +14,12 @@ against the official expert set and the swap modes, plots each run's first seed
 ``benchmarks/results/<env>.md``) with the tables, the exact command, the seeds, model sizes,
 steps and wall times. CPU preset: the paper's DiT at width 128 (depth 3, 4 heads; the paper uses
 256), 8,000 steps of batch 32 per agent with bf16 autocast; the paper trains 50 k (swap) and 250 k
-(road) steps. Runs already trained in ``--out`` are reused (delete them to retrain).
+(road) steps. Unlike the official code, the preset's diffusion plans are offsets from the current
+state (``--plan_frame``), trained with noise on the observed states (``--state_noise``) and
+without condition dropout; ``--plan_frame absolute --state_noise 0 --condition_dropout 0.2`` is
+the official setting (``benchmarks/results/swap.md`` compares both). Runs already trained in
+``--out`` with the same settings are reused (delete them to retrain); a run trained with other
+settings is an error.
 """
 
 from __future__ import annotations
