@@ -24,17 +24,26 @@ def _norm(stats: TensorDict, agents: list[str], parts: list[Part]) -> Normalizer
     return Normalizer(*parts_stats(stats, agents, parts))
 
 
+def every_window(
+    data: TensorDict, agents: list[str], idx, horizon: int
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The action chunks ``[F, H, D]`` of the window at every frame of ``data`` and the states
+    ``[F, D]`` they start from, for agent ``idx`` (or a list of them, concatenated along D)."""
+    idx = [idx] if isinstance(idx, int) else list(idx)
+    table, _ = window_table(data[keys.EPISODE], horizon)  # [F, H]
+    actions = torch.cat([agent_entry(data, agents, i, (keys.ACTION,)) for i in idx], -1)
+    state = torch.cat([agent_entry(data, agents, i, STATE_KEY) for i in idx], -1)
+    return actions[table], state
+
+
 def measure_sigma_data(head: DiffusionHead, data: TensorDict, agents: list[str], idx) -> float:
     """σd = std of the head's normalised training plans over every window of ``data``.
 
     ``idx`` is the agent index (or a list of them, for a joint plan).
     """
-    idx = [idx] if isinstance(idx, int) else list(idx)
-    table, _ = window_table(data[keys.EPISODE], head.cfg.horizon)  # [F, H]
-    actions = torch.cat([agent_entry(data, agents, i, (keys.ACTION,)) for i in idx], -1)
-    state = torch.cat([agent_entry(data, agents, i, STATE_KEY) for i in idx], -1)
+    actions, state = every_window(data, agents, idx, head.cfg.horizon)
     with torch.no_grad():
-        plans = head.clean_plan(actions[table], state)  # [F, H, D]
+        plans = head.clean_plan(actions, state)  # [F, H, D]
     return float(plans.double().std())
 
 
@@ -47,11 +56,8 @@ def relative_plan_norm(
     h = dc.horizon
     if data is None:
         return Normalizer(torch.zeros(h, dims), torch.ones(h, dims))
-    idx = [idx] if isinstance(idx, int) else list(idx)
-    table, _ = window_table(data[keys.EPISODE], h)  # [F, H]
-    actions = torch.cat([agent_entry(data, agents, i, (keys.ACTION,)) for i in idx], -1)
-    state = torch.cat([agent_entry(data, agents, i, STATE_KEY) for i in idx], -1)
-    plans = actions[table].double()  # [F, H, D]
+    actions, state = every_window(data, agents, idx, h)
+    plans = actions.double()  # [F, H, D]
     if dc.inpaint_state:
         plans = torch.cat([state.double().unsqueeze(1), plans[:, : h - 1]], dim=1)
     offsets = plans - state.double().unsqueeze(1)

@@ -36,13 +36,26 @@ def check_output(out: Path, cfg: TrainRunConfig) -> None:
             f"{out} already holds a run: pass --resume=true to continue it, or choose another "
             "--output_dir"
         )
-    before = json.loads(saved.read_text())
-    now = json.loads(json.dumps(to_dict(cfg.policy)))  # tuples -> lists, as saved
-    if before["policy"] != now or before["dataset"] != str(cfg.dataset):
+    if differing_settings(out, cfg) is not None:
         raise ValueError(
             f"--resume: the dataset or policy settings differ from the run in {saved}; resume "
             "with the same --config_path and overrides"
         )
+
+
+def differing_settings(
+    out: Path, cfg: TrainRunConfig, sections: tuple[str, ...] = ("dataset", "policy")
+) -> str | None:
+    """The first of ``sections`` in which the run saved in ``out`` differs from ``cfg``, or
+    None. ``"train"`` compares what the run learns with, not how it ran (progress bars, thread
+    count, device)."""
+    saved = json.loads((out / "config.json").read_text())
+    wanted = to_dict(cfg) | {"dataset": str(cfg.dataset), "output_dir": str(out)}
+    wanted = json.loads(json.dumps(wanted))  # tuples -> lists, as saved
+    for run in (saved, wanted):
+        for key in ("progress", "num_threads", "device"):
+            run.get("train", {}).pop(key, None)
+    return next((s for s in sections if saved.get(s) != wanted.get(s)), None)
 
 
 def train_run(cfg: TrainRunConfig, echo: Callable[[str], None] = print) -> tuple[Path, dict]:

@@ -185,6 +185,7 @@ class DiffusionHead(nn.Module):
         self.cfg = cfg
         self.obs_norm, self.action_norm = obs_norm, action_norm
         self.register_buffer("sigma_data", torch.tensor(float(sigma_data)))
+        self._compiled = None  # the compiled planner's denoiser (compile_planner)
         d = cfg.denoiser
         self.net = DiT(
             DiTConfig(
@@ -252,17 +253,16 @@ class DiffusionHead(nn.Module):
         again is a no-op; ``enable=False`` goes back to eager planning. Each new batch size
         compiles once (seconds)."""
         if not enable:
-            self.__dict__.pop("_compiled", None)
+            self._compiled = None
             return
-        if self.__dict__.get("_compiled") is not None:
+        if self._compiled is not None:
             return
         options = {"freezing": True, "cpp_wrapper": True}
         self._compiled = torch.compile(self.net.forward_embedded, options=options, dynamic=False)
 
     def _denoiser(self):
-        compiled = self.__dict__.get("_compiled")
-        if compiled is not None and not self.training and not torch.is_grad_enabled():
-            return compiled
+        if self._compiled is not None and not self.training and not torch.is_grad_enabled():
+            return self._compiled
         return self.net.forward_embedded
 
     def guided_net(self, obs: torch.Tensor):
@@ -287,12 +287,9 @@ class DiffusionHead(nn.Module):
         cfg = self.cfg
         o = self.obs_norm(obs)
         inpaint = None
-        if cfg.inpaint_state:  # the plan's first step is the current state
-            if cfg.plan_frame == "relative":  # offset 0, normalised with step 0's statistics
-                mean, std = self.action_norm.mean[0], self.action_norm.std[0]
-                inpaint = ((torch.zeros_like(state) - mean) / std).to(o.dtype)
-            else:
-                inpaint = self.action_norm(state)
+        if cfg.inpaint_state:  # the plan's first step is the current state, as in training
+            held = state.unsqueeze(1).expand(-1, cfg.horizon, -1)  # a plan that stays put
+            inpaint = self.clean_plan(held, state)[:, 0]
         sigmas = edm.karras_sigmas(cfg.num_inference_steps, cfg.sigma_min, cfg.sigma_max, cfg.rho)
         x = edm.sample(
             self.guided_net(o),

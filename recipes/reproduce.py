@@ -42,13 +42,12 @@ from mimicd.config import (
     PolicyConfig,
     TrainConfig,
     TrainRunConfig,
-    to_dict,
 )
 from mimicd.data import DatasetError, resolve_dataset
 from mimicd.envs.render import render_overlay
 from mimicd.envs.tasks import task_config
 from mimicd.evaluation import dataset_reference, official_reference, score, table
-from mimicd.pipeline import train_run
+from mimicd.pipeline import differing_settings, train_run
 from mimicd.reference import reference_dir, require_reference_dir
 from mimicd.rollout import RolloutConfig, rollout, save_trajectories
 from mimicd.trainer import resolve_device
@@ -122,17 +121,12 @@ def run_config(cfg: ReproduceConfig, dataset: str, method: str, out: Path) -> Tr
 
 def check_reusable(out: Path, rc: TrainRunConfig) -> None:
     """A run found in ``--out`` is reused only when it was trained with these settings."""
-    saved = json.loads((out / "config.json").read_text())
-    wanted = json.loads(json.dumps(to_dict(rc)))  # tuples -> lists, as saved
-    for run in (saved, wanted):  # how it ran, not what it learned
-        for key in ("progress", "num_threads", "device"):
-            run["train"].pop(key, None)
-    for section in ("dataset", "policy", "train"):
-        if saved.get(section) != wanted[section]:
-            raise ValueError(
-                f"{out} holds a run trained with other {section} settings than this command's: "
-                "delete it or choose another --out"
-            )
+    section = differing_settings(out, rc, ("dataset", "policy", "train"))
+    if section is not None:
+        raise ValueError(
+            f"{out} holds a run trained with other {section} settings than this command's: "
+            "delete it or choose another --out"
+        )
 
 
 def main(cfg: ReproduceConfig) -> Path:
