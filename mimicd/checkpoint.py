@@ -20,6 +20,7 @@ What mimicd adds by hand:
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import zipfile
 from collections.abc import Callable
@@ -160,11 +161,28 @@ def stats_from_json(d: dict) -> TensorDict:
     return td
 
 
-def load_policy(path: str | Path, ema: bool = True, device: str | torch.device = "cpu"):
+EXECUTION_SETTINGS = (
+    "n_action_steps",
+    "num_inference_steps",
+    "sampler",
+    "guidance_scale",
+    "warm_start_sigma",
+)
+
+
+def load_policy(
+    path: str | Path,
+    ema: bool = True,
+    device: str | torch.device = "cpu",
+    execution: dict | None = None,
+):
     """Rebuild the trained policy stored at ``path`` (a file or a run folder), in eval mode.
 
     Args:
         ema: load the EMA weights (what the paper evaluates) rather than the raw ones.
+        execution: diffusion settings to change for execution only (keys of
+            ``EXECUTION_SETTINGS``, e.g. ``{"num_inference_steps": 20}``); the trained weights
+            do not depend on them. The returned run config records them.
 
     Returns ``(policy, run_config)`` where ``run_config`` is a
     :class:`~mimicd.config.TrainRunConfig`.
@@ -178,6 +196,16 @@ def load_policy(path: str | Path, ema: bool = True, device: str | torch.device =
     path = resolve_checkpoint(path)
     config, dataset, _ = read_run(path)
     run = from_dict(TrainRunConfig, config)
+    if execution:
+        unknown = sorted(set(execution) - set(EXECUTION_SETTINGS))
+        if unknown:
+            raise ValueError(f"not execution settings: {unknown}; allowed: {EXECUTION_SETTINGS}")
+        if run.policy.method not in ("diffusion", "centralized"):
+            raise ValueError(
+                f"execution settings {sorted(execution)} apply to diffusion policies; "
+                f"{path} holds a {run.policy.method!r} policy"
+            )
+        run.policy.diffusion = dataclasses.replace(run.policy.diffusion, **execution)
     spec = DatasetSpec.from_json(dataset["spec"])
     policy = make_policy(run.policy, spec, stats_from_json(dataset["stats"]), measure=False)
     if ema and run.train.ema_decay > 0:

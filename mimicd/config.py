@@ -96,6 +96,11 @@ class DiffusionConfig:
     # 0 = off (official).
     state_noise: float = 0.0
     guidance_scale: float = 1.0  # classifier-free guidance w; 1 = conditional model only
+    # Warm-started replanning (execution only). 0 = off (official): every plan starts from pure
+    # noise. > 0: an agent's next plan starts from its own previous plan, shifted by the h
+    # executed steps, noised to this σ (normalised plan units) and denoised over the schedule's
+    # steps below it: consecutive plans stay in one mode, and fewer denoiser calls are made.
+    warm_start_sigma: float = 0.0
 
     def __post_init__(self):
         _positive(self, "horizon", "n_action_steps", "num_inference_steps")
@@ -117,6 +122,11 @@ class DiffusionConfig:
             raise ValueError(f"DiffusionConfig.sigma_data must be > 0, got {self.sigma_data}")
         if self.state_noise < 0:
             raise ValueError(f"DiffusionConfig.state_noise must be >= 0, got {self.state_noise}")
+        if not 0 <= self.warm_start_sigma < self.sigma_max:
+            raise ValueError(
+                f"DiffusionConfig.warm_start_sigma must be in [0, sigma_max={self.sigma_max}), "
+                f"got {self.warm_start_sigma}"
+            )
         if not 0 <= self.condition_dropout < 1:
             raise ValueError(
                 f"DiffusionConfig.condition_dropout must be in [0, 1), got {self.condition_dropout}"

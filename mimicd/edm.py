@@ -107,6 +107,15 @@ def edm_loss(
     return loss_weight(sigma, sigma_data) * masked_mse((d - actions) ** 2, mask)
 
 
+def warm_sigmas(sigmas: torch.Tensor, sigma_start: float) -> torch.Tensor:
+    """The part of a schedule ``sigmas`` (ending in 0) below ``sigma_start``, led by
+    ``sigma_start``: the steps of a sampler that starts from a clean chunk noised to it."""
+    if not 0 < sigma_start < float(sigmas[0]):
+        raise ValueError(f"need 0 < sigma_start < {float(sigmas[0])}, got {sigma_start}")
+    rest = sigmas[sigmas < sigma_start]
+    return torch.cat([torch.tensor([sigma_start], dtype=sigmas.dtype), rest])
+
+
 def karras_sigmas(
     n: int, sigma_min: float = SIGMA_MIN, sigma_max: float = SIGMA_MAX, rho: float = RHO
 ) -> torch.Tensor:
@@ -132,6 +141,7 @@ def sample(
     method: str = "euler",
     inpaint: torch.Tensor | None = None,
     sigmas: torch.Tensor | None = None,
+    x_init: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Sample action chunks ``[B, H, D]`` for observations ``obs`` ``[B, Do]`` (deterministic ODE).
 
@@ -141,6 +151,9 @@ def sample(
             second-order correction is skipped on the last step, to σ = 0).
         inpaint: optional ``[B, D]`` value forced on the chunk's first step after every step
             (MIMIC-D: the agent's current state, normalised like its actions).
+        x_init: optional ``[B, H, D]`` clean chunk to start from (warm start): the sampler
+            starts at ``x_init + sigmas[0]·ε`` instead of ``sigmas[0]·ε`` (see
+            :func:`warm_sigmas` for the schedule's tail).
     """
     if method not in ("euler", "heun"):
         raise ValueError(f"method must be 'euler' or 'heun', got {method!r}")
@@ -149,6 +162,8 @@ def sample(
     b = obs.shape[0]
     x = torch.randn((b, *shape), generator=generator, device=obs.device, dtype=obs.dtype)
     x = x * sigmas[0]
+    if x_init is not None:
+        x = x + x_init
     for i in range(len(sigmas) - 1):
         s, s_next = sigmas[i], sigmas[i + 1]
         if inpaint is not None:

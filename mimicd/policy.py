@@ -282,8 +282,16 @@ class DiffusionHead(nn.Module):
 
         return net
 
-    def sample(self, obs: torch.Tensor, state: torch.Tensor | None, generator=None) -> torch.Tensor:
-        """Raw actions ``[B, plan_actions, D]`` for raw observations ``[B, Do]``."""
+    def sample(
+        self,
+        obs: torch.Tensor,
+        state: torch.Tensor | None,
+        generator=None,
+        previous: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """Raw actions ``[B, plan_actions, D]`` for raw observations ``[B, Do]``.
+
+        ``previous``: raw actions ``[B, H, D]`` to warm-start from (``warm_start_sigma``)."""
         cfg = self.cfg
         o = self.obs_norm(obs)
         inpaint = None
@@ -291,6 +299,10 @@ class DiffusionHead(nn.Module):
             held = state.unsqueeze(1).expand(-1, cfg.horizon, -1)  # a plan that stays put
             inpaint = self.clean_plan(held, state)[:, 0]
         sigmas = edm.karras_sigmas(cfg.num_inference_steps, cfg.sigma_min, cfg.sigma_max, cfg.rho)
+        x_init = None
+        if previous is not None:
+            sigmas = edm.warm_sigmas(sigmas, cfg.warm_start_sigma)
+            x_init = self.clean_plan(previous, state)
         x = edm.sample(
             self.guided_net(o),
             o,
@@ -300,6 +312,7 @@ class DiffusionHead(nn.Module):
             method=cfg.sampler,
             inpaint=inpaint,
             sigmas=sigmas,
+            x_init=x_init,
         )
         actions = self.raw_plan(x, state)  # [B, H, D]
         return actions[:, 1:] if cfg.inpaint_state else actions
@@ -321,6 +334,7 @@ class DiffusionPolicy(MultiAgentPolicy):
         super().__init__(agents, obs_fns, cfg.n_action_steps)
         self.cfg = cfg
         self.heads = nn.ModuleList(heads)
+        self._previous: list[torch.Tensor | None] = [None] * len(agents)  # warm starts
 
     def agent_loss(self, i, batch, generator=None):
         if self.training and self.cfg.state_noise > 0:
@@ -337,4 +351,27 @@ class DiffusionPolicy(MultiAgentPolicy):
 
     def plan(self, i, obs, generator=None):
         state = agent_entry(obs, self.agents, i, STATE_KEY) if self.cfg.uses_state else None
-        return self.heads[i].sample(self.obs_fns[i](obs), state, generator)
+        o = self.obs_fns[i](obs)
+        if self.cfg.warm_start_sigma == 0:
+            return self.heads[i].sample(o, state, generator)
+        previous = self._previous[i]
+        if previous is not None and previous.shape[0] != o.shape[0]:
+            previous = None  # another batch of episodes: start afresh
+        plan = self.heads[i].sample(o, state, generator, self._shifted(previous))
+        self._previous[i] = plan
+        return plan
+
+    def _shifted(self, plan: torch.Tensor | None) -> torch.Tensor | None:
+        """The previous plan ``[B, h', D]`` after its first h actions were executed, padded
+        by holding its last action to the ``H`` actions of a training plan."""
+        if plan is None:
+            return None
+        rest = plan[:, self.n_action_steps :]
+        pad = self.cfg.horizon - rest.shape[1]
+        return torch.cat([rest, rest[:, -1:].expand(-1, pad, -1)], dim=1)
+
+    def reset(self, seed: int | None = None) -> None:
+        """Clear the action queues and the plans kept for warm starts; see
+        :meth:`MultiAgentPolicy.reset`."""
+        super().reset(seed)
+        self._previous = [None] * len(self.agents)

@@ -48,6 +48,11 @@ class EvaluateConfig:
     amp: str = "none"  # none | bf16 (planning in bf16 autocast)
     compile: bool = False  # plan through torch.compile-d denoisers (compiles once, seconds)
     ema: bool = True  # evaluate the EMA weights
+    # Diffusion execution settings, each None = as trained (see DiffusionConfig):
+    n_action_steps: int | None = None  # h, plan steps executed before replanning
+    num_inference_steps: int | None = None  # N, sampler steps
+    sampler: str | None = None  # euler | heun
+    warm_start_sigma: float | None = None  # start each plan from the agent's previous one
     reference: str = "official"  # expert set for EMD: official | a dataset folder | none
     out: str | None = None  # output folder (default outputs/eval/<name>)
 
@@ -86,7 +91,7 @@ def main(cfg: EvaluateConfig) -> Path:
     t0 = time.time()
     runs: dict[str, list[tuple[int, np.ndarray]]] = {}
     if cfg.checkpoint:
-        policy, run = load_policy(cfg.checkpoint, ema=cfg.ema)
+        policy, run = load_policy(cfg.checkpoint, ema=cfg.ema, execution=execution(cfg))
         env = cfg.env or policy_env(run)
         name = f"{Path(cfg.checkpoint).name}"
         for s in (int(x) for x in (cfg.seeds or "0").split(",")):
@@ -110,7 +115,10 @@ def main(cfg: EvaluateConfig) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     reference = expert_set(cfg, env)
     results = {m: [score(t, env, reference) | {"seed": s} for s, t in v] for m, v in runs.items()}
-    (out / "metrics.json").write_text(json.dumps({"env": env, "results": results}, indent=2))
+    record = {"env": env, "results": results}
+    if cfg.checkpoint:
+        record["execution"] = execution(cfg)
+    (out / "metrics.json").write_text(json.dumps(record, indent=2))
     text = table(results, env)
     (out / "table.md").write_text(text)
     if cfg.checkpoint:
@@ -124,6 +132,12 @@ def main(cfg: EvaluateConfig) -> Path:
     print(text)
     print(f"wrote {out} in {time.time() - t0:.1f} s")
     return out
+
+
+def execution(cfg: EvaluateConfig) -> dict:
+    """The execution settings given on the command line."""
+    names = ("n_action_steps", "num_inference_steps", "sampler", "warm_start_sigma")
+    return {k: getattr(cfg, k) for k in names if getattr(cfg, k) is not None}
 
 
 def policy_env(run) -> str:

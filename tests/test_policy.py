@@ -6,7 +6,7 @@ import pytest
 import torch
 from conftest import make_spec, write_dataset
 
-from mimicd import keys
+from mimicd import edm, keys
 from mimicd.config import (
     DenoiserConfig,
     DiffusionConfig,
@@ -413,3 +413,50 @@ def test_compiled_planner_matches_eager_planning_and_leaves_training_eager(datas
     policy.eval()
     with torch.no_grad():
         assert policy.heads[0]._denoiser() == policy.heads[0].net.forward_embedded
+
+
+def test_warm_start_replans_from_the_agents_own_shifted_plan(dataset):
+    cfg = policy_cfg(n_action_steps=2, warm_start_sigma=0.5, num_inference_steps=10)
+    cold_cfg = policy_cfg(n_action_steps=2)
+    policy, cold = build(dataset, cfg), build(dataset, cold_cfg)
+    _warm(policy, cfg, dataset)
+    cold.load_state_dict(policy.state_dict())
+    policy.eval(), cold.eval()
+    obs = dataset[1][:4]
+    calls = []
+    for head in policy.heads:
+        net = head.net.forward_embedded
+        head.net.forward_embedded = lambda *a, net=net: calls.append(1) or net(*a)
+    with torch.no_grad():
+        policy.reset(seed=5), cold.reset(seed=5)
+        first = policy.predict_action_chunk(obs)["agents", "action"]
+        assert torch.equal(first, cold.predict_action_chunk(obs)["agents", "action"])
+        assert len(calls) == 3 * 10  # a first plan starts from noise: all 10 steps
+        calls.clear()
+        second = policy.predict_action_chunk(obs)["agents", "action"]
+    n_warm = int((edm.karras_sigmas(10) < 0.5).sum())  # steps from 0.5 down to σ = 0
+    assert len(calls) == 3 * n_warm and 0 < n_warm < 10
+    again = cold.predict_action_chunk(obs)["agents", "action"]
+    assert not torch.equal(second, again)  # started from the previous plan, not from noise
+    assert (second - first).abs().mean() < (again - first).abs().mean()  # and stays near it
+    # agent i's warm start is its own plan: replanning one agent alone gives the same plan
+    with torch.no_grad():
+        policy.reset(seed=5)
+        policy.predict_action_chunk(obs)
+        kept = policy._previous[1]
+        alone = policy.plan(1, obs, policy._generators[1])
+    assert torch.equal(alone, second[:, 1]) and kept is not None
+    policy.reset()
+    assert policy._previous == [None, None, None]  # reset forgets the plans
+
+
+def test_warm_sigmas_is_the_schedule_tail_below_the_start():
+    sigmas = edm.karras_sigmas(10, 0.001, 50.0, 7.0)
+    tail = edm.warm_sigmas(sigmas, 0.5)
+    assert tail[0] == 0.5 and tail[-1] == 0
+    assert torch.equal(tail[1:], sigmas[sigmas < 0.5])
+    assert (tail[:-1] > tail[1:]).all()
+    with pytest.raises(ValueError, match="sigma_start"):
+        edm.warm_sigmas(sigmas, 60.0)
+    with pytest.raises(ValueError, match="warm_start_sigma"):
+        DiffusionConfig(warm_start_sigma=-1.0)

@@ -10,6 +10,7 @@ import pytest
 import torch
 from conftest import run_recipe
 
+from mimicd.checkpoint import load_policy
 from mimicd.config import DenoiserConfig, DiffusionConfig, PolicyConfig
 from mimicd.data import compute_stats, load
 from mimicd.envs import make_env
@@ -94,6 +95,27 @@ def test_evaluate_recipe_on_a_trained_run(tmp_path):
     assert sorted(trajs.files) == ["diffusion_seed0", "diffusion_seed1"]
     assert trajs["diffusion_seed0"].shape == (5, 2, 100, 2)
     assert "± " in (out / "table.md").read_text()
+    # execution settings change how the trained policy plans, never what it learned
+    warm = tmp_path / "warm"
+    run_recipe(
+        "recipes/evaluate.py",
+        f"--checkpoint={run}",
+        "--n_episodes=5",
+        "--reference=none",
+        "--warm_start_sigma=0.5",
+        "--num_inference_steps=4",
+        f"--out={warm}",
+    )
+    record = json.loads((warm / "metrics.json").read_text())
+    assert record["execution"] == {"num_inference_steps": 4, "warm_start_sigma": 0.5}
+    warm_trajs = np.load(warm / "trajectories.npz")["diffusion_seed0"]
+    assert warm_trajs.shape == (5, 2, 100, 2)
+    assert not np.array_equal(warm_trajs, trajs["diffusion_seed0"])
+    policy, cfg = load_policy(run, execution={"n_action_steps": 2, "sampler": "heun"})
+    assert policy.n_action_steps == 2 and policy.cfg.sampler == "heun"
+    assert cfg.policy.diffusion.sampler == "heun"
+    with pytest.raises(ValueError, match="not execution settings: \\['horizon'\\]"):
+        load_policy(run, execution={"horizon": 4})
 
 
 def test_reproduce_recipe_smoke(tmp_path):
