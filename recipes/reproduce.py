@@ -53,6 +53,7 @@ from mimicd.rollout import RolloutConfig, rollout, save_trajectories
 from mimicd.trainer import resolve_device
 
 METHODS = ("mimicd", "vanilla", "bc", "magail", "centralized")
+STATE_NOISE = {"swap": 0.05, "road": 0.007}  # the CPU preset's --state_noise per scene
 
 
 @dataclass
@@ -66,7 +67,9 @@ class ReproduceConfig:
     amp: str = "bf16"  # training and planning precision: bf16 | none
     # diffusion plans: offsets from the current state, normalised per step (official: absolute)
     plan_frame: str = "relative"
-    state_noise: float = 0.05  # training noise on the observed states (official: 0)
+    # training noise on the observed states, in state units (official: 0); default about a
+    # fifth of the scene's mean demonstrated step: swap 0.05 (step 0.23), road 0.007 (0.034)
+    state_noise: float | None = None
     condition_dropout: float = 0.0  # (official: 0.2, although it samples without guidance)
     seeds: str = "0,10,20,30,40,50,60,70,80,90"  # evaluation seeds (the paper's stored seeds)
     n_episodes: int = 100
@@ -80,6 +83,10 @@ class ReproduceConfig:
     def __post_init__(self):
         if self.env not in ("swap", "road"):
             raise ValueError(f"--env must be swap or road, got {self.env!r}")
+        if self.state_noise is None:
+            self.state_noise = STATE_NOISE[self.env]
+        if self.state_noise < 0:
+            raise ValueError(f"--state_noise must be >= 0, got {self.state_noise}")
         bad = set(self.methods.split(",")) - set(METHODS)
         if bad:
             raise ValueError(f"--methods: unknown {sorted(bad)}; choose from {METHODS}")
