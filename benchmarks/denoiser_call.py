@@ -22,27 +22,13 @@ from __future__ import annotations
 
 import argparse
 import copy
-import statistics
 import time
 
 import torch
+from policy_speed import interleaved
 from torch.func import functional_call, stack_module_state, vmap
 
 from mimicd.nn import DiT, DiTConfig
-
-
-def interleaved(fns: dict, repeats: int, warmup: int = 5) -> dict[str, float]:
-    """Median seconds of each callable, timed in turn within every repeat."""
-    for fn in fns.values():
-        for _ in range(warmup):
-            fn()
-    times = {k: [] for k in fns}
-    for _ in range(repeats):
-        for k, fn in fns.items():
-            t0 = time.perf_counter()
-            fn()
-            times[k].append(time.perf_counter() - t0)
-    return {k: statistics.median(v) for k, v in times.items()}
 
 
 class Embedded(torch.nn.Module):
@@ -67,7 +53,7 @@ def matmul_floor(cfg: DiTConfig, repeats: int) -> dict[str, float]:
             a, wt, b = (torch.randn(s, dtype=dtype) for s in ((mm, k), (n, k), (n,)))
             fns[(mm, k, n)] = lambda a=a, wt=wt, b=b: torch.addmm(b, a, wt.t())
         with torch.inference_mode():
-            t = interleaved(fns, repeats)
+            t = interleaved(fns, repeats, warmup=5)
         out[str(dtype).removeprefix("torch.")] = cfg.depth * sum(t.values())
     return out
 
@@ -140,7 +126,7 @@ def time_batch(batch, nets, half, compiled, stacked, params, buffers, repeats):
             print(f"  batch {batch:3d} {name:24s} max rel. difference to fp32 eager {err:.4f}")
         print(f"  (compiling and checking took {time.perf_counter() - t0:.0f} s)")
         reps = repeats if batch == 1 else max(repeats // 10, 5)
-        for name, t in interleaved(fns, reps).items():
+        for name, t in interleaved(fns, reps, warmup=5).items():
             print(f"batch {batch:3d}  {name:24s} {t * 1e3:8.3f} ms")
 
 

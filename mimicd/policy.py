@@ -135,9 +135,13 @@ class MultiAgentPolicy(nn.Module):
                 m.compile_planner(enable)
 
     def reset(self, seed: int | None = None) -> None:
-        """Clear the action queues; with ``seed``, give agent i its own generator (seed, i)."""
+        """Clear the action queues and the plans diffusion heads keep for warm starts; with
+        ``seed``, give agent i its own generator (seed, i)."""
         for q in self._queues:
             q.clear()
+        for m in self.modules():
+            if isinstance(m, DiffusionHead):
+                m.forget()
         if seed is None:
             self._generators = None
             return
@@ -186,6 +190,7 @@ class DiffusionHead(nn.Module):
         self.obs_norm, self.action_norm = obs_norm, action_norm
         self.register_buffer("sigma_data", torch.tensor(float(sigma_data)))
         self._compiled = None  # the compiled planner's denoiser (compile_planner)
+        self._previous = None  # the last plan, kept for a warm start (warm_start_sigma)
         d = cfg.denoiser
         self.net = DiT(
             DiTConfig(
@@ -282,16 +287,26 @@ class DiffusionHead(nn.Module):
 
         return net
 
-    def sample(
-        self,
-        obs: torch.Tensor,
-        state: torch.Tensor | None,
-        generator=None,
-        previous: torch.Tensor | None = None,
-    ) -> torch.Tensor:
+    def forget(self) -> None:
+        """Drop the plan kept for a warm start: the next plan starts from noise."""
+        self._previous = None
+
+    def _warm_start(self, batch: int) -> torch.Tensor | None:
+        """The kept plan ``[B, h', D]`` after its first h actions were executed, padded by
+        holding its last action to the ``H`` actions of a training plan; None without one (or
+        for another batch of episodes)."""
+        plan = self._previous
+        if plan is None or plan.shape[0] != batch:
+            return None
+        rest = plan[:, self.cfg.n_action_steps :]
+        pad = self.cfg.horizon - rest.shape[1]
+        return torch.cat([rest, rest[:, -1:].expand(-1, pad, -1)], dim=1)
+
+    def sample(self, obs: torch.Tensor, state: torch.Tensor | None, generator=None) -> torch.Tensor:
         """Raw actions ``[B, plan_actions, D]`` for raw observations ``[B, Do]``.
 
-        ``previous``: raw actions ``[B, H, D]`` to warm-start from (``warm_start_sigma``)."""
+        With ``warm_start_sigma`` > 0 the plan starts from this head's previous plan (see
+        :meth:`_warm_start`; :meth:`forget` drops it), and is kept for the next one."""
         cfg = self.cfg
         o = self.obs_norm(obs)
         inpaint = None
@@ -299,7 +314,9 @@ class DiffusionHead(nn.Module):
             held = state.unsqueeze(1).expand(-1, cfg.horizon, -1)  # a plan that stays put
             inpaint = self.clean_plan(held, state)[:, 0]
         sigmas = edm.karras_sigmas(cfg.num_inference_steps, cfg.sigma_min, cfg.sigma_max, cfg.rho)
-        x_init = None
+        x_init, previous = None, None
+        if cfg.warm_start_sigma > 0:
+            previous = self._warm_start(obs.shape[0])
         if previous is not None:
             sigmas = edm.warm_sigmas(sigmas, cfg.warm_start_sigma)
             x_init = self.clean_plan(previous, state)
@@ -315,7 +332,10 @@ class DiffusionHead(nn.Module):
             x_init=x_init,
         )
         actions = self.raw_plan(x, state)  # [B, H, D]
-        return actions[:, 1:] if cfg.inpaint_state else actions
+        plan = actions[:, 1:] if cfg.inpaint_state else actions
+        if cfg.warm_start_sigma > 0:
+            self._previous = plan
+        return plan
 
 
 class DiffusionPolicy(MultiAgentPolicy):
@@ -334,7 +354,6 @@ class DiffusionPolicy(MultiAgentPolicy):
         super().__init__(agents, obs_fns, cfg.n_action_steps)
         self.cfg = cfg
         self.heads = nn.ModuleList(heads)
-        self._previous: list[torch.Tensor | None] = [None] * len(agents)  # warm starts
 
     def agent_loss(self, i, batch, generator=None):
         if self.training and self.cfg.state_noise > 0:
@@ -351,27 +370,4 @@ class DiffusionPolicy(MultiAgentPolicy):
 
     def plan(self, i, obs, generator=None):
         state = agent_entry(obs, self.agents, i, STATE_KEY) if self.cfg.uses_state else None
-        o = self.obs_fns[i](obs)
-        if self.cfg.warm_start_sigma == 0:
-            return self.heads[i].sample(o, state, generator)
-        previous = self._previous[i]
-        if previous is not None and previous.shape[0] != o.shape[0]:
-            previous = None  # another batch of episodes: start afresh
-        plan = self.heads[i].sample(o, state, generator, self._shifted(previous))
-        self._previous[i] = plan
-        return plan
-
-    def _shifted(self, plan: torch.Tensor | None) -> torch.Tensor | None:
-        """The previous plan ``[B, h', D]`` after its first h actions were executed, padded
-        by holding its last action to the ``H`` actions of a training plan."""
-        if plan is None:
-            return None
-        rest = plan[:, self.n_action_steps :]
-        pad = self.cfg.horizon - rest.shape[1]
-        return torch.cat([rest, rest[:, -1:].expand(-1, pad, -1)], dim=1)
-
-    def reset(self, seed: int | None = None) -> None:
-        """Clear the action queues and the plans kept for warm starts; see
-        :meth:`MultiAgentPolicy.reset`."""
-        super().reset(seed)
-        self._previous = [None] * len(self.agents)
+        return self.heads[i].sample(self.obs_fns[i](obs), state, generator)

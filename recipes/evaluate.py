@@ -26,7 +26,7 @@ from pathlib import Path
 import draccus
 import numpy as np
 
-from mimicd.checkpoint import CheckpointError, load_policy
+from mimicd.checkpoint import EXECUTION_SETTINGS, CheckpointError, load_policy
 from mimicd.data import DatasetError
 from mimicd.envs.render import render_overlay
 from mimicd.envs.tasks import task_config
@@ -136,8 +136,7 @@ def main(cfg: EvaluateConfig) -> Path:
 
 def execution(cfg: EvaluateConfig) -> dict:
     """The execution settings given on the command line."""
-    names = ("n_action_steps", "num_inference_steps", "sampler", "warm_start_sigma")
-    return {k: getattr(cfg, k) for k in names if getattr(cfg, k) is not None}
+    return {k: v for k in EXECUTION_SETTINGS if (v := getattr(cfg, k, None)) is not None}
 
 
 def policy_env(run) -> str:

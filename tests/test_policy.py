@@ -443,11 +443,11 @@ def test_warm_start_replans_from_the_agents_own_shifted_plan(dataset):
     with torch.no_grad():
         policy.reset(seed=5)
         policy.predict_action_chunk(obs)
-        kept = policy._previous[1]
+        kept = policy.heads[1]._previous
         alone = policy.plan(1, obs, policy._generators[1])
     assert torch.equal(alone, second[:, 1]) and kept is not None
     policy.reset()
-    assert policy._previous == [None, None, None]  # reset forgets the plans
+    assert [h._previous for h in policy.heads] == [None, None, None]  # reset forgets the plans
 
 
 def test_warm_sigmas_is_the_schedule_tail_below_the_start():
@@ -460,3 +460,20 @@ def test_warm_sigmas_is_the_schedule_tail_below_the_start():
         edm.warm_sigmas(sigmas, 60.0)
     with pytest.raises(ValueError, match="warm_start_sigma"):
         DiffusionConfig(warm_start_sigma=-1.0)
+
+
+def test_the_centralized_reference_warm_starts_through_the_same_head(dataset):
+    cfg = policy_cfg("centralized", warm_start_sigma=0.5)
+    policy = build(dataset, cfg).eval()
+    calls = []
+    net = policy.head.net.forward_embedded
+    policy.head.net.forward_embedded = lambda *a: calls.append(1) or net(*a)
+    obs = dataset[1][:4]
+    with torch.no_grad():
+        policy.reset(seed=1)
+        policy.predict_action_chunk(obs)
+        policy.predict_action_chunk(obs)
+        policy.reset(seed=1)
+        policy.predict_action_chunk(obs)
+    n_warm = int((edm.karras_sigmas(10) < 0.5).sum())
+    assert len(calls) == 10 + n_warm + 10  # cold, warm, cold again after reset
