@@ -169,6 +169,35 @@ EXECUTION_SETTINGS = (
     "warm_start_sigma",
 )
 
+# Diffusion settings that shape only the training loss: a fine-tuned run (``init_from``) may
+# change them, and the execution settings, and nothing else of the policy.
+TRAINING_ONLY_SETTINGS = (
+    "P_mean",
+    "P_std",
+    "endpoint_loss_weight",
+    "condition_dropout",
+    "state_noise",
+)
+
+
+def load_weights(path: str | Path, policy: torch.nn.Module, ema: torch.nn.Module | None = None):
+    """Load the trained weights of checkpoint ``path`` into ``policy`` (and its EMA copy).
+
+    ``ema`` (an ``AveragedModel`` of ``policy``) gets the checkpoint's EMA, or a copy of the
+    loaded weights when that run kept none. Optimizer, schedule and RNG states are not read.
+    """
+    config, _, _ = read_run(path)
+    saved_ema = config.get("train", {}).get("ema_decay", 0) > 0
+    parts = {"policy": policy} | ({"ema": ema} if ema is not None and saved_ema else {})
+    try:
+        load_checkpoint(Checkpoint(format="archive", **parts), path, components=list(parts))
+    except RuntimeError as e:  # load_state_dict: missing keys or shape mismatch
+        if isinstance(e, CheckpointError):
+            raise
+        raise CheckpointError(f"the weights in {path} do not fit this policy: {e}") from e
+    if ema is not None and not saved_ema:
+        ema.module.load_state_dict(policy.state_dict())
+
 
 def load_policy(
     path: str | Path,

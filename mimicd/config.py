@@ -273,6 +273,10 @@ class TrainRunConfig:
     dataset: str = "datasets/swap_expert"  # a mimicd LeRobot-format dataset folder
     output_dir: str | None = None  # default: outputs/train/<dataset name>-<method>
     resume: bool = False  # continue from the latest good checkpoint in output_dir
+    # Fine-tune: start from the weights (and EMA) of a trained run, a run folder or checkpoint
+    # file with the same network and dataset layout; the optimizer, lr schedule and step count
+    # start fresh. Ignored on --resume (the run's own checkpoint holds everything).
+    init_from: str | None = None
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
     wandb: WandbConfig = field(default_factory=WandbConfig)

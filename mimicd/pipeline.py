@@ -9,10 +9,19 @@ from collections.abc import Callable
 from pathlib import Path
 
 import torch
+from tensordict import TensorDict
 
-from mimicd.checkpoint import CheckpointError
-from mimicd.config import TrainRunConfig, to_dict
+from mimicd.checkpoint import (
+    EXECUTION_SETTINGS,
+    TRAINING_ONLY_SETTINGS,
+    CheckpointError,
+    read_run,
+    resolve_checkpoint,
+    stats_from_json,
+)
+from mimicd.config import TrainRunConfig, from_dict, to_dict
 from mimicd.data import compute_stats, load, read_info, resolve_dataset
+from mimicd.data.schema import DatasetSpec
 from mimicd.factory import make_policy
 from mimicd.trainer import Trainer
 
@@ -58,6 +67,48 @@ def differing_settings(
     return next((s for s in sections if saved.get(s) != wanted.get(s)), None)
 
 
+def check_init(cfg: TrainRunConfig, spec: DatasetSpec) -> tuple[Path, TensorDict]:
+    """The checkpoint ``cfg.init_from`` names, checked to fit ``cfg`` and the dataset ``spec``,
+    and its normalisation statistics (a fine-tuned policy keeps the ones it was trained with)."""
+    path = resolve_checkpoint(cfg.init_from)
+    config, dataset, _ = read_run(path)
+    if DatasetSpec.from_json(dataset["spec"]).agents != spec.agents:
+        raise ValueError(
+            f"--init_from {path}: it was trained on agents/features "
+            f"{DatasetSpec.from_json(dataset['spec']).agent_names} that differ from this dataset's "
+            f"{spec.agent_names} (names, state or action features)"
+        )
+    free = set(EXECUTION_SETTINGS) | set(TRAINING_ONLY_SETTINGS)
+
+    def network(policy: dict) -> dict:  # dotted names -> values, the free settings left out
+        flat = _flatten(json.loads(json.dumps(policy)))
+        return {k: v for k, v in flat.items() if k.removeprefix("diffusion.") not in free}
+
+    saved = to_dict(from_dict(TrainRunConfig, config).policy)  # fields added since: defaults
+    saved, wanted = network(saved), network(to_dict(cfg.policy))
+    if saved != wanted:
+        diff = [
+            f"policy.{k}"
+            for k in sorted(saved.keys() | wanted.keys())
+            if saved.get(k) != wanted.get(k)
+        ]
+        raise ValueError(
+            f"--init_from {path}: its policy settings differ in {diff}; only "
+            f"{sorted(free)} may change when fine-tuning (use that run's --config_path)"
+        )
+    return path, stats_from_json(dataset["stats"])
+
+
+def _flatten(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out |= _flatten(v, f"{prefix}{k}.")
+        else:
+            out[prefix + k] = v
+    return out
+
+
 def train_run(cfg: TrainRunConfig, echo: Callable[[str], None] = print) -> tuple[Path, dict]:
     """Train (or resume) the run ``cfg``; returns its output folder and last metrics record."""
     t0 = time.time()
@@ -66,7 +117,11 @@ def train_run(cfg: TrainRunConfig, echo: Callable[[str], None] = print) -> tuple
     root = resolve_dataset(cfg.dataset)
     info = read_info(root)
     data = load(root)
-    stats = compute_stats(data)
+    init = None
+    if cfg.init_from:  # also on --resume: the run keeps the statistics it started from
+        init, stats = check_init(cfg, info.spec)
+    else:
+        stats = compute_stats(data)
     torch.manual_seed(cfg.train.seed)
     policy = make_policy(cfg.policy, info.spec, stats, data)
     n_params = sum(p.numel() for p in policy.parameters())
@@ -80,6 +135,8 @@ def train_run(cfg: TrainRunConfig, echo: Callable[[str], None] = print) -> tuple
     )
     if cfg.resume:
         echo(f"resumed from {trainer.resume()} (step {trainer.step})")
+    elif init is not None:
+        echo(f"initialised from {trainer.init_weights(init)} (weights and EMA)")
     echo(f"device {trainer.device}, {cfg.train.steps} steps, batch {cfg.train.batch_size}/agent")
     record = trainer.fit()
     losses = ", ".join(f"{k} {v:.4f}" for k, v in record.items() if k.startswith("loss"))

@@ -184,6 +184,13 @@ class Trainer:
         self._truncate_metrics()
         return path
 
+    def init_weights(self, path: str | Path) -> Path:
+        """Start from the trained weights (and EMA) at ``path``, a checkpoint file or run folder;
+        the optimizer, schedule and step stay fresh. Returns the checkpoint used."""
+        path = ckpt_io.resolve_checkpoint(path)
+        ckpt_io.load_weights(path, self.policy, self.ema)
+        return path
+
     def save(self) -> Path:
         self.state["step"] = self.step
         return ckpt_io.save_checkpoint(

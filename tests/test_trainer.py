@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
+import re
 
 import pytest
 import torch
@@ -26,6 +28,7 @@ from mimicd.config import (
 )
 from mimicd.data import compute_stats, load
 from mimicd.factory import make_policy
+from mimicd.pipeline import check_init, check_output, train_run
 from mimicd.trainer import Trainer
 
 TINY = DenoiserConfig(width=32, depth=1, heads=2, obs_token_width=16)
@@ -192,3 +195,50 @@ def test_wandb_offline_writes_a_local_run(dataset, tmp_path):
     t.fit()
     runs = list((tmp_path / "wandb").glob("offline-run-*"))
     assert len(runs) == 1 and any(runs[0].rglob("*.wandb"))
+
+
+def test_init_from_starts_a_fresh_run_from_trained_weights_of_the_same_network(dataset, tmp_path):
+    base = dataclasses.replace(run_cfg(dataset), output_dir=str(tmp_path / "base"))
+    train_run(base, echo=lambda _: None)
+    raw, _ = load_policy(tmp_path / "base", ema=False)
+    ema, _ = load_policy(tmp_path / "base")
+    # a fine-tune may change what shapes only the loss (and execution), nothing else
+    diffusion = dataclasses.replace(base.policy.diffusion, condition_dropout=0.0, state_noise=0.01)
+    cfg = dataclasses.replace(
+        run_cfg(dataset, seed=1, steps=6),
+        policy=dataclasses.replace(base.policy, diffusion=diffusion),
+        init_from=str(tmp_path / "base"),
+        output_dir=str(tmp_path / "tuned"),
+    )
+    path, stats = check_init(cfg, dataset[1])
+    t = make_trainer(dataset, tmp_path / "tuned", cfg)
+    assert t.init_weights(path) == path
+    assert all(torch.equal(v, params(raw)[k]) for k, v in params(t.policy).items())
+    assert all(torch.equal(v, params(ema)[k]) for k, v in params(t.ema.module).items())
+    assert t.step == 0 and not t.optimizer.state  # optimizer and schedule start fresh
+    assert all(torch.equal(v, dataset[3][k]) for k, v in stats.items(True, True))
+    lines: list[str] = []
+    train_run(cfg, echo=lines.append)
+    assert any(line.startswith("initialised from") for line in lines)
+    records = [json.loads(x) for x in (tmp_path / "tuned/metrics.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in records] == [3, 6]
+    resumed = dataclasses.replace(cfg, resume=True, train=dataclasses.replace(cfg.train, steps=9))
+    lines.clear()
+    with pytest.raises(ValueError, match="settings differ"):  # steps are not policy settings,
+        check_output(tmp_path / "tuned", dataclasses.replace(resumed, policy=base.policy))
+    train_run(resumed, echo=lines.append)  # ... and a resumed fine-tune is not re-initialised
+    assert any("resumed from" in line for line in lines)
+    assert not any(line.startswith("initialised from") for line in lines)
+
+    wider = dataclasses.replace(diffusion, denoiser=dataclasses.replace(TINY, width=48))
+    for changed, name in [
+        (wider, "policy.diffusion.denoiser.width"),
+        (dataclasses.replace(diffusion, plan_frame="relative"), "policy.diffusion.plan_frame"),
+    ]:
+        bad = dataclasses.replace(cfg, policy=dataclasses.replace(cfg.policy, diffusion=changed))
+        with pytest.raises(ValueError, match=re.escape(f"differ in ['{name}']")):
+            check_init(bad, dataset[1])
+    with pytest.raises(ValueError, match="differ from this dataset"):
+        check_init(cfg, make_spec(3))
+    with pytest.raises(CheckpointError, match="neither a checkpoint file nor a folder"):
+        check_init(dataclasses.replace(cfg, init_from=str(tmp_path / "nothing")), dataset[1])
