@@ -25,6 +25,7 @@ from pathlib import Path
 
 import draccus
 import numpy as np
+import torch
 
 from mimicd.checkpoint import EXECUTION_SETTINGS, CheckpointError, load_policy
 from mimicd.data import DatasetError
@@ -48,6 +49,7 @@ class EvaluateConfig:
     amp: str = "none"  # none | bf16 (planning in bf16 autocast)
     compile: bool = False  # plan through torch.compile-d denoisers (compiles once, seconds)
     ema: bool = True  # evaluate the EMA weights
+    threads: int | None = None  # torch CPU threads (default: torch's, one per core)
     # Diffusion execution settings, each None = as trained (see DiffusionConfig):
     n_action_steps: int | None = None  # h, plan steps executed before replanning
     num_inference_steps: int | None = None  # N, sampler steps
@@ -59,6 +61,8 @@ class EvaluateConfig:
     def __post_init__(self):
         if (self.checkpoint is None) == (self.trajectories is None):
             raise ValueError("give exactly one of --checkpoint and --trajectories")
+        if self.threads is not None and self.threads < 1:
+            raise ValueError(f"--threads must be >= 1, got {self.threads}")
         if self.trajectories is not None and self.env not in ("swap", "road"):
             raise ValueError("--trajectories needs --env swap or --env road")
 
@@ -89,6 +93,8 @@ def expert_set(cfg: EvaluateConfig, env: str):
 
 def main(cfg: EvaluateConfig) -> Path:
     t0 = time.time()
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
     runs: dict[str, list[tuple[int, np.ndarray]]] = {}
     if cfg.checkpoint:
         policy, run = load_policy(cfg.checkpoint, ema=cfg.ema, execution=execution(cfg))

@@ -10,6 +10,9 @@
     uv run python recipes/train.py --config_path=recipes/configs/smoke.yaml --dataset=DIR
     # continue an interrupted run from its newest good checkpoint
     uv run python recipes/train.py --config_path=... --output_dir=DIR --resume=true
+    # fine-tune a trained run: its weights and EMA, a fresh optimizer, schedule and step count;
+    # only the loss-shaping settings (condition_dropout, state_noise, ...) may differ from it
+    uv run python recipes/train.py --config_path=RUN/config.yaml --init_from=RUN --output_dir=NEW
 
 Writes ``output_dir``: ``config.yaml`` (reusable as ``--config_path``), ``config.json``,
 ``metrics.jsonl`` and ``checkpoints/``. Load a result with ``mimicd.checkpoint.load_policy(DIR)``.

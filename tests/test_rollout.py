@@ -104,6 +104,7 @@ def test_evaluate_recipe_on_a_trained_run(tmp_path):
         "--reference=none",
         "--warm_start_sigma=0.5",
         "--num_inference_steps=4",
+        "--threads=1",
         f"--out={warm}",
     )
     record = json.loads((warm / "metrics.json").read_text())
