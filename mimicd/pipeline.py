@@ -118,7 +118,9 @@ def train_run(cfg: TrainRunConfig, echo: Callable[[str], None] = print) -> tuple
     info = read_info(root)
     data = load(root)
     init = None
-    if cfg.init_from:  # also on --resume: the run keeps the statistics it started from
+    if cfg.init_from and cfg.resume:  # a fine-tune keeps the statistics it started from
+        stats = stats_from_json(read_run(resolve_checkpoint(out))[1]["stats"])
+    elif cfg.init_from:
         init, stats = check_init(cfg, info.spec)
     else:
         stats = compute_stats(data)

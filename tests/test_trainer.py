@@ -224,11 +224,15 @@ def test_init_from_starts_a_fresh_run_from_trained_weights_of_the_same_network(d
     assert [r["step"] for r in records] == [3, 6]
     resumed = dataclasses.replace(cfg, resume=True, train=dataclasses.replace(cfg.train, steps=9))
     lines.clear()
-    with pytest.raises(ValueError, match="settings differ"):  # steps are not policy settings,
+    with pytest.raises(ValueError, match="settings differ"):  # a resume keeps the policy settings
         check_output(tmp_path / "tuned", dataclasses.replace(resumed, policy=base.policy))
-    train_run(resumed, echo=lines.append)  # ... and a resumed fine-tune is not re-initialised
+    (tmp_path / "base").rename(tmp_path / "moved")  # a resumed fine-tune needs only its own run
+    train_run(resumed, echo=lines.append)  # ... and it is not re-initialised
     assert any("resumed from" in line for line in lines)
     assert not any(line.startswith("initialised from") for line in lines)
+    records = [json.loads(x) for x in (tmp_path / "tuned/metrics.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in records] == [3, 6, 9]
+    (tmp_path / "moved").rename(tmp_path / "base")
 
     wider = dataclasses.replace(diffusion, denoiser=dataclasses.replace(TINY, width=48))
     for changed, name in [
