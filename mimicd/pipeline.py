@@ -80,7 +80,9 @@ def check_init(cfg: TrainRunConfig, spec: DatasetSpec) -> tuple[Path, TensorDict
         )
     free = set(EXECUTION_SETTINGS) | set(TRAINING_ONLY_SETTINGS)
 
-    def network(policy: dict) -> dict:  # dotted names -> values, the free settings left out
+    def network(policy: dict) -> dict:  # dotted names -> values of the method's own settings
+        used = "diffusion" if policy["method"] in ("diffusion", "centralized") else policy["method"]
+        policy = {k: v for k, v in policy.items() if k in ("method", "observation", used)}
         flat = _flatten(json.loads(json.dumps(policy)))
         return {k: v for k, v in flat.items() if k.removeprefix("diffusion.") not in free}
 

@@ -242,6 +242,8 @@ def test_init_from_starts_a_fresh_run_from_trained_weights_of_the_same_network(d
         bad = dataclasses.replace(cfg, policy=dataclasses.replace(cfg.policy, diffusion=changed))
         with pytest.raises(ValueError, match=re.escape(f"differ in ['{name}']")):
             check_init(bad, dataset[1])
+    other_bc = dataclasses.replace(cfg.policy, bc=dataclasses.replace(cfg.policy.bc, hidden=(8,)))
+    assert check_init(dataclasses.replace(cfg, policy=other_bc), dataset[1])[0] == path  # unused
     with pytest.raises(ValueError, match="differ from this dataset"):
         check_init(cfg, make_spec(3))
     with pytest.raises(CheckpointError, match="neither a checkpoint file nor a folder"):
