@@ -203,11 +203,14 @@ class PolicyConfig:
         _choice(self, "method", METHODS)
 
     @property
+    def settings_field(self) -> str:
+        """Name of the field that holds the method's own settings (centralized: diffusion)."""
+        return "diffusion" if self.method == "centralized" else self.method
+
+    @property
     def horizon(self) -> int:
         """Length of the training action windows the method needs."""
-        if self.method in ("diffusion", "centralized"):
-            return self.diffusion.horizon
-        return self.bc.horizon if self.method == "bc" else self.magail.horizon
+        return getattr(self, self.settings_field).horizon
 
 
 @dataclass

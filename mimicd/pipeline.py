@@ -19,7 +19,7 @@ from mimicd.checkpoint import (
     resolve_checkpoint,
     stats_from_json,
 )
-from mimicd.config import TrainRunConfig, from_dict, to_dict
+from mimicd.config import PolicyConfig, TrainRunConfig, from_dict, to_dict
 from mimicd.data import compute_stats, load, read_info, resolve_dataset
 from mimicd.data.schema import DatasetSpec
 from mimicd.factory import make_policy
@@ -72,22 +72,21 @@ def check_init(cfg: TrainRunConfig, spec: DatasetSpec) -> tuple[Path, TensorDict
     and its normalisation statistics (a fine-tuned policy keeps the ones it was trained with)."""
     path = resolve_checkpoint(cfg.init_from)
     config, dataset, _ = read_run(path)
-    if DatasetSpec.from_json(dataset["spec"]).agents != spec.agents:
+    trained_on = DatasetSpec.from_json(dataset["spec"])
+    if trained_on.agents != spec.agents:
         raise ValueError(
-            f"--init_from {path}: it was trained on agents/features "
-            f"{DatasetSpec.from_json(dataset['spec']).agent_names} that differ from this dataset's "
-            f"{spec.agent_names} (names, state or action features)"
+            f"--init_from {path}: it was trained on agents/features {trained_on.agent_names} "
+            f"that differ from this dataset's {spec.agent_names} (names, state or action features)"
         )
     free = set(EXECUTION_SETTINGS) | set(TRAINING_ONLY_SETTINGS)
 
-    def network(policy: dict) -> dict:  # dotted names -> values of the method's own settings
-        used = "diffusion" if policy["method"] in ("diffusion", "centralized") else policy["method"]
-        policy = {k: v for k, v in policy.items() if k in ("method", "observation", used)}
-        flat = _flatten(json.loads(json.dumps(policy)))
-        return {k: v for k, v in flat.items() if k.removeprefix("diffusion.") not in free}
+    def network(policy: PolicyConfig) -> dict:  # dotted names -> values of the method's settings
+        d = json.loads(json.dumps(to_dict(policy)))  # tuples -> lists, however parsed
+        d = {k: d[k] for k in ("method", "observation", policy.settings_field)}
+        return {k: v for k, v in _flatten(d).items() if k.removeprefix("diffusion.") not in free}
 
-    saved = to_dict(from_dict(TrainRunConfig, config).policy)  # fields added since: defaults
-    saved, wanted = network(saved), network(to_dict(cfg.policy))
+    saved = network(from_dict(TrainRunConfig, config).policy)  # fields added since: defaults
+    wanted = network(cfg.policy)
     if saved != wanted:
         diff = [
             f"policy.{k}"
