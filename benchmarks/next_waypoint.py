@@ -9,6 +9,12 @@ prints how far the plan's first waypoint lands from the demonstrated position at
 (median and 90th percentile, in world units), next to the demonstrated step length. A policy
 that will track its demonstrations under receding-horizon execution needs this error well
 below the step length.
+
+``--phases 0,10,40`` adds, for each listed time step t, the signed error of the first waypoint
+along the demonstrated direction of travel, over every episode at t (median; positive = the
+plan runs ahead of the demonstration, negative = it lags). A model that reads the agent's
+position from its observation imprecisely shows it as a plan running ahead near the start of
+the demonstrations and lagging near their end.
 """
 
 from __future__ import annotations
@@ -30,6 +36,7 @@ class Config:
     checkpoint: str = "outputs/train/swap_expert-diffusion"  # a run folder or checkpoint file
     dataset: str | None = None  # default: the run's training dataset
     n: int = 200  # frames drawn
+    phases: str = ""  # comma-separated time steps for the along-track bias table (e.g. 0,10,40)
     seed: int = 0
     threads: int = 2
 
@@ -60,7 +67,36 @@ def main(cfg: Config) -> dict[str, float]:
         f"p90 {out['error_p90']:.3f} (demonstrated step median {out['step_median']:.3f}; "
         f"{cfg.n} frames)"
     )
+    for t in [int(p) for p in cfg.phases.split(",") if p.strip()]:
+        out[f"along_t{t}"] = along_track_bias(policy, data, state, episode, t, cfg.seed)
+        print(f"  t = {t}: along-track error per agent (median) {out[f'along_t{t}']}")
     return out
+
+
+def along_track_bias(policy, data, state, episode, t: int, seed: int) -> list[float]:
+    """Median signed error of each agent's first waypoint along its demonstrated step, over
+    every episode long enough to have frames t and t + 1."""
+    first = torch.ones_like(episode, dtype=torch.bool)
+    first[1:] = episode[1:] != episode[:-1]
+    starts = torch.nonzero(first).squeeze(1)
+    frames = starts + t
+    frames = frames[frames + 1 < len(episode)]
+    same = (episode[frames] == episode[frames - t]) & (episode[frames + 1] == episode[frames])
+    frames = frames[same]
+    if len(frames) == 0:
+        raise ValueError(f"--phases: no episode has frames {t} and {t + 1}")
+    policy.reset(seed=seed)
+    with torch.no_grad():
+        plan = policy.predict_action_chunk(data[frames])[keys.AGENTS, keys.ACTION]  # [n, N, h, D]
+    step = state[frames + 1] - state[frames]  # [n, N, D]
+    length = step.norm(dim=-1, keepdim=True)
+    direction = step / length.clamp(min=1e-9)
+    along = ((plan[:, :, 0] - state[frames + 1]) * direction).sum(-1)  # [n, N]
+    moving = length.squeeze(-1) > 1e-6
+    return [
+        round(float(along[moving[:, i], i].median()), 3) if moving[:, i].any() else float("nan")
+        for i in range(along.shape[1])
+    ]
 
 
 if __name__ == "__main__":

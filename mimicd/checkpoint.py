@@ -147,7 +147,23 @@ def read_run(path: str | Path) -> tuple[dict, dict, dict]:
     config, dataset, trainer = {}, {}, {}
     ckpt = Checkpoint(format="archive", config=config, dataset=dataset, trainer=trainer)
     load_checkpoint(ckpt, path, components=["config", "dataset", "trainer"])
-    return config, dataset, trainer
+    return upgrade_config(config), dataset, trainer
+
+
+# Settings added after checkpoints were first written, with the value that every checkpoint
+# written before the setting existed was trained with: (path in the config, value).
+LEGACY_SETTINGS = ((("policy", "diffusion", "denoiser", "obs_embedding"), "tokens"),)
+
+
+def upgrade_config(config: dict) -> dict:
+    """Fill in the :data:`LEGACY_SETTINGS` a checkpoint's config predates (in place)."""
+    for path, value in LEGACY_SETTINGS:
+        d = config
+        for k in path[:-1]:
+            d = d.get(k) if isinstance(d, dict) else None
+        if isinstance(d, dict):
+            d.setdefault(path[-1], value)
+    return config
 
 
 def stats_to_json(stats: TensorDict) -> dict:

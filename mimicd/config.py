@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 METHODS = ("diffusion", "centralized", "bc", "magail")
 SAMPLERS = ("euler", "heun")
 PLAN_FRAMES = ("absolute", "relative")
+OBS_EMBEDDINGS = ("linear", "tokens")
 
 
 def _positive(obj, *names: str) -> None:
@@ -55,10 +56,18 @@ class DenoiserConfig:
     heads: int = 4  # attention heads
     mlp_ratio: float = 4.0  # MLP hidden width / width
     obs_token_width: int = 128  # width of the per-scalar observation tokens
+    # How the observation becomes the conditioning vector. "linear" (the official design):
+    # one linear map of the whole observation to one token per scalar, one attention layer,
+    # the tokens flattened and projected. "tokens": each scalar's own affine token, a pre-LN
+    # transformer layer, mean-pooled (the only one of checkpoints that predate this setting;
+    # its plans run ahead of the demonstrations near their start: benchmarks/README.md,
+    # "Observation embedding").
+    obs_embedding: str = "linear"
     dropout: float = 0.1
 
     def __post_init__(self):
         _positive(self, "width", "depth", "heads", "obs_token_width")
+        _choice(self, "obs_embedding", OBS_EMBEDDINGS)
         if self.width % self.heads:
             raise ValueError(
                 f"DenoiserConfig.width ({self.width}) must be divisible by heads ({self.heads})"

@@ -18,6 +18,7 @@ from mimicd.checkpoint import (
     read_run,
     resolve_checkpoint,
     stats_from_json,
+    upgrade_config,
 )
 from mimicd.config import PolicyConfig, TrainRunConfig, from_dict, to_dict
 from mimicd.data import compute_stats, load, read_info, resolve_dataset
@@ -58,7 +59,7 @@ def differing_settings(
     """The first of ``sections`` in which the run saved in ``out`` differs from ``cfg``, or
     None. ``"train"`` compares what the run learns with, not how it ran (progress bars, thread
     count, device)."""
-    saved = json.loads((out / "config.json").read_text())
+    saved = upgrade_config(json.loads((out / "config.json").read_text()))
     wanted = to_dict(cfg) | {"dataset": str(cfg.dataset), "output_dir": str(out)}
     wanted = json.loads(json.dumps(wanted))  # tuples -> lists, as saved
     for run in (saved, wanted):
@@ -85,7 +86,7 @@ def check_init(cfg: TrainRunConfig, spec: DatasetSpec) -> tuple[Path, TensorDict
         d = {k: d[k] for k in ("method", "observation", policy.settings_field)}
         return {k: v for k, v in _flatten(d).items() if k.removeprefix("diffusion.") not in free}
 
-    saved = network(from_dict(TrainRunConfig, config).policy)  # fields added since: defaults
+    saved = network(from_dict(TrainRunConfig, config).policy)  # upgraded by read_run
     wanted = network(cfg.policy)
     if saved != wanted:
         diff = [

@@ -202,6 +202,7 @@ class DiffusionHead(nn.Module):
                 heads=d.heads,
                 mlp_ratio=d.mlp_ratio,
                 obs_token_width=d.obs_token_width,
+                obs_embedding=d.obs_embedding,
                 dropout=d.dropout,
             )
         )

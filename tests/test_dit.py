@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 import torch
 
@@ -9,8 +11,10 @@ from mimicd import edm
 from mimicd.nn import DiT, DiTConfig
 
 
-def test_zero_output_at_init_and_shapes():
-    net = DiT(DiTConfig(action_dim=3, obs_dim=5, horizon=7, width=32, depth=2, heads=4))
+@pytest.mark.parametrize("embedding", ["linear", "tokens"])
+def test_zero_output_at_init_and_shapes(embedding):
+    cfg = DiTConfig(action_dim=3, obs_dim=5, horizon=7, width=32, depth=2, heads=4)
+    net = DiT(dataclasses.replace(cfg, obs_embedding=embedding))
     out = net(torch.randn(4, 7, 3), torch.randn(4), torch.randn(4, 5))
     assert out.shape == (4, 7, 3) and torch.equal(out, torch.zeros_like(out))
 
@@ -26,13 +30,30 @@ def test_config_is_validated():
         DiTConfig(action_dim=2, obs_dim=2, width=30, heads=4)
     with pytest.raises(ValueError, match="horizon"):
         DiTConfig(action_dim=2, obs_dim=2, horizon=0)
+    with pytest.raises(ValueError, match="obs_embedding must be one of"):
+        DiTConfig(action_dim=2, obs_dim=2, obs_embedding="mean")
 
 
-def test_one_batch_overfit_and_observation_conditioning():
+@pytest.mark.parametrize("embedding", ["linear", "tokens"])
+def test_dropped_observation_scalars_are_replaced_by_the_null_token(embedding):
     torch.manual_seed(0)
-    net = DiT(
-        DiTConfig(action_dim=2, obs_dim=2, horizon=8, width=64, depth=2, heads=4, dropout=0.0)
-    )
+    cfg = DiTConfig(action_dim=2, obs_dim=3, width=32, heads=4, obs_embedding=embedding)
+    embed = DiT(cfg).obs_embed.eval()
+    obs = torch.randn(2, 3)
+    none = torch.zeros(2, 3, dtype=torch.bool)
+    assert torch.allclose(*embed(obs, none).unbind(0))  # nothing kept: obs is ignored
+    assert not torch.allclose(*embed(obs).unbind(0))
+    first = torch.tensor([[True, False, False]] * 2)
+    other = obs.clone()
+    other[:, 1:] = torch.randn(2, 2)  # change only the dropped scalars
+    assert torch.equal(embed(obs, first), embed(other, first))
+
+
+@pytest.mark.parametrize("embedding", ["linear", "tokens"])
+def test_one_batch_overfit_and_observation_conditioning(embedding):
+    torch.manual_seed(0)
+    cfg = DiTConfig(action_dim=2, obs_dim=2, horizon=8, width=64, depth=2, heads=4, dropout=0.0)
+    net = DiT(dataclasses.replace(cfg, obs_embedding=embedding))
     obs = torch.randn(16, 2)
     actions = obs.unsqueeze(1).expand(16, 8, 2) + 0.1 * torch.randn(
         16, 8, 2

@@ -248,3 +248,42 @@ def test_init_from_starts_a_fresh_run_from_trained_weights_of_the_same_network(d
         check_init(cfg, make_spec(3))
     with pytest.raises(CheckpointError, match="neither a checkpoint file nor a folder"):
         check_init(dataclasses.replace(cfg, init_from=str(tmp_path / "nothing")), dataset[1])
+
+
+def test_checkpoints_from_before_a_setting_existed_load_with_the_value_they_were_trained_with(
+    dataset, tmp_path
+):
+    # a run of the per-scalar token embedding, saved with a config that predates the setting
+    _, spec, data, stats = dataset
+    tokens = dataclasses.replace(TINY, obs_embedding="tokens")
+    cfg = run_cfg(dataset, steps=6, checkpoint_every=6)
+    cfg = dataclasses.replace(
+        cfg, policy=dataclasses.replace(cfg.policy, diffusion=DiffusionConfig(6, denoiser=tokens))
+    )
+    legacy = to_dict(cfg)
+    del legacy["policy"]["diffusion"]["denoiser"]["obs_embedding"]
+    legacy = json.loads(json.dumps(legacy | {"dataset": str(cfg.dataset)}))
+    torch.manual_seed(0)
+    policy = make_policy(cfg.policy, spec, stats, data)
+    t = Trainer(policy, data, 6, cfg.train, tmp_path / "old", legacy, spec, stats)
+    t.fit()
+    (tmp_path / "old/config.json").write_text(json.dumps(legacy | {"output_dir": "x"}))
+
+    loaded, run = load_policy(tmp_path / "old")
+    assert run.policy.diffusion.denoiser.obs_embedding == "tokens"
+    assert all(torch.equal(v, params(t.ema.module)[k]) for k, v in params(loaded).items())
+    assert type(loaded.heads[0].net.obs_embed).__name__ == "ObservationEmbedding"
+    old = str(tmp_path / "old")
+    tuned = dataclasses.replace(cfg, init_from=old, output_dir=str(tmp_path / "t"))
+    assert check_init(tuned, spec)[0].parent.parent == tmp_path / "old"
+    default = dataclasses.replace(tuned, policy=run_cfg(dataset).policy)  # the "linear" default
+    with pytest.raises(ValueError, match=re.escape("['policy.diffusion.denoiser.obs_embedding']")):
+        check_init(default, spec)
+    # --resume of such a run compares its config.json the same way
+    again = dataclasses.replace(cfg, resume=True, output_dir=str(tmp_path / "old"))
+    (tmp_path / "old/config.json").write_text(
+        json.dumps(legacy | {"output_dir": str(tmp_path / "old")})
+    )
+    check_output(tmp_path / "old", again)
+    with pytest.raises(ValueError, match="settings differ"):
+        check_output(tmp_path / "old", dataclasses.replace(again, policy=default.policy))

@@ -1,8 +1,9 @@
 """A 1-D DiT denoiser over an action chunk: one token per time step, adaLN-Zero conditioning.
 
 The conditioning vector is the noise embedding (c_noise = ¼ ln σ through a 2-layer Mish MLP)
-plus the observation embedding (one token per observation scalar, one self-attention layer,
-mean-pooled, projected to the model width), as in the official MIMIC-D denoiser. Each block is a
+plus the observation embedding (:class:`LinearObservationEmbedding`: one token per observation
+scalar, each a linear function of the whole observation, one self-attention layer, the tokens
+flattened and projected to the model width), as in the official MIMIC-D denoiser. Each block is a
 pre-LN transformer block whose LayerNorm shift/scale and residual gates come from the
 conditioning vector (DiT's adaLN-Zero); all modulation layers and the output layer start at
 zero, so the network outputs exactly 0 at initialisation (``initialize_weights``).
@@ -19,6 +20,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from mimicd.config import OBS_EMBEDDINGS
 from mimicd.nn.dropout import Dropout
 
 
@@ -32,6 +34,7 @@ class DiTConfig:
     heads: int = 4  # attention heads
     mlp_ratio: float = 4.0  # MLP hidden width / model width
     obs_token_width: int = 128  # width of the per-scalar observation tokens
+    obs_embedding: str = "linear"  # "linear" or "tokens" (see DenoiserConfig)
     dropout: float = 0.1
 
     def __post_init__(self):
@@ -44,6 +47,11 @@ class DiTConfig:
             )
         if not 0 <= self.dropout < 1:
             raise ValueError(f"DiTConfig.dropout must be in [0, 1), got {self.dropout}")
+        if self.obs_embedding not in OBS_EMBEDDINGS:
+            raise ValueError(
+                f"DiTConfig.obs_embedding must be one of {tuple(OBS_EMBEDDINGS)}, "
+                f"got {self.obs_embedding!r}"
+            )
 
 
 def modulate(x: torch.Tensor, shift: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
@@ -51,8 +59,41 @@ def modulate(x: torch.Tensor, shift: torch.Tensor, scale: torch.Tensor) -> torch
     return torch.addcmul(shift.unsqueeze(1), x, 1 + scale.unsqueeze(1))
 
 
+class LinearObservationEmbedding(nn.Module):
+    """The observation ``[B, Do]`` as ``Do`` tokens of one linear map of all of it, one
+    self-attention layer (no residual, norm or dropout), flattened and projected: ``[B, W]``.
+
+    Every path from an observation scalar to the output is affine up to the attention weights,
+    so the embedding carries positions at full precision. With the per-scalar tokens of
+    :class:`ObservationEmbedding`, plans of the swap demos ran one step ahead near their start
+    and lagged near their end (``benchmarks/next_waypoint.py --phases``).
+    """
+
+    def __init__(self, obs_dim: int, token_width: int, width: int):
+        super().__init__()
+        self.obs_dim, self.token_width = obs_dim, token_width
+        self.embedding = nn.Linear(obs_dim, obs_dim * token_width)
+        self.null = nn.Parameter(torch.empty(obs_dim, token_width))  # a dropped scalar's token
+        heads = max(1, min(8, token_width // 16))
+        while token_width % heads:
+            heads -= 1
+        self.attn = nn.MultiheadAttention(token_width, heads, batch_first=True)
+        self.proj = nn.Linear(obs_dim * token_width, width)
+
+    def forward(self, obs: torch.Tensor, keep: torch.Tensor | None = None) -> torch.Tensor:
+        if keep is not None:  # a dropped scalar reaches no token (official: only its own is masked)
+            obs = torch.where(keep, obs, torch.zeros_like(obs))  # keep [B, Do]
+        tokens = self.embedding(obs).unflatten(-1, (self.obs_dim, self.token_width))  # [B, Do, Wo]
+        if keep is not None:  # condition dropout / the unconditional pass of guidance
+            tokens = torch.where(keep.unsqueeze(-1), tokens, self.null)
+        tokens = self.attn(tokens, tokens, tokens, need_weights=False)[0]  # [B, Do, Wo]
+        return self.proj(tokens.flatten(1))  # [B, W]
+
+
 class ObservationEmbedding(nn.Module):
-    """One token per observation scalar, one self-attention layer, mean pool, project."""
+    """One affine token per observation scalar, one pre-LN transformer layer, mean pool,
+    project (``obs_embedding="tokens"``, the embedding of checkpoints that predate the
+    setting)."""
 
     def __init__(self, obs_dim: int, token_width: int, width: int, dropout: float):
         super().__init__()
@@ -134,7 +175,10 @@ class DiT(nn.Module):
         self.action_in = nn.Linear(cfg.action_dim, w)
         self.position = nn.Parameter(torch.zeros(1, cfg.horizon, w))
         self.noise_embed = nn.Sequential(nn.Linear(1, w), nn.Mish(), nn.Linear(w, w))
-        self.obs_embed = ObservationEmbedding(cfg.obs_dim, cfg.obs_token_width, w, cfg.dropout)
+        if cfg.obs_embedding == "linear":
+            self.obs_embed = LinearObservationEmbedding(cfg.obs_dim, cfg.obs_token_width, w)
+        else:
+            self.obs_embed = ObservationEmbedding(cfg.obs_dim, cfg.obs_token_width, w, cfg.dropout)
         self.blocks = nn.ModuleList(
             DiTBlock(w, cfg.heads, cfg.mlp_ratio, cfg.dropout) for _ in range(cfg.depth)
         )
@@ -153,8 +197,9 @@ class DiT(nn.Module):
                     nn.init.zeros_(m.bias)
         # Positional embedding and observation tokens: small Gaussian.
         nn.init.normal_(self.position, std=0.02)
-        nn.init.normal_(self.obs_embed.weight, std=0.02)
-        nn.init.normal_(self.obs_embed.bias, std=0.02)
+        if isinstance(self.obs_embed, ObservationEmbedding):
+            nn.init.normal_(self.obs_embed.weight, std=0.02)
+            nn.init.normal_(self.obs_embed.bias, std=0.02)
         nn.init.normal_(self.obs_embed.null, std=0.02)
         # adaLN-Zero: every block starts as the identity (zero shift, scale and gates) ...
         for block in self.blocks:
