@@ -63,10 +63,10 @@ class LinearObservationEmbedding(nn.Module):
     """The observation ``[B, Do]`` as ``Do`` tokens of one linear map of all of it, one
     self-attention layer (no residual, norm or dropout), flattened and projected: ``[B, W]``.
 
-    Every path from an observation scalar to the output is affine up to the attention weights,
-    so the embedding carries positions at full precision. With the per-scalar tokens of
-    :class:`ObservationEmbedding`, plans of the swap demos ran one step ahead near their start
-    and lagged near their end (``benchmarks/next_waypoint.py --phases``).
+    No normalisation, dropout or pooling stands between an observation scalar and the
+    conditioning vector. With the per-scalar tokens of :class:`ObservationEmbedding` instead,
+    plans of the swap demos ran about one step ahead near their start and lagged near their end
+    (``benchmarks/next_waypoint.py --phases``; ``benchmarks/README.md``).
     """
 
     def __init__(self, obs_dim: int, token_width: int, width: int):
