@@ -68,21 +68,15 @@ def main(cfg: Config) -> dict[str, float]:
         f"{cfg.n} frames)"
     )
     for t in [int(p) for p in cfg.phases.split(",") if p.strip()]:
-        out[f"along_t{t}"] = along_track_bias(policy, data, state, episode, t, cfg.seed)
+        out[f"along_t{t}"] = along_track_bias(policy, data, state, has_next, t, cfg.seed)
         print(f"  t = {t}: along-track error per agent (median) {out[f'along_t{t}']}")
     return out
 
 
-def along_track_bias(policy, data, state, episode, t: int, seed: int) -> list[float]:
+def along_track_bias(policy, data, state, has_next, t: int, seed: int) -> list[float]:
     """Median signed error of each agent's first waypoint along its demonstrated step, over
-    every episode long enough to have frames t and t + 1."""
-    first = torch.ones_like(episode, dtype=torch.bool)
-    first[1:] = episode[1:] != episode[:-1]
-    starts = torch.nonzero(first).squeeze(1)
-    frames = starts + t
-    frames = frames[frames + 1 < len(episode)]
-    same = (episode[frames] == episode[frames - t]) & (episode[frames + 1] == episode[frames])
-    frames = frames[same]
+    every episode long enough to have frames t and t + 1 (``has_next``: frame t + 1 exists)."""
+    frames = torch.nonzero((data[keys.FRAME] == t) & has_next).squeeze(1)
     if len(frames) == 0:
         raise ValueError(f"--phases: no episode has frames {t} and {t + 1}")
     policy.reset(seed=seed)
