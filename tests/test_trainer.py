@@ -267,7 +267,6 @@ def test_checkpoints_from_before_a_setting_existed_load_with_the_value_they_were
     policy = make_policy(cfg.policy, spec, stats, data)
     t = Trainer(policy, data, 6, cfg.train, tmp_path / "old", legacy, spec, stats)
     t.fit()
-    (tmp_path / "old/config.json").write_text(json.dumps(legacy | {"output_dir": "x"}))
 
     loaded, run = load_policy(tmp_path / "old")
     assert run.policy.diffusion.denoiser.obs_embedding == "tokens"

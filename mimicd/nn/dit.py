@@ -49,7 +49,7 @@ class DiTConfig:
             raise ValueError(f"DiTConfig.dropout must be in [0, 1), got {self.dropout}")
         if self.obs_embedding not in OBS_EMBEDDINGS:
             raise ValueError(
-                f"DiTConfig.obs_embedding must be one of {tuple(OBS_EMBEDDINGS)}, "
+                f"DiTConfig.obs_embedding must be one of {OBS_EMBEDDINGS}, "
                 f"got {self.obs_embedding!r}"
             )
 
