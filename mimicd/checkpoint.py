@@ -183,6 +183,7 @@ EXECUTION_SETTINGS = (
     "sampler",
     "guidance_scale",
     "warm_start_sigma",
+    "noise_persistence",
 )
 
 # Diffusion settings that shape only the training loss: a fine-tuned run (``init_from``) may

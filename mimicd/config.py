@@ -110,6 +110,12 @@ class DiffusionConfig:
     # executed steps, noised to this σ (normalised plan units) and denoised over the schedule's
     # steps below it: consecutive plans stay in one mode, and fewer denoiser calls are made.
     warm_start_sigma: float = 0.0
+    # Correlated sampler noise across replans (execution only), ρ in [0, 1]. 0 = off
+    # (official): every plan draws fresh noise. ρ > 0: an agent's next plan starts from
+    # z' = ρ·z + √(1 − ρ²)·ε, with z its previous plan's starting noise and ε a fresh draw, so
+    # every plan is still a sample of the model (z' ~ N(0, I)) but consecutive plans stay in one
+    # mode for about 1 / (1 − ρ) replans. 1 = one draw for the whole episode.
+    noise_persistence: float = 0.0
 
     def __post_init__(self):
         _positive(self, "horizon", "n_action_steps", "num_inference_steps")
@@ -135,6 +141,10 @@ class DiffusionConfig:
             raise ValueError(
                 f"DiffusionConfig.warm_start_sigma must be in [0, sigma_max={self.sigma_max}), "
                 f"got {self.warm_start_sigma}"
+            )
+        if not 0 <= self.noise_persistence <= 1:
+            raise ValueError(
+                f"DiffusionConfig.noise_persistence must be in [0, 1], got {self.noise_persistence}"
             )
         if not 0 <= self.condition_dropout < 1:
             raise ValueError(

@@ -142,6 +142,7 @@ def sample(
     inpaint: torch.Tensor | None = None,
     sigmas: torch.Tensor | None = None,
     x_init: torch.Tensor | None = None,
+    noise: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Sample action chunks ``[B, H, D]`` for observations ``obs`` ``[B, Do]`` (deterministic ODE).
 
@@ -154,14 +155,19 @@ def sample(
         x_init: optional ``[B, H, D]`` clean chunk to start from (warm start): the sampler
             starts at ``x_init + sigmas[0]·ε`` instead of ``sigmas[0]·ε`` (see
             :func:`warm_sigmas` for the schedule's tail).
+        noise: optional ``[B, H, D]`` standard-normal draw to start from instead of drawing one
+            from ``generator`` (the sampler is otherwise deterministic).
     """
     if method not in ("euler", "heun"):
         raise ValueError(f"method must be 'euler' or 'heun', got {method!r}")
     sigmas = karras_sigmas(n_steps) if sigmas is None else sigmas
     sigmas = sigmas.to(device=obs.device, dtype=obs.dtype)
     b = obs.shape[0]
-    x = torch.randn((b, *shape), generator=generator, device=obs.device, dtype=obs.dtype)
-    x = x * sigmas[0]
+    if noise is None:
+        noise = torch.randn((b, *shape), generator=generator, device=obs.device, dtype=obs.dtype)
+    elif noise.shape != (b, *shape):
+        raise ValueError(f"noise must have shape {(b, *shape)}, got {tuple(noise.shape)}")
+    x = noise.to(obs.dtype) * sigmas[0]
     if x_init is not None:
         x = x + x_init
     for i in range(len(sigmas) - 1):

@@ -191,6 +191,7 @@ class DiffusionHead(nn.Module):
         self.register_buffer("sigma_data", torch.tensor(float(sigma_data)))
         self._compiled = None  # the compiled planner's denoiser (compile_planner)
         self._previous = None  # the last plan, kept for a warm start (warm_start_sigma)
+        self._noise = None  # the last plan's starting noise (noise_persistence)
         d = cfg.denoiser
         self.net = DiT(
             DiTConfig(
@@ -289,8 +290,27 @@ class DiffusionHead(nn.Module):
         return net
 
     def forget(self) -> None:
-        """Drop the plan kept for a warm start: the next plan starts from noise."""
+        """Drop the plan kept for a warm start and the episode's noise: the next plan starts
+        from fresh noise."""
         self._previous = None
+        self._noise = None
+
+    def _correlated_noise(self, batch: int, generator, device) -> torch.Tensor | None:
+        """The standard-normal noise this plan starts from under ``noise_persistence`` ρ > 0:
+        ρ·z + √(1 − ρ²)·ε, with z the previous plan's (kept until :meth:`forget`, or until the
+        batch of episodes changes) and ε drawn from ``generator``; the first plan takes ε.
+        None when the setting is off: the sampler draws its own."""
+        rho = self.cfg.noise_persistence
+        if rho == 0:
+            return None
+        shape = (batch, self.cfg.horizon, self.action_norm.mean.shape[-1])
+        if self._noise is not None and self._noise.shape == shape and rho == 1:
+            return self._noise
+        eps = torch.randn(shape, generator=generator, device=device)
+        if self._noise is not None and self._noise.shape == shape:
+            eps = rho * self._noise + (1 - rho**2) ** 0.5 * eps
+        self._noise = eps
+        return eps
 
     def _warm_start(self, batch: int) -> torch.Tensor | None:
         """The kept plan ``[B, h', D]`` after its first h actions were executed, padded by
@@ -307,7 +327,8 @@ class DiffusionHead(nn.Module):
         """Raw actions ``[B, plan_actions, D]`` for raw observations ``[B, Do]``.
 
         With ``warm_start_sigma`` > 0 the plan starts from this head's previous plan (see
-        :meth:`_warm_start`; :meth:`forget` drops it), and is kept for the next one."""
+        :meth:`_warm_start`; :meth:`forget` drops it), and is kept for the next one. With
+        ``noise_persistence`` ρ > 0 its starting noise is correlated with the previous plan's."""
         cfg = self.cfg
         o = self.obs_norm(obs)
         inpaint = None
@@ -331,6 +352,7 @@ class DiffusionHead(nn.Module):
             inpaint=inpaint,
             sigmas=sigmas,
             x_init=x_init,
+            noise=self._correlated_noise(obs.shape[0], generator, obs.device),
         )
         actions = self.raw_plan(x, state)  # [B, H, D]
         plan = actions[:, 1:] if cfg.inpaint_state else actions

@@ -55,6 +55,7 @@ class EvaluateConfig:
     num_inference_steps: int | None = None  # N, sampler steps
     sampler: str | None = None  # euler | heun
     warm_start_sigma: float | None = None  # start each plan from the agent's previous one
+    noise_persistence: float | None = None  # ρ: correlate each agent's sampler noise across replans
     reference: str = "official"  # expert set for EMD: official | a dataset folder | none
     out: str | None = None  # output folder (default outputs/eval/<name>)
 

@@ -477,3 +477,49 @@ def test_the_centralized_reference_warm_starts_through_the_same_head(dataset):
         policy.predict_action_chunk(obs)
     n_warm = int((edm.karras_sigmas(10) < 0.5).sum())
     assert len(calls) == 10 + n_warm + 10  # cold, warm, cold again after reset
+
+
+def test_noise_persistence_correlates_each_agents_sampler_noise_across_replans(dataset):
+    fresh_cfg = policy_cfg()
+    fresh = build(dataset, fresh_cfg)
+    _warm(fresh, fresh_cfg, dataset)
+    fresh.eval()
+    obs = dataset[1][:4]
+    policies = {}
+    for rho in (0.5, 1.0):
+        policies[rho] = build(dataset, policy_cfg(noise_persistence=rho)).eval()
+        policies[rho].load_state_dict(fresh.state_dict())
+    with torch.no_grad():
+        fresh.reset(seed=3)
+        first = fresh.predict_action_chunk(obs)["agents", "action"]
+        second = fresh.predict_action_chunk(obs)["agents", "action"]
+        assert not torch.equal(first, second)  # off (official): every plan draws new noise
+
+        once = policies[1.0]
+        once.reset(seed=3)
+        assert torch.equal(once.predict_action_chunk(obs)["agents", "action"], first)
+        assert torch.equal(once.predict_action_chunk(obs)["agents", "action"], first)  # ρ = 1
+        once.reset(seed=3)
+        assert [h._noise for h in once.heads] == [None, None, None]  # reset forgets the draw
+
+        half = policies[0.5]
+        half.reset(seed=3)
+        half.predict_action_chunk(obs)
+        z1 = [h._noise.clone() for h in half.heads]
+        gens = [torch.Generator().set_state(g.get_state()) for g in half._generators]
+        half.predict_action_chunk(obs)
+    for head, z, g in zip(half.heads, z1, gens, strict=True):
+        eps = torch.randn(z.shape, generator=g)  # agent i's own next draw
+        torch.testing.assert_close(head._noise, 0.5 * z + 0.75**0.5 * eps)
+    with pytest.raises(ValueError, match="noise_persistence"):
+        DiffusionConfig(noise_persistence=1.5)
+
+
+def test_the_sampler_starts_from_a_given_noise_draw():
+    net = lambda x, c_noise, obs: torch.zeros_like(x)  # noqa: E731
+    obs = torch.zeros(3, 2)
+    noise = torch.randn(3, 5, 2, generator=torch.Generator().manual_seed(0))
+    drawn = edm.sample(net, obs, (5, 2), 1.0, generator=torch.Generator().manual_seed(0))
+    assert torch.equal(edm.sample(net, obs, (5, 2), 1.0, noise=noise), drawn)
+    with pytest.raises(ValueError, match="noise must have shape"):
+        edm.sample(net, obs, (5, 2), 1.0, noise=noise[:, :4])
