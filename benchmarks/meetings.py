@@ -78,14 +78,18 @@ def closed_loop(cfg: Config) -> dict[int, dict[str, float]]:
     episode, frame = data[keys.EPISODE].numpy(), data[keys.FRAME].numpy()
     if state.shape[1] != 2:
         raise ValueError(f"--dataset: meetings need a two-agent swap, got {state.shape[1]} agents")
-    n_ep = int(episode.max()) + 1
-    demos = [state[episode == e].numpy() for e in range(n_ep)]
-    modes = np.array([swap_modes(d[:, 0], d[:, 1]) for d in demos])
-    same = np.flatnonzero(modes >= 3)
-    yielder = np.where(np.isin(modes[same], (3, 4)), 0, 1)  # who gives way in the demo
+    ids = np.unique(episode)
+    modes = np.array([swap_modes(*state[episode == e].numpy().transpose(1, 0, 2)) for e in ids])
+    same = ids[modes >= 3]
+    if len(same) == 0:
+        raise ValueError(f"--dataset {cfg.dataset}: no demonstration passes on the same side")
+    yielder = np.where(np.isin(modes[modes >= 3], (3, 4)), 0, 1)  # who gives way in the demo
     out = {}
     for t0 in [int(t) for t in cfg.start_t.split(",") if t.strip()]:
-        rows = np.array([np.flatnonzero((episode == e) & (frame == t0))[0] for e in same])
+        rows = [np.flatnonzero((episode == e) & (frame == t0)) for e in same]
+        if any(len(r) == 0 for r in rows):
+            raise ValueError(f"--start_t {t0}: a same-side demonstration is shorter than that")
+        rows = np.concatenate(rows)
         obs = data[torch.from_numpy(rows)]
         # teacher-forced: the fraction of sampled plans that give way, per agent
         policy.reset(seed=cfg.seed)
@@ -93,7 +97,7 @@ def closed_loop(cfg: Config) -> dict[int, dict[str, float]]:
         tf = {}
         with torch.no_grad():
             for i in range(2):
-                plan = policy.plan(i, many, policy._generators[i])  # [S·n, h', 2]
+                plan = policy.plan_agents(many, [i])[i]  # [S·n, h', 2], agent i's own noise
                 way = (plan[..., 1].abs() > YIELD_Y).any(-1).reshape(cfg.samples, -1).float()
                 way = way.mean(0).numpy()  # per start state
                 tf[f"tf_agent{i}_when_it_yields"] = float(way[yielder == i].mean())

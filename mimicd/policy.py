@@ -290,8 +290,8 @@ class DiffusionHead(nn.Module):
         return net
 
     def forget(self) -> None:
-        """Drop the plan kept for a warm start and the episode's noise: the next plan starts
-        from fresh noise."""
+        """Drop the plan kept for a warm start and the kept sampler noise: the next plan
+        starts from a fresh draw."""
         self._previous = None
         self._noise = None
 
