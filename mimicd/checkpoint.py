@@ -184,6 +184,7 @@ EXECUTION_SETTINGS = (
     "guidance_scale",
     "warm_start_sigma",
     "noise_persistence",
+    "plan_bound",
 )
 
 # Diffusion settings that shape only the training loss: a fine-tuned run (``init_from``) may

@@ -116,6 +116,11 @@ class DiffusionConfig:
     # every plan is still a sample of the model (z' ~ N(0, I)) but consecutive plans stay in one
     # mode for about 1 / (1 − ρ) replans. 1 = one draw for the whole episode.
     noise_persistence: float = 0.0
+    # Bounded plans (execution only). None = off (official). m >= 0: every planned action is
+    # clamped, per dim, to the range of that agent's demonstrated actions (the dataset stats'
+    # min and max) widened by m times its span on each side, so a plan cannot run away once
+    # an agent is outside the demonstrations.
+    plan_bound: float | None = None
 
     def __post_init__(self):
         _positive(self, "horizon", "n_action_steps", "num_inference_steps")
@@ -141,6 +146,10 @@ class DiffusionConfig:
             raise ValueError(
                 f"DiffusionConfig.warm_start_sigma must be in [0, sigma_max={self.sigma_max}), "
                 f"got {self.warm_start_sigma}"
+            )
+        if self.plan_bound is not None and not self.plan_bound >= 0:
+            raise ValueError(
+                f"DiffusionConfig.plan_bound must be None (off) or >= 0, got {self.plan_bound}"
             )
         if not 0 <= self.noise_persistence <= 1:
             raise ValueError(

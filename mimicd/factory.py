@@ -16,12 +16,19 @@ from mimicd.baselines.magail import GAILPolicy, GeneratorHead
 from mimicd.config import PolicyConfig
 from mimicd.data.schema import DatasetSpec
 from mimicd.data.windows import window_table
-from mimicd.observation import ObservationFunction, Part, agent_entry, parts_stats
+from mimicd.observation import ObservationFunction, Part, agent_entry, feature_stat, parts_stats
 from mimicd.policy import STATE_KEY, DiffusionHead, DiffusionPolicy, MultiAgentPolicy, Normalizer
 
 
 def _norm(stats: TensorDict, agents: list[str], parts: list[Part]) -> Normalizer:
     return Normalizer(*parts_stats(stats, agents, parts))
+
+
+def _range(stats: TensorDict, agents: list[str], parts: list[Part]):
+    """Demonstrated (min, max) ``[D]`` of the concatenated feature blocks (``plan_bound``)."""
+    return tuple(
+        torch.cat([feature_stat(stats, agents, p, stat) for p in parts]) for stat in ("min", "max")
+    )
 
 
 def every_window(
@@ -114,7 +121,16 @@ def make_policy(
 
     if cfg.method == "diffusion":
         heads = [
-            sigma(lambda s, i=i: DiffusionHead(dc, obs_norms[i], action_norms[i], s), i)
+            sigma(
+                lambda s, i=i: DiffusionHead(
+                    dc,
+                    obs_norms[i],
+                    action_norms[i],
+                    s,
+                    _range(stats, agents, [Part(keys.FEATURE_ACTION, i)]),
+                ),
+                i,
+            )
             for i in range(n)
         ]
         return DiffusionPolicy(dc, agents, obs_fns, heads)
@@ -125,7 +141,13 @@ def make_policy(
         if relative:
             joint_norm = relative_plan_norm(dc, data_, agents, list(range(n)), sum(action_dims))
         head = sigma(
-            lambda s: DiffusionHead(dc, _norm(stats, agents, list(joint.parts)), joint_norm, s),
+            lambda s: DiffusionHead(
+                dc,
+                _norm(stats, agents, list(joint.parts)),
+                joint_norm,
+                s,
+                _range(stats, agents, joint_parts),
+            ),
             list(range(n)),
         )
         return CentralizedDiffusionPolicy(dc, agents, joint, head, action_dims)

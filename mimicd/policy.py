@@ -184,11 +184,17 @@ class DiffusionHead(nn.Module):
         obs_norm: Normalizer,
         action_norm: Normalizer,
         sigma_data: float,
+        action_range: tuple[torch.Tensor, torch.Tensor] | None = None,
     ):
         super().__init__()
         self.cfg = cfg
         self.obs_norm, self.action_norm = obs_norm, action_norm
         self.register_buffer("sigma_data", torch.tensor(float(sigma_data)))
+        # demonstrated min and max of each raw action dim [D] (plan_bound); rebuilt from the
+        # dataset stats with the head, so not part of its weights
+        low, high = action_range if action_range is not None else (None, None)
+        self.register_buffer("action_low", low, persistent=False)
+        self.register_buffer("action_high", high, persistent=False)
         self._compiled = None  # the compiled planner's denoiser (compile_planner)
         self._previous = None  # the last plan, kept for a warm start (warm_start_sigma)
         self._noise = None  # the last plan's starting noise (noise_persistence)
@@ -323,12 +329,27 @@ class DiffusionHead(nn.Module):
         pad = self.cfg.horizon - rest.shape[1]
         return torch.cat([rest, rest[:, -1:].expand(-1, pad, -1)], dim=1)
 
+    def bound(self, actions: torch.Tensor) -> torch.Tensor:
+        """Raw actions ``[B, H, D]`` clamped to the demonstrated range widened by
+        ``plan_bound`` × its span on each side; unchanged when ``plan_bound`` is None."""
+        m = self.cfg.plan_bound
+        if m is None:
+            return actions
+        if self.action_low is None:
+            raise ValueError(
+                "plan_bound needs the demonstrated action range: build the head "
+                "through mimicd.factory.make_policy"
+            )
+        span = self.action_high - self.action_low
+        return torch.clamp(actions, self.action_low - m * span, self.action_high + m * span)
+
     def sample(self, obs: torch.Tensor, state: torch.Tensor | None, generator=None) -> torch.Tensor:
         """Raw actions ``[B, plan_actions, D]`` for raw observations ``[B, Do]``.
 
         With ``warm_start_sigma`` > 0 the plan starts from this head's previous plan (see
         :meth:`_warm_start`; :meth:`forget` drops it), and is kept for the next one. With
-        ``noise_persistence`` ρ > 0 its starting noise is correlated with the previous plan's."""
+        ``noise_persistence`` ρ > 0 its starting noise is correlated with the previous plan's;
+        with ``plan_bound`` the plan is clamped by :meth:`bound`."""
         cfg = self.cfg
         o = self.obs_norm(obs)
         inpaint = None
@@ -354,7 +375,7 @@ class DiffusionHead(nn.Module):
             x_init=x_init,
             noise=self._correlated_noise(obs.shape[0], generator, obs.device),
         )
-        actions = self.raw_plan(x, state)  # [B, H, D]
+        actions = self.bound(self.raw_plan(x, state))  # [B, H, D]
         plan = actions[:, 1:] if cfg.inpaint_state else actions
         if cfg.warm_start_sigma > 0:
             self._previous = plan

@@ -56,6 +56,7 @@ class EvaluateConfig:
     sampler: str | None = None  # euler | heun
     warm_start_sigma: float | None = None  # start each plan from the agent's previous one
     noise_persistence: float | None = None  # ρ: correlate each agent's sampler noise across replans
+    plan_bound: float | None = None  # clamp plans to the demonstrated range ± this × its span
     reference: str = "official"  # expert set for EMD: official | a dataset folder | none
     out: str | None = None  # output folder (default outputs/eval/<name>)
 

@@ -523,3 +523,28 @@ def test_the_sampler_starts_from_a_given_noise_draw():
     assert torch.equal(edm.sample(net, obs, (5, 2), 1.0, noise=noise), drawn)
     with pytest.raises(ValueError, match="noise must have shape"):
         edm.sample(net, obs, (5, 2), 1.0, noise=noise[:, :4])
+
+
+@pytest.mark.parametrize("method", ["diffusion", "centralized"])
+def test_plan_bound_clamps_plans_to_the_demonstrated_action_range(dataset, method):
+    _, data, stats = dataset
+    free = build(dataset, policy_cfg(method)).eval()
+    bounded = build(dataset, policy_cfg(method, plan_bound=0.1)).eval()
+    bounded.load_state_dict(free.state_dict())  # the range is not part of the weights
+    heads = [free.head, bounded.head] if method == "centralized" else [*free.heads, *bounded.heads]
+    for head in heads:
+        head.action_norm.std.mul_(50)  # plans spread far outside the demonstrations
+    obs = data[:6]
+    with torch.no_grad():
+        free.reset(seed=2), bounded.reset(seed=2)
+        a = free.predict_action_chunk(obs)["agents", "action"]  # [B, N, h, D]
+        b = bounded.predict_action_chunk(obs)["agents", "action"]
+    low = stats["agents", "action", "min"][:, None]  # [N, 1, D]
+    high = stats["agents", "action", "max"][:, None]
+    low, high = low - 0.1 * (high - low), high + 0.1 * (high - low)
+    assert ((a < low) | (a > high)).any()  # unbounded, the plans leave the range
+    assert ((b >= low) & (b <= high)).all()
+    torch.testing.assert_close(b, torch.maximum(torch.minimum(a, high), low))  # exactly clamped
+    assert not any("action_low" in k for k in bounded.state_dict())
+    with pytest.raises(ValueError, match="plan_bound"):
+        DiffusionConfig(plan_bound=-0.5)
