@@ -16,7 +16,7 @@ from mimicd.baselines.magail import GAILPolicy, GeneratorHead
 from mimicd.config import PolicyConfig
 from mimicd.data.schema import DatasetSpec
 from mimicd.data.windows import window_table
-from mimicd.observation import ObservationFunction, Part, agent_entry, feature_stat, parts_stats
+from mimicd.observation import ObservationFunction, Part, agent_entry, parts_stats
 from mimicd.policy import STATE_KEY, DiffusionHead, DiffusionPolicy, MultiAgentPolicy, Normalizer
 
 
@@ -26,9 +26,7 @@ def _norm(stats: TensorDict, agents: list[str], parts: list[Part]) -> Normalizer
 
 def _range(stats: TensorDict, agents: list[str], parts: list[Part]):
     """Demonstrated (min, max) ``[D]`` of the concatenated feature blocks (``plan_bound``)."""
-    return tuple(
-        torch.cat([feature_stat(stats, agents, p, stat) for p in parts]) for stat in ("min", "max")
-    )
+    return parts_stats(stats, agents, parts, ("min", "max"))
 
 
 def every_window(

@@ -136,12 +136,14 @@ class ObservationFunction:
 
 
 def parts_stats(
-    stats: TensorDict, agents: list[str], parts: tuple[Part, ...] | list[Part]
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Mean and std of the concatenation of feature blocks ``parts``, block by block."""
-    mean = torch.cat([feature_stat(stats, agents, p, "mean") for p in parts])
-    std = torch.cat([feature_stat(stats, agents, p, "std") for p in parts])
-    return mean, std
+    stats: TensorDict,
+    agents: list[str],
+    parts: tuple[Part, ...] | list[Part],
+    names: tuple[str, ...] = ("mean", "std"),
+) -> tuple[torch.Tensor, ...]:
+    """The statistics ``names`` (default mean and std) of the concatenation of feature blocks
+    ``parts``, block by block: one ``[D]`` tensor per name."""
+    return tuple(torch.cat([feature_stat(stats, agents, p, n) for p in parts]) for n in names)
 
 
 def feature_stat(stats: TensorDict, agents: list[str], p: Part, stat: str) -> torch.Tensor:

@@ -310,11 +310,12 @@ class DiffusionHead(nn.Module):
         if rho == 0:
             return None
         shape = (batch, self.cfg.horizon, self.action_norm.mean.shape[-1])
-        if self._noise is not None and self._noise.shape == shape and rho == 1:
-            return self._noise
+        kept = self._noise if self._noise is not None and self._noise.shape == shape else None
+        if kept is not None and rho == 1:
+            return kept
         eps = torch.randn(shape, generator=generator, device=device)
-        if self._noise is not None and self._noise.shape == shape:
-            eps = rho * self._noise + (1 - rho**2) ** 0.5 * eps
+        if kept is not None:
+            eps = rho * kept + (1 - rho**2) ** 0.5 * eps
         self._noise = eps
         return eps
 
