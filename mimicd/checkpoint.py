@@ -194,6 +194,7 @@ TRAINING_ONLY_SETTINGS = (
     "P_std",
     "endpoint_loss_weight",
     "condition_dropout",
+    "condition_dropout_mode",
     "state_noise",
 )
 

@@ -18,6 +18,7 @@ METHODS = ("diffusion", "centralized", "bc", "magail")
 SAMPLERS = ("euler", "heun")
 PLAN_FRAMES = ("absolute", "relative")
 OBS_EMBEDDINGS = ("linear", "tokens")
+CONDITION_DROPOUT_MODES = ("scalar", "token")
 
 
 def _positive(obj, *names: str) -> None:
@@ -100,6 +101,12 @@ class DiffusionConfig:
     plan_frame: str = "absolute"
     endpoint_loss_weight: float = 2.0  # + w·MSE of the denoised first step (official: 2)
     condition_dropout: float = 0.2  # p of dropping each observation scalar in training
+    # What a dropped scalar loses. "scalar": it reaches no part of the conditioning (its value
+    # is zeroed before the embedding and its token replaced by the null token). "token" (the
+    # official code): only its own token is replaced; with the linear embedding every other
+    # token is a linear map of the whole observation, so the scalar still reaches the network.
+    # Same for the unconditional pass of guidance (every token replaced either way).
+    condition_dropout_mode: str = "scalar"
     # std of Gaussian noise added to every agent's observed state in training (state units),
     # the target plans kept clean: the policy learns to steer back onto the demonstrations.
     # 0 = off (official).
@@ -126,6 +133,7 @@ class DiffusionConfig:
         _positive(self, "horizon", "n_action_steps", "num_inference_steps")
         _choice(self, "sampler", SAMPLERS)
         _choice(self, "plan_frame", PLAN_FRAMES)
+        _choice(self, "condition_dropout_mode", CONDITION_DROPOUT_MODES)
         if self.inpaint_state and self.horizon < 2:
             raise ValueError("DiffusionConfig.horizon must be >= 2 with inpaint_state")
         if self.n_action_steps > self.plan_actions:

@@ -249,8 +249,10 @@ class DiffusionHead(nn.Module):
             u = torch.rand(o.shape, generator=generator, device=o.device)
             keep = u >= cfg.condition_dropout  # [B, Do]
 
+        tokens_only = cfg.condition_dropout_mode == "token"
+
         def net(x, c_noise, obs_):
-            return self.net(x, c_noise, obs_, keep)
+            return self.net(x, c_noise, obs_, keep, tokens_only)
 
         sd = self.sigma_data
         d, sigma = edm.training_denoise(net, x0, o, sd, generator, cfg.P_mean, cfg.P_std)

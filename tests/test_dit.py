@@ -49,6 +49,25 @@ def test_dropped_observation_scalars_are_replaced_by_the_null_token(embedding):
     assert torch.equal(embed(obs, first), embed(other, first))
 
 
+def test_token_only_masking_leaks_the_dropped_scalar_as_the_official_code():
+    torch.manual_seed(0)
+    cfg = DiTConfig(action_dim=2, obs_dim=3, width=32, heads=4, obs_embedding="linear")
+    embed = DiT(cfg).obs_embed.eval()
+    obs = torch.randn(2, 3)
+    first = torch.tensor([[True, False, False]] * 2)
+    other = obs.clone()
+    other[:, 1:] = torch.randn(2, 2)  # change only the dropped scalars
+    # only their own tokens are replaced: the kept token, linear in all of obs, still sees them
+    assert not torch.allclose(embed(obs, first, True), embed(other, first, True))
+    assert torch.equal(embed(obs, first), embed(other, first))
+    none = torch.zeros(2, 3, dtype=torch.bool)  # every token replaced: unconditional either way
+    assert torch.allclose(embed(obs, none, True), embed(other, none, True))
+    assert torch.allclose(embed(obs, none, True), embed(obs, none))
+    # the tokens embedding gives each token its own scalar only: both modes agree
+    tok = DiT(dataclasses.replace(cfg, obs_embedding="tokens")).obs_embed.eval()
+    assert torch.equal(tok(obs, first, True), tok(obs, first))
+
+
 @pytest.mark.parametrize("embedding", ["linear", "tokens"])
 def test_one_batch_overfit_and_observation_conditioning(embedding):
     torch.manual_seed(0)

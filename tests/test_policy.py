@@ -292,6 +292,27 @@ def test_guidance_and_sigma_data(dataset):
         DiffusionConfig(guidance_scale=2.0, condition_dropout=0.0)
 
 
+def test_condition_dropout_mode_changes_only_the_training_loss(dataset):
+    torch.manual_seed(0)
+    batch = windows(dataset, 6).sample()
+    losses = {}
+    for mode in ("scalar", "token"):
+        policy = build(dataset, policy_cfg(condition_dropout=0.5, condition_dropout_mode=mode))
+        with torch.no_grad():  # undo adaLN-Zero, so that what the network sees matters
+            for p in policy.parameters():
+                if not p.any():
+                    p.normal_(0, 0.3)
+        gen = torch.Generator().manual_seed(3)
+        losses[mode] = policy(batch, generator=gen)["loss"].item()
+        policy.eval()
+        with torch.no_grad():
+            losses[mode, "plan"] = _plan(policy, dataset[1][:4], 0)
+    assert losses["scalar"] != losses["token"]
+    assert torch.equal(losses["scalar", "plan"], losses["token", "plan"])
+    with pytest.raises(ValueError, match="condition_dropout_mode must be one of"):
+        DiffusionConfig(condition_dropout_mode="tokens")
+
+
 def test_one_batch_overfit(dataset):
     big = DenoiserConfig(width=64, depth=2, heads=4, obs_token_width=16, dropout=0.0)
     cfg = policy_cfg(denoiser=big, condition_dropout=0.0)

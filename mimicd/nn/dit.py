@@ -80,9 +80,14 @@ class LinearObservationEmbedding(nn.Module):
         self.attn = nn.MultiheadAttention(token_width, heads, batch_first=True)
         self.proj = nn.Linear(obs_dim * token_width, width)
 
-    def forward(self, obs: torch.Tensor, keep: torch.Tensor | None = None) -> torch.Tensor:
-        if keep is not None:  # a dropped scalar reaches no token (official: only its own is masked)
-            obs = torch.where(keep, obs, torch.zeros_like(obs))  # keep [B, Do]
+    def forward(
+        self, obs: torch.Tensor, keep: torch.Tensor | None = None, tokens_only: bool = False
+    ) -> torch.Tensor:
+        """``keep`` [B, Do]: scalars to keep. A dropped scalar reaches no token, or with
+        ``tokens_only`` (the official masking) only its own token is replaced and the others,
+        linear in the whole observation, still carry it."""
+        if keep is not None and not tokens_only:
+            obs = torch.where(keep, obs, torch.zeros_like(obs))
         tokens = self.embedding(obs).unflatten(-1, (self.obs_dim, self.token_width))  # [B, Do, Wo]
         if keep is not None:  # condition dropout / the unconditional pass of guidance
             tokens = torch.where(keep.unsqueeze(-1), tokens, self.null)
@@ -110,7 +115,10 @@ class ObservationEmbedding(nn.Module):
         )
         self.proj = nn.Linear(token_width, width)
 
-    def forward(self, obs: torch.Tensor, keep: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(
+        self, obs: torch.Tensor, keep: torch.Tensor | None = None, tokens_only: bool = False
+    ) -> torch.Tensor:
+        # each token sees only its own scalar: both dropout modes are the same here
         tokens = obs.unsqueeze(-1) * self.weight + self.bias  # [B, Do, Wo]
         if keep is not None:  # condition dropout / the unconditional pass of guidance
             tokens = torch.where(keep.unsqueeze(-1), tokens, self.null)  # keep [B, Do]
@@ -217,10 +225,13 @@ class DiT(nn.Module):
         c_noise: torch.Tensor,
         obs: torch.Tensor,
         obs_keep: torch.Tensor | None = None,
+        tokens_only: bool = False,
     ) -> torch.Tensor:
         """``obs_keep`` ``[B, Do]`` (bool): observation scalars to keep; the others are replaced
-        by a learned null token (condition dropout; all False = the unconditional model)."""
-        return self.forward_embedded(x, c_noise, self.obs_embed(obs, obs_keep))
+        by a learned null token (condition dropout; all False = the unconditional model).
+        ``tokens_only``: the official masking, see ``DiffusionConfig.condition_dropout_mode``."""
+        embedding = self.obs_embed(obs, obs_keep, tokens_only)
+        return self.forward_embedded(x, c_noise, embedding)
 
     def forward_embedded(
         self, x: torch.Tensor, c_noise: torch.Tensor, obs_embedding: torch.Tensor
