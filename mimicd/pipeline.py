@@ -59,9 +59,14 @@ def differing_settings(
     """The first of ``sections`` in which the run saved in ``out`` differs from ``cfg``, or
     None. ``"train"`` compares what the run learns with, not how it ran (progress bars, thread
     count, device)."""
+
+    def as_saved(c: TrainRunConfig) -> dict:
+        d = to_dict(c) | {"dataset": str(c.dataset), "output_dir": str(out)}
+        return json.loads(json.dumps(d))  # tuples -> lists, as saved
+
+    # parsed, so that settings newer than the run take their defaults (and legacy values)
     saved = upgrade_config(json.loads((out / "config.json").read_text()))
-    wanted = to_dict(cfg) | {"dataset": str(cfg.dataset), "output_dir": str(out)}
-    wanted = json.loads(json.dumps(wanted))  # tuples -> lists, as saved
+    saved, wanted = as_saved(from_dict(TrainRunConfig, saved)), as_saved(cfg)
     for run in (saved, wanted):
         for key in ("progress", "num_threads", "device"):
             run.get("train", {}).pop(key, None)

@@ -262,6 +262,8 @@ def test_checkpoints_from_before_a_setting_existed_load_with_the_value_they_were
     )
     legacy = to_dict(cfg)
     del legacy["policy"]["diffusion"]["denoiser"]["obs_embedding"]
+    for later in ("noise_persistence", "plan_bound", "condition_dropout_mode"):  # newer, default
+        del legacy["policy"]["diffusion"][later]
     legacy = json.loads(json.dumps(legacy | {"dataset": str(cfg.dataset)}))
     torch.manual_seed(0)
     policy = make_policy(cfg.policy, spec, stats, data)
