@@ -56,19 +56,36 @@ class Config:
     threads: int = 2
 
 
-def stored_meetings(trajs: np.ndarray, side_t: int, threshold: float) -> dict[str, int]:
-    """Same-side episodes of ``trajs`` ``(E, 2, T, 2)`` at ``side_t``, and their outcomes."""
+def stored_meetings(trajs: np.ndarray, side_t: int, threshold: float) -> dict[str, float]:
+    """Same-side episodes of ``trajs`` ``(E, 2, T, 2)`` at ``side_t``, and their outcomes: who
+    gave way (only agent_0, only agent_1, both, neither), how many collided in each case, and
+    how fast a lone yielder went out (mean first step beyond |y| = 5)."""
     same = np.sign(trajs[:, 0, side_t, 1]) == np.sign(trajs[:, 1, side_t, 1])
     gap = np.linalg.norm(trajs[:, 0] - trajs[:, 1], axis=-1).min(-1)
     collided = gap < threshold
-    gives_way = (np.abs(trajs[..., 1]) > YIELD_Y).any(-1).any(-1)
-    return {
+    out = np.abs(trajs[..., 1]) > YIELD_Y  # [E, 2, T]
+    way = out.any(-1)  # [E, 2]
+    cases = {
+        "agent0": way[:, 0] & ~way[:, 1],
+        "agent1": way[:, 1] & ~way[:, 0],
+        "both": way.all(1),
+        "neither": ~way.any(1),
+    }
+    r: dict[str, float] = {
         "episodes": len(trajs),
         "same_side": int(same.sum()),
         "same_side_collided": int((same & collided).sum()),
-        "same_side_gave_way": int((same & gives_way).sum()),
+        "same_side_gave_way": int((same & way.any(1)).sum()),
         "collided": int(collided.sum()),
     }
+    for name, case in cases.items():
+        r[f"same_side_{name}_gave_way"] = int((same & case).sum())
+        r[f"same_side_{name}_gave_way_collided"] = int((same & case & collided).sum())
+    lone = same & (cases["agent0"] | cases["agent1"])
+    who = np.where(cases["agent0"], 0, 1)[lone]
+    first_out = out[lone, who].argmax(-1)  # the yielder's first step beyond |y| = 5
+    r["lone_yielder_first_out_t"] = float(first_out.mean()) if lone.any() else float("nan")
+    return r
 
 
 def closed_loop(cfg: Config) -> dict[int, dict[str, float]]:
@@ -147,17 +164,31 @@ def main(cfg: Config) -> dict:
         if missing:
             raise ValueError(f"--arrays: {missing} not in {cfg.trajectories} ({z.files[:6]}…)")
         out = {}
+        arrays = {}
         for name in names:
             trajs = z[name]
             if trajs.ndim != 4 or trajs.shape[1] != 2 or trajs.shape[2] <= cfg.side_t:
                 need = f"(episodes, 2, T > {cfg.side_t}, 2)"
                 raise ValueError(f"{name}: need {need}, got {trajs.shape}")
+            arrays[name] = trajs
+        if len(names) > 1:  # every array together, as one set of episodes
+            arrays["all"] = np.concatenate([arrays[n] for n in names])
+        for name, trajs in arrays.items():
             r = out[name] = stored_meetings(trajs, cfg.side_t, cfg.threshold)
             print(
                 f"{name}: {r['same_side']} of {r['episodes']} episodes on the same side at "
                 f"t = {cfg.side_t}; of those, {r['same_side_collided']} collided and "
                 f"{r['same_side_gave_way']} had an agent give way (all collisions: "
                 f"{r['collided']})"
+            )
+            print(
+                "  gave way (collided): "
+                + ", ".join(
+                    f"{k} {r[f'same_side_{k}_gave_way']} ({r[f'same_side_{k}_gave_way_collided']})"
+                    for k in ("agent0", "agent1", "both", "neither")
+                )
+                + f"; a lone yielder first beyond |y| = {YIELD_Y:g} at t = "
+                f"{r['lone_yielder_first_out_t']:.1f}"
             )
     return out
 
