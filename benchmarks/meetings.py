@@ -20,7 +20,10 @@ observation, executes h steps, replans; perfect tracking, as the official evalua
 collision rate, how often each agent gives way, and, teacher-forced at the start states, the
 fraction of one agent's sampled plans that give way when the demonstration has that agent give
 way, and when it has the other one give way. A policy that reads who should give way from its
-observation shows the first fraction well above the second.
+observation shows the first fraction well above the second. Also printed, per agent, how
+decided its plans are at a start state: the mean of |2p − 1| over the start states, p the
+fraction of that state's plans that give way (1: every plan of a state agrees, 0: coin flips).
+Executed one step per plan, only decided plans keep an agent on its way out.
 """
 
 from __future__ import annotations
@@ -119,6 +122,8 @@ def closed_loop(cfg: Config) -> dict[int, dict[str, float]]:
                 way = way.mean(0).numpy()  # per start state
                 tf[f"tf_agent{i}_when_it_yields"] = float(way[yielder == i].mean())
                 tf[f"tf_agent{i}_when_other_yields"] = float(way[yielder != i].mean())
+                # 1: every start state gives one answer in all its plans; 0: coin flips
+                tf[f"tf_agent{i}_decisiveness"] = float(np.abs(2 * way - 1).mean())
         # closed loop from the demonstrated states
         policy.reset(seed=cfg.seed + 1)
         roll = obs.unsqueeze(0).expand(cfg.repeats, len(rows)).reshape(-1).clone()
@@ -146,7 +151,9 @@ def closed_loop(cfg: Config) -> dict[int, dict[str, float]]:
             f"teacher-forced plans giving way, when the demo has that agent give way / the "
             f"other: agent_0 {r['tf_agent0_when_it_yields']:.2f} / "
             f"{r['tf_agent0_when_other_yields']:.2f}, agent_1 "
-            f"{r['tf_agent1_when_it_yields']:.2f} / {r['tf_agent1_when_other_yields']:.2f}",
+            f"{r['tf_agent1_when_it_yields']:.2f} / {r['tf_agent1_when_other_yields']:.2f}; "
+            f"decisiveness (mean |2p - 1| over start states) agent_0 "
+            f"{r['tf_agent0_decisiveness']:.2f} / agent_1 {r['tf_agent1_decisiveness']:.2f}",
             flush=True,
         )
     return out
