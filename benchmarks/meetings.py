@@ -9,7 +9,9 @@
 With ``--trajectories`` (rollouts ``(episodes, 2, T, 2)``, e.g. what ``evaluate.py`` stores):
 of the episodes whose agents are on the same side of the obstacle at ``--side_t`` (sign of y),
 how many collide (closer than ``--threshold`` at any step) and in how many one agent gives
-way outside (|y| > 5, the rule of the swap's modes 3–6). The demonstrations resolve every
+way outside (|y| > 5, the rule of the swap's modes 3–6), split into only agent_0, only
+agent_1, both and neither, with the collisions of each and the mean first step at which a lone
+yielder is out. With several arrays, a last line pools them. The demonstrations resolve every
 such meeting; a decentralized policy has to break the symmetry itself.
 
 With ``--checkpoint``: the meeting without the approach. Every demonstration of
@@ -23,7 +25,6 @@ way, and when it has the other one give way. A policy that reads who should give
 observation shows the first fraction well above the second. Also printed, per agent, how
 decided its plans are at a start state: the mean of |2p − 1| over the start states, p the
 fraction of that state's plans that give way (1: every plan of a state agrees, 0: coin flips).
-Executed one step per plan, only decided plans keep an agent on its way out.
 """
 
 from __future__ import annotations
@@ -179,7 +180,7 @@ def main(cfg: Config) -> dict:
                 raise ValueError(f"{name}: need {need}, got {trajs.shape}")
             arrays[name] = trajs
         if len(names) > 1:  # every array together, as one set of episodes
-            arrays["all"] = np.concatenate([arrays[n] for n in names])
+            arrays["(all arrays)"] = np.concatenate([arrays[n] for n in names])
         for name, trajs in arrays.items():
             r = out[name] = stored_meetings(trajs, cfg.side_t, cfg.threshold)
             print(
