@@ -53,6 +53,11 @@ def check_output(out: Path, cfg: TrainRunConfig) -> None:
         )
 
 
+def run_config(cfg: TrainRunConfig, out: Path) -> dict:
+    """The resolved run config as a run in ``out`` saves it (``config.json``, every checkpoint)."""
+    return to_dict(cfg) | {"dataset": str(cfg.dataset), "output_dir": str(out)}
+
+
 def differing_settings(
     out: Path, cfg: TrainRunConfig, sections: tuple[str, ...] = ("dataset", "policy")
 ) -> str | None:
@@ -61,8 +66,7 @@ def differing_settings(
     count, device)."""
 
     def as_saved(c: TrainRunConfig) -> dict:
-        d = to_dict(c) | {"dataset": str(c.dataset), "output_dir": str(out)}
-        return json.loads(json.dumps(d))  # tuples -> lists, as saved
+        return json.loads(json.dumps(run_config(c, out)))  # tuples -> lists, as saved
 
     # parsed, so that settings newer than the run take their defaults (and legacy values)
     saved = upgrade_config(json.loads((out / "config.json").read_text()))
@@ -138,9 +142,16 @@ def train_run(cfg: TrainRunConfig, echo: Callable[[str], None] = print) -> tuple
         f"{cfg.policy.method} on {root}: {info.num_episodes} episodes, {info.num_frames} frames, "
         f"agents {info.spec.agent_names}; {n_params / 1e6:.2f} M parameters"
     )
-    run_config = to_dict(cfg) | {"dataset": str(cfg.dataset), "output_dir": str(out)}
     trainer = Trainer(
-        policy, data, cfg.policy.horizon, cfg.train, out, run_config, info.spec, stats, cfg.wandb
+        policy,
+        data,
+        cfg.policy.horizon,
+        cfg.train,
+        out,
+        run_config(cfg, out),
+        info.spec,
+        stats,
+        cfg.wandb,
     )
     if cfg.resume:
         echo(f"resumed from {trainer.resume()} (step {trainer.step})")
