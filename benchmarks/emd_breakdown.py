@@ -19,7 +19,7 @@ import argparse
 import numpy as np
 import ot
 
-from mimicd.evaluation import official_reference
+from mimicd.evaluation import load_arrays, official_reference
 from mimicd.metrics import frechet_matrix
 from mimicd.modes import swap_modes
 from mimicd.reference import require_reference_dir
@@ -41,26 +41,25 @@ def main():
     args = ap.parse_args()
     root = require_reference_dir()
     reference = official_reference("swap", root)
-    if args.official:
-        data = np.load(root / "swap_sampled.npz")
-        names = [k for k in data.files if k.startswith(f"{args.official}_seed")]
-    else:
-        data = np.load(args.trajectories)
-        names = list(data.files)
-    if not names:
-        raise SystemExit(f"no arrays to score in {args.trajectories or 'swap_sampled.npz'}")
+    path = root / "swap_sampled.npz" if args.official else args.trajectories
+    try:
+        runs = load_arrays(path, args.official)
+    except ValueError as e:
+        raise SystemExit(str(e)) from None
 
     costs = {0: [], 1: []}
     modes = []
     print(f"{'array':>22s}  EMD agent_0  agent_1")
-    for name in names:
-        trajs = np.asarray(data[name], dtype=np.float64)
-        if trajs.ndim != 4 or trajs.shape[1] != 2 or trajs.shape[-1] != 2:
-            raise SystemExit(f"{name}: expected (episodes, 2, T, 2) swap paths, got {trajs.shape}")
-        for a in (0, 1):
-            costs[a].append(transport_costs(trajs[:, a], reference[:, a]))
-        modes.append(swap_modes(trajs[:, 0], trajs[:, 1]))
-        print(f"{name:>22s}  {costs[0][-1].mean():11.4f}  {costs[1][-1].mean():7.4f}")
+    for method, seeds in runs.items():
+        for seed, trajs in seeds:
+            name = f"{method}, seed {seed}"
+            trajs = np.asarray(trajs, dtype=np.float64)
+            if trajs.ndim != 4 or trajs.shape[1] != 2 or trajs.shape[-1] != 2:
+                raise SystemExit(f"{name}: expected (episodes, 2, T, 2) paths, got {trajs.shape}")
+            for a in (0, 1):
+                costs[a].append(transport_costs(trajs[:, a], reference[:, a]))
+            modes.append(swap_modes(trajs[:, 0], trajs[:, 1]))
+            print(f"{name:>22s}  {costs[0][-1].mean():11.4f}  {costs[1][-1].mean():7.4f}")
     emd = np.array([[c.mean() for c in costs[a]] for a in (0, 1)])
     spread = "  ".join(f"{e.mean():.4f} ± {e.std():.4f}" for e in emd)
     print(f"{'mean ± std':>22s}  {spread}")

@@ -11,6 +11,7 @@ closer than 3.9 to (10, 0); road collisions = a pair closer than 0.675; every st
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -28,6 +29,24 @@ PAPER = {
     "swap": {"threshold": 2.7, "obstacles": [(10.0, 0.0, 3.9)], "sweep": (2.7, 2.25, 0.75)},
     "road": {"threshold": 0.675, "obstacles": [], "sweep": (0.75, 0.74, 0.675, 0.5625, 0.5, 0.375)},
 }
+
+
+def load_arrays(path: str | Path, methods: str | None = None, seeds: str | None = None) -> dict:
+    """``{method: [(seed, (E, N, T, 2)), ...]}`` from a ``.npz`` of ``<method>_seed<s>`` arrays
+    (an array without ``_seed<s>`` is its own method at seed 0), sorted by seed. ``methods`` and
+    ``seeds`` are comma-separated lists to keep; ``None`` keeps all."""
+    data = np.load(path)
+    wanted = methods.split(",") if methods else None
+    keep = {int(x) for x in seeds.split(",")} if seeds else None
+    out: dict[str, list] = {}
+    for name in data.files:
+        m = re.fullmatch(r"(.+)_seed(\d+)", name)
+        method, seed = (m.group(1), int(m.group(2))) if m else (name, 0)
+        if (wanted is None or method in wanted) and (keep is None or seed in keep):
+            out.setdefault(method, []).append((seed, data[name]))
+    if not out:
+        raise ValueError(f"{path} has no arrays for methods {wanted} (it has {data.files[:6]} ...)")
+    return {m: sorted(v, key=lambda x: x[0]) for m, v in out.items()}
 
 
 def official_reference(env: str, reference_root: Path) -> np.ndarray:

@@ -17,7 +17,6 @@ sets) or a dataset folder.
 from __future__ import annotations
 
 import json
-import re
 import sys
 import time
 from dataclasses import dataclass
@@ -31,7 +30,7 @@ from mimicd.checkpoint import EXECUTION_SETTINGS, CheckpointError, load_policy
 from mimicd.data import DatasetError
 from mimicd.envs.render import render_overlay
 from mimicd.envs.tasks import task_config
-from mimicd.evaluation import dataset_reference, official_reference, score, table
+from mimicd.evaluation import dataset_reference, load_arrays, official_reference, score, table
 from mimicd.reference import require_reference_dir
 from mimicd.rollout import RolloutConfig, rollout, save_trajectories
 
@@ -67,22 +66,6 @@ class EvaluateConfig:
             raise ValueError(f"--threads must be >= 1, got {self.threads}")
         if self.trajectories is not None and self.env not in ("swap", "road"):
             raise ValueError("--trajectories needs --env swap or --env road")
-
-
-def load_arrays(path: str, methods: str | None, seeds: str | None):
-    """``{method: [(seed, (E, N, T, 2)), ...]}`` from ``<method>_seed<s>`` arrays."""
-    data = np.load(path)
-    wanted = methods.split(",") if methods else None
-    keep = {int(x) for x in seeds.split(",")} if seeds else None
-    out: dict[str, list] = {}
-    for name in data.files:
-        m = re.fullmatch(r"(.+)_seed(\d+)", name)
-        method, seed = (m.group(1), int(m.group(2))) if m else (name, 0)
-        if (wanted is None or method in wanted) and (keep is None or seed in keep):
-            out.setdefault(method, []).append((seed, data[name]))
-    if not out:
-        raise ValueError(f"{path} has no arrays for methods {wanted} (it has {data.files[:6]} ...)")
-    return {m: sorted(v, key=lambda x: x[0]) for m, v in out.items()}
 
 
 def expert_set(cfg: EvaluateConfig, env: str):
