@@ -1,0 +1,117 @@
+"""Where a paper-size training step's time goes: the parts of one joint step, timed alone.
+
+    uv run python benchmarks/train_step_parts.py                  # bf16 + torch.compile, 2 threads
+    uv run python benchmarks/train_step_parts.py --no-compile --agents 3
+
+The step is :meth:`mimicd.trainer.Trainer.train_step` on the paper-size MIMIC-D policy (width 256,
+depth 3, batch 32 per agent, independent draws). Its parts, each timed on its own with the same
+trainer: drawing the windows, the joint forward pass (every agent's EDM loss), forward +
+backward, the global gradient-norm clip, the fused AdamW step and the EMA update; then the whole
+step. One head's DiT alone (forward, forward + backward on a batch of 32) is timed too. Parts
+are timed in turn within each repeat and the medians printed (these machines are noisy). Data:
+synthetic episodes as ``policy_speed.py`` (speed does not depend on the values).
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from policy_speed import interleaved
+
+from mimicd.config import PolicyConfig, TrainConfig
+from mimicd.data import AgentSpec, DatasetSpec, MultiAgentDatasetWriter, compute_stats, load
+from mimicd.factory import make_policy
+from mimicd.trainer import Trainer
+
+
+def make_data(root: Path, n_agents: int):
+    xy = ("x", "y")
+    agents = tuple(AgentSpec(f"agent_{k}", xy, xy) for k in range(n_agents))
+    spec = DatasetSpec(agents, fps=10)
+    rng = np.random.default_rng(0)
+    with MultiAgentDatasetWriter.create(root, spec, tasks=["t"]) as w:
+        for _ in range(50):
+            path = np.cumsum(rng.standard_normal((n_agents, 101, 2)).astype(np.float32) * 0.2, 1)
+            w.add_episode(
+                {f"agent_{k}": path[k, :-1] for k in range(n_agents)},
+                {f"agent_{k}": path[k, 1:] for k in range(n_agents)},
+                task="t",
+            )
+    return spec, load(root)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--agents", type=int, default=2)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--repeats", type=int, default=15)
+    ap.add_argument("--no-compile", action="store_true", help="eager networks (bf16 autocast)")
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    with tempfile.TemporaryDirectory() as tmp:
+        spec, data = make_data(Path(tmp) / "ds", args.agents)
+        stats = compute_stats(data)
+        pcfg = PolicyConfig()  # paper size
+        torch.manual_seed(0)
+        policy = make_policy(pcfg, spec, stats, data)
+        tcfg = TrainConfig(
+            steps=10**6,
+            amp="bf16",
+            compile=not args.no_compile,
+            device="cpu",
+            progress=False,
+            batching="independent",
+        )
+        tr = Trainer(policy, data, pcfg.horizon, tcfg, Path(tmp) / "run", {}, spec, stats)
+        t0 = time.perf_counter()
+        tr.train_step()
+        print(f"first step (incl. compile) {time.perf_counter() - t0:.1f} s")
+        batch = tr.next_batch()
+
+        def forward():
+            with torch.autocast("cpu", dtype=torch.bfloat16):
+                return tr.policy(batch, generator=tr.noise_gen)
+
+        def forward_backward():
+            out = forward()
+            tr.optimizer.zero_grad(set_to_none=True)
+            out["loss"].backward()
+
+        net = tr.policy.heads[0].net
+        x = torch.randn(32, pcfg.horizon, 2)  # one head's noisy plans, noise levels, observations
+        c, o = torch.randn(32), torch.randn(32, net.cfg.obs_dim)
+
+        def dit_forward():
+            with torch.autocast("cpu", dtype=torch.bfloat16):
+                return net(x, c, o)
+
+        def dit_forward_backward():
+            net.zero_grad(set_to_none=True)
+            dit_forward().float().square().sum().backward()
+
+        forward_backward()
+        parts = {
+            "draw windows": tr.next_batch,
+            "forward (all agents)": forward,
+            "forward + backward": forward_backward,
+            "clip grad norm": lambda: torch.nn.utils.clip_grad_norm_(tr.params, 1.0),
+            "AdamW step (fused)": tr.optimizer.step,
+            "EMA update": lambda: tr.ema.update_parameters(tr.policy),
+            "whole train_step": tr.train_step,
+            "one DiT, forward": dit_forward,
+            "one DiT, forward + backward": dit_forward_backward,
+        }
+        n = sum(p.numel() for p in tr.params)
+        mode = "bf16 eager" if args.no_compile else "bf16 + compile"
+        print(f"{args.agents} agents x batch 32, {n / 1e6:.2f} M parameters, {mode}")
+        for name, t in interleaved(parts, args.repeats).items():
+            print(f"{name:28s} {t * 1e3:7.1f} ms")
+
+
+if __name__ == "__main__":
+    main()
