@@ -31,16 +31,17 @@ from mimicd.factory import make_policy
 from mimicd.trainer import Trainer
 
 
-def make_data(root: Path):
+def make_data(root: Path, n_agents: int = 2):
+    """100 synthetic episodes of 100 frames, random walks of ``n_agents`` planar agents."""
     xy = ("x", "y")
-    spec = DatasetSpec((AgentSpec("agent_0", xy, xy), AgentSpec("agent_1", xy, xy)), fps=10)
+    spec = DatasetSpec(tuple(AgentSpec(f"agent_{k}", xy, xy) for k in range(n_agents)), fps=10)
     rng = np.random.default_rng(0)
     with MultiAgentDatasetWriter.create(root, spec, tasks=["t"]) as w:
         for _ in range(100):
-            path = np.cumsum(rng.standard_normal((2, 101, 2)).astype(np.float32) * 0.2, axis=1)
+            path = np.cumsum(rng.standard_normal((n_agents, 101, 2)).astype(np.float32) * 0.2, 1)
             w.add_episode(
-                {f"agent_{k}": path[k, :-1] for k in range(2)},
-                {f"agent_{k}": path[k, 1:] for k in range(2)},
+                {f"agent_{k}": path[k, :-1] for k in range(n_agents)},
+                {f"agent_{k}": path[k, 1:] for k in range(n_agents)},
                 task="t",
             )
     return spec, load(root)

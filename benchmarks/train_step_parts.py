@@ -9,7 +9,7 @@ trainer: drawing the windows, the joint forward pass (every agent's EDM loss), f
 backward, the global gradient-norm clip, the fused AdamW step and the EMA update; then the whole
 step. One head's DiT alone (forward, forward + backward on a batch of 32) is timed too. Parts
 are timed in turn within each repeat and the medians printed (these machines are noisy). Data:
-synthetic episodes as ``policy_speed.py`` (speed does not depend on the values).
+``policy_speed.make_data``'s synthetic episodes (speed does not depend on the values).
 """
 
 from __future__ import annotations
@@ -19,30 +19,13 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
 import torch
-from policy_speed import interleaved
+from policy_speed import interleaved, make_data
 
 from mimicd.config import PolicyConfig, TrainConfig
-from mimicd.data import AgentSpec, DatasetSpec, MultiAgentDatasetWriter, compute_stats, load
+from mimicd.data import compute_stats
 from mimicd.factory import make_policy
 from mimicd.trainer import Trainer
-
-
-def make_data(root: Path, n_agents: int):
-    xy = ("x", "y")
-    agents = tuple(AgentSpec(f"agent_{k}", xy, xy) for k in range(n_agents))
-    spec = DatasetSpec(agents, fps=10)
-    rng = np.random.default_rng(0)
-    with MultiAgentDatasetWriter.create(root, spec, tasks=["t"]) as w:
-        for _ in range(50):
-            path = np.cumsum(rng.standard_normal((n_agents, 101, 2)).astype(np.float32) * 0.2, 1)
-            w.add_episode(
-                {f"agent_{k}": path[k, :-1] for k in range(n_agents)},
-                {f"agent_{k}": path[k, 1:] for k in range(n_agents)},
-                task="t",
-            )
-    return spec, load(root)
 
 
 def main():
@@ -70,7 +53,7 @@ def main():
         tr = Trainer(policy, data, pcfg.horizon, tcfg, Path(tmp) / "run", {}, spec, stats)
         t0 = time.perf_counter()
         tr.train_step()
-        print(f"first step (incl. compile) {time.perf_counter() - t0:.1f} s")
+        print(f"first step (with any compiling) {time.perf_counter() - t0:.1f} s")
         batch = tr.next_batch()
 
         def forward():
