@@ -47,6 +47,18 @@ def make_data(root: Path, n_agents: int = 2):
     return spec, load(root)
 
 
+def paper_trainer(spec, data, stats, out: Path, amp: str, compile: bool) -> Trainer:
+    """A trainer of the paper-size MIMIC-D policy (seed 0) on ``data``: batch 32 per agent,
+    independent draws, on the CPU, writing only under ``out``."""
+    pcfg = PolicyConfig()  # paper size
+    torch.manual_seed(0)
+    policy = make_policy(pcfg, spec, stats, data)
+    tcfg = TrainConfig(
+        steps=10**6, amp=amp, compile=compile, device="cpu", progress=False, batching="independent"
+    )
+    return Trainer(policy, data, pcfg.horizon, tcfg, out, {}, spec, stats)
+
+
 def interleaved(fns: dict, repeats: int, warmup: int = 3) -> dict[str, float]:
     """Median seconds of each callable, timed in turn within every repeat."""
     for fn in fns.values():
@@ -71,23 +83,13 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         spec, data = make_data(Path(tmp) / "ds")
         stats = compute_stats(data)
-        pcfg = PolicyConfig()  # paper size
         variants = {"fp32": ("none", False), "bf16": ("bf16", False)}
         if not args.no_compile:
             variants["bf16+compile"] = ("bf16", True)
         steps, policies = {}, {}
         for name, (amp, comp) in variants.items():
-            torch.manual_seed(0)
-            policy = make_policy(pcfg, spec, stats, data)
-            tcfg = TrainConfig(
-                steps=10**6,
-                amp=amp,
-                compile=comp,
-                device="cpu",
-                progress=False,
-                batching="independent",
-            )
-            trainer = Trainer(policy, data, pcfg.horizon, tcfg, Path(tmp) / name, {}, spec, stats)
+            trainer = paper_trainer(spec, data, stats, Path(tmp) / name, amp, comp)
+            policy = trainer.policy
             t0 = time.perf_counter()
             trainer.train_step()
             print(f"{name}: first step (incl. compile) {time.perf_counter() - t0:.1f} s")

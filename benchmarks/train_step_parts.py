@@ -20,12 +20,9 @@ import time
 from pathlib import Path
 
 import torch
-from policy_speed import interleaved, make_data
+from policy_speed import interleaved, make_data, paper_trainer
 
-from mimicd.config import PolicyConfig, TrainConfig
 from mimicd.data import compute_stats
-from mimicd.factory import make_policy
-from mimicd.trainer import Trainer
 
 
 def main():
@@ -39,18 +36,7 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         spec, data = make_data(Path(tmp) / "ds", args.agents)
         stats = compute_stats(data)
-        pcfg = PolicyConfig()  # paper size
-        torch.manual_seed(0)
-        policy = make_policy(pcfg, spec, stats, data)
-        tcfg = TrainConfig(
-            steps=10**6,
-            amp="bf16",
-            compile=not args.no_compile,
-            device="cpu",
-            progress=False,
-            batching="independent",
-        )
-        tr = Trainer(policy, data, pcfg.horizon, tcfg, Path(tmp) / "run", {}, spec, stats)
+        tr = paper_trainer(spec, data, stats, Path(tmp) / "run", "bf16", not args.no_compile)
         t0 = time.perf_counter()
         tr.train_step()
         print(f"first step (with any compiling) {time.perf_counter() - t0:.1f} s")
@@ -66,7 +52,7 @@ def main():
             out["loss"].backward()
 
         net = tr.policy.heads[0].net
-        x = torch.randn(32, pcfg.horizon, 2)  # one head's noisy plans, noise levels, observations
+        x = torch.randn(32, net.cfg.horizon, 2)  # one head's inputs: plans, noise levels, obs
         c, o = torch.randn(32), torch.randn(32, net.cfg.obs_dim)
 
         def dit_forward():
