@@ -2,14 +2,17 @@
 
     uv run python benchmarks/train_step_parts.py                  # bf16 + torch.compile, 2 threads
     uv run python benchmarks/train_step_parts.py --no-compile --agents 3
+    uv run python benchmarks/train_step_parts.py --profile        # + time per kind of op
 
 The step is :meth:`mimicd.trainer.Trainer.train_step` on the paper-size MIMIC-D policy (width 256,
 depth 3, batch 32 per agent, independent draws). Its parts, each timed on its own with the same
 trainer: drawing the windows, the joint forward pass (every agent's EDM loss), forward +
 backward, the global gradient-norm clip, the fused AdamW step and the EMA update; then the whole
 step. One head's DiT alone (forward, forward + backward on a batch of 32) is timed too. Parts
-are timed in turn within each repeat and the medians printed (these machines are noisy). Data:
-``policy_speed.make_data``'s synthetic episodes (speed does not depend on the values).
+are timed in turn within each repeat and the medians printed (these machines are noisy).
+``--profile`` then runs whole steps under ``torch.profiler`` and prints the self time per kind
+of op, the matmuls' share first. Data: ``policy_speed.make_data``'s synthetic episodes (speed
+does not depend on the values).
 """
 
 from __future__ import annotations
@@ -31,6 +34,9 @@ def main():
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--repeats", type=int, default=15)
     ap.add_argument("--no-compile", action="store_true", help="eager networks (bf16 autocast)")
+    ap.add_argument(
+        "--profile", action="store_true", help="also profile whole steps: time per kind of op"
+    )
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     with tempfile.TemporaryDirectory() as tmp:
@@ -80,6 +86,25 @@ def main():
         print(f"{args.agents} agents x batch 32, {n / 1e6:.2f} M parameters, {mode}")
         for name, t in interleaved(parts, args.repeats).items():
             print(f"{name:28s} {t * 1e3:7.1f} ms")
+        if args.profile:
+            profile_steps(tr.train_step, args.repeats)
+
+
+MATMULS = ("aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm")
+
+
+def profile_steps(step, n: int) -> None:
+    """Self CPU time per op over ``n`` whole steps, per step: the matmuls' share first."""
+    with torch.profiler.profile(activities=[torch.profiler.ProfilerActivity.CPU]) as prof:
+        for _ in range(n):
+            step()
+    events = prof.key_averages()
+    total = sum(e.self_cpu_time_total for e in events) / n / 1e3
+    matmul = sum(e.self_cpu_time_total for e in events if e.key in MATMULS) / n / 1e3
+    print(f"profiled, per step: {total:.1f} ms of self CPU time, matmuls {matmul:.1f} ms")
+    for e in sorted(events, key=lambda e: -e.self_cpu_time_total)[:12]:
+        per_step = e.self_cpu_time_total / n / 1e3
+        print(f"  {e.key[:48]:48s} {per_step:6.1f} ms  {e.count // n:4d} calls")
 
 
 if __name__ == "__main__":

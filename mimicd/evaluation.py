@@ -7,6 +7,10 @@ the reference's. :func:`table` aggregates seeds (mean ± population std) into ma
 
 Conventions (reference README §6): swap total collisions = agents closer than 2.7 or an agent
 closer than 3.9 to (10, 0); road collisions = a pair closer than 0.675; every step counts.
+
+Beyond the paper: the episodes in which an agent left the scene (its plot window widened by its
+size on each side; :func:`mimicd.metrics.left_scene`) are counted, and where there are any the
+EMD is also given over the other episodes, since one run-away path dominates a Fréchet-EMD.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from mimicd.metrics import (
     collision_sweep,
     count_collisions,
     frechet_emd,
+    left_scene,
     mode_histogram,
     total_variation,
 )
@@ -87,11 +92,19 @@ def score(trajs: np.ndarray, env: str, reference: np.ndarray | None = None) -> d
     out["collisions"] = count_collisions(trajs, p["threshold"], p["obstacles"])
     sweep = collision_sweep(trajs, p["sweep"], p["obstacles"])
     out["sweep"] = {str(t): c["agent"] for t, c in sweep.items()}
+    from mimicd.envs.tasks import task_config
+
+    scene = task_config(env)
+    away = left_scene(trajs, scene.xlim, scene.ylim)  # [E]
+    out["left_scene"] = int(away.sum())
     if reference is not None:
-        out["emd"] = [
-            frechet_emd(reference[:, k].astype(np.float64), trajs[:, k].astype(np.float64))
-            for k in range(trajs.shape[1])
-        ]
+        ref = reference.astype(np.float64)
+        out["emd"] = [frechet_emd(ref[:, k], trajs[:, k]) for k in range(trajs.shape[1])]
+        if away.any() and not away.all():
+            stayed = trajs[~away]
+            out["emd_in_scene"] = [
+                frechet_emd(ref[:, k], stayed[:, k]) for k in range(ref.shape[1])
+            ]
     if env == "swap":
         hist = mode_histogram(trajs)
         out["modes"] = hist.tolist()
@@ -156,6 +169,29 @@ def table(results: Mapping[str, Sequence[dict]], env: str) -> str:
             lines.append(
                 f"| {m} | " + " | ".join(_ms([r["emd"][k] for r in rs], 4) for k in range(n)) + " |"
             )
+        if any("emd_in_scene" in r for rs in results.values() for r in rs):
+            lines += [
+                "",
+                "Fréchet-EMD over the episodes that stayed in the scene, per agent",
+                "",
+                "| method | " + " | ".join(f"agent_{k}" for k in range(n)) + " |",
+                "|---|" + "---|" * n,
+            ]
+            for m, rs in results.items():
+                emd = [r.get("emd_in_scene", r["emd"]) for r in rs]
+                lines.append(
+                    f"| {m} | " + " | ".join(_ms([e[k] for e in emd], 4) for k in range(n)) + " |"
+                )
+    if all("left_scene" in r for rs in results.values() for r in rs):
+        lines += [
+            "",
+            "Episodes in which an agent left the scene (its window widened by its size each side)",
+            "",
+            "| method | episodes |",
+            "|---|---|",
+        ]
+        for m, rs in results.items():
+            lines.append(f"| {m} | {_ms([r['left_scene'] for r in rs], 1)} |")
     if env == "swap":
         lines += [
             "",

@@ -1,5 +1,5 @@
 """Evaluation metrics on trajectories ``(episodes, agents, T, 2)``: collisions, discrete Fréchet
-distances and their EMD, swap coordination modes, goal success.
+distances and their EMD, swap coordination modes, goal success, episodes that left the scene.
 
 The Fréchet dynamic programme is written with numba (no well-kept library computes a whole
 matrix of discrete Fréchet distances fast: 100 × 100 pairs of 100-step paths is 10⁸ cell updates);
@@ -66,6 +66,35 @@ def collision_sweep(
 ) -> dict[float, dict[str, int]]:
     """:func:`count_collisions` at every threshold."""
     return {float(t): count_collisions(trajs, t, obstacles) for t in thresholds}
+
+
+def left_scene(
+    trajs: np.ndarray,
+    xlim: tuple[float, float],
+    ylim: tuple[float, float],
+    margin: float = 1.0,
+) -> np.ndarray:
+    """Episodes ``[E]`` (bool) in which some agent leaves the scene: any position outside the
+    window ``xlim`` × ``ylim`` widened by ``margin`` × its width (height) on each side, or not
+    finite, at any step.
+
+    A policy off its demonstrations can extrapolate its plans without bound (positions of 10¹⁰
+    within an episode); one such path dominates a Fréchet-EMD. The official MA-GAIL rollouts
+    leave the scene in a few episodes too (2 of 100 on swap seed 0); its other stored rollouts
+    never do.
+    """
+    trajs = np.asarray(trajs, dtype=np.float64)
+    if trajs.ndim != 4 or trajs.shape[-1] != 2:
+        raise ValueError(f"trajs must be (episodes, agents, T, 2), got {trajs.shape}")
+    (x0, x1), (y0, y1) = xlim, ylim
+    if not (x1 > x0 and y1 > y0 and margin >= 0):
+        raise ValueError(
+            f"need xlim, ylim as (low, high) and margin >= 0, got {xlim, ylim, margin}"
+        )
+    mx, my = margin * (x1 - x0), margin * (y1 - y0)
+    x, y = trajs[..., 0], trajs[..., 1]
+    inside = (x >= x0 - mx) & (x <= x1 + mx) & (y >= y0 - my) & (y <= y1 + my)  # NaN: False
+    return ~inside.all(axis=(1, 2))
 
 
 # -- discrete Fréchet distance and EMD ----------------------------------------------------------

@@ -8,7 +8,8 @@
 
 Writes ``--out`` (default ``outputs/eval/<name>``): ``metrics.json`` (every number, per seed),
 ``table.md`` (collisions: agent / obstacle / total; collisions per threshold; Fréchet-EMD per
-agent; swap mode histogram; mean ± std over seeds), ``trajectories.png`` and, for
+agent; swap mode histogram; episodes in which an agent left the scene, and where there are
+any the EMD without them; mean ± std over seeds), ``trajectories.png`` and, for
 ``--checkpoint``, ``trajectories.npz`` in the reference layout ``(episodes, agents, T, 2)``.
 ``--reference`` picks the expert set for EMD: ``official`` (the reference README's deterministic
 sets) or a dataset folder.
@@ -121,6 +122,14 @@ def main(cfg: EvaluateConfig) -> Path:
     title = f"{first_method} seed {first[0][0]}"
     render_overlay(first[0][1], scene, out / "trajectories.png", title)
     print(text)
+    for m, rs in results.items():
+        if away := sum(r["left_scene"] for r in rs):
+            episodes = sum(r["episodes"] for r in rs)
+            print(
+                f"warning: {m}: in {away} of {episodes} episodes an agent left the scene; "
+                "their paths dominate the Fréchet-EMD (the table also gives it without them)",
+                file=sys.stderr,
+            )
     print(f"wrote {out} in {time.time() - t0:.1f} s")
     return out
 

@@ -10,6 +10,7 @@ from mimicd.metrics import (
     frechet_emd,
     frechet_matrix,
     goal_reached,
+    left_scene,
     mode_histogram,
     total_variation,
 )
@@ -63,6 +64,19 @@ def test_collisions_are_strict_and_count_every_step():
     assert count_collisions(t, 2.7, SWAP_OBSTACLE) == {"agent": 1, "obstacle": 1, "total": 2}
     with pytest.raises(ValueError, match="episodes, agents, T, 2"):
         count_collisions(t[0], 2.7)
+
+
+def test_left_scene_flags_run_away_and_non_finite_episodes():
+    t = np.full((4, 2, 5, 2), 5.0)  # window x 0..10, y 0..10; widened by 1x: -10..20
+    t[1, 0, 3, 0] = 20.01  # just beyond the widened window
+    t[2, 1, 4] = (-10.0, 20.0)  # on its corner: still inside
+    t[3, 1, 2, 1] = np.nan
+    assert left_scene(t, (0, 10), (0, 10)).tolist() == [False, True, False, True]
+    assert left_scene(t, (0, 10), (0, 10), margin=0.5).tolist() == [False, True, True, True]
+    with pytest.raises(ValueError, match="episodes, agents, T, 2"):
+        left_scene(t[0], (0, 10), (0, 10))
+    with pytest.raises(ValueError, match="low, high"):
+        left_scene(t, (10, 0), (0, 10))
 
 
 def test_modes_tv_and_success():
@@ -167,8 +181,41 @@ def test_evaluate_recipe_scores_the_official_rollouts(reference, tmp_path):
         )
         results = json.loads((out / "metrics.json").read_text())["results"]
         assert {m: r[0]["collisions"]["total"] for m, r in results.items()} == want
+        assert results["magail"][0]["left_scene"] == (2 if env == "swap" else 0)
         emd = SWAP_EMD if env == "swap" else ROAD_EMD
         for m in want:
             assert np.allclose(results[m][0]["emd"], emd[m], atol=1e-3)
         table = (out / "table.md").read_text()
         assert "Fréchet-EMD" in table and (out / "trajectories.png").stat().st_size > 10_000
+
+
+def test_only_the_official_magail_rollouts_leave_the_scene(reference):
+    from mimicd.envs.tasks import task_config
+
+    for env, magail in (("swap", {"magail_seed0": 2}), ("road", {"magail_extrainfo_seed0": 4})):
+        scene = task_config(env)
+        s = np.load(reference / f"{env}_sampled.npz")
+        for name in s.files:
+            n = int(left_scene(s[name], scene.xlim, scene.ylim).sum())
+            if name.startswith(("ours", "vanillaCTDE", "bc")):
+                assert n == 0, (env, name)
+            elif name in magail:
+                assert n == magail[name], (env, name, n)
+
+
+def test_score_gives_the_emd_without_the_episodes_that_left_the_scene(reference):
+    from mimicd.evaluation import official_reference, score, table
+
+    ref = official_reference("swap", reference)
+    trajs = np.load(reference / "swap_sampled.npz")["ours_seed0"].astype(np.float64)
+    trajs[7, 1, 50:] = 1e10  # one episode runs away
+    r = score(trajs, "swap", ref)
+    stayed = np.delete(trajs, 7, axis=0)
+    assert r["left_scene"] == 1 and r["emd"][1] > 1e7
+    assert r["emd_in_scene"] == [frechet_emd(ref[:, k], stayed[:, k]) for k in range(2)]
+    assert abs(r["emd_in_scene"][1] - SWAP_EMD["ours"][1]) < 0.2  # one path of 100 removed
+    text = table({"ours": [r]}, "swap")
+    assert "stayed in the scene" in text
+    assert "| ours | 1.0 |" in text.split("an agent left the scene")[1]
+    clean = score(np.delete(trajs, 7, axis=0), "swap", ref)
+    assert clean["left_scene"] == 0 and "emd_in_scene" not in clean
