@@ -120,6 +120,16 @@ def _ms(values: Sequence[float], digits: int) -> str:
     return f"{v.mean():.{digits}f} ± {v.std():.{digits}f}"
 
 
+def _per_agent(title: str, values: Mapping[str, Sequence[Sequence[float]]]) -> list[str]:
+    """A markdown table of one value per agent: ``values[method]`` = one list per seed."""
+    n = len(next(iter(values.values()))[0])
+    lines = ["", title, "", "| method | " + " | ".join(f"agent_{k}" for k in range(n)) + " |"]
+    lines.append("|---|" + "---|" * n)
+    for m, vs in values.items():
+        lines.append(f"| {m} | " + " | ".join(_ms([v[k] for v in vs], 4) for k in range(n)) + " |")
+    return lines
+
+
 def table(results: Mapping[str, Sequence[dict]], env: str) -> str:
     """Markdown tables in the paper's form: ``results[method]`` = one :func:`score` per seed."""
     p = PAPER[env]
@@ -157,31 +167,12 @@ def table(results: Mapping[str, Sequence[dict]], env: str) -> str:
             f"| {m} | " + " | ".join(_ms([r["sweep"][t] for r in rs], 1) for t in sweep) + " |"
         )
     if all("emd" in r for rs in results.values() for r in rs):
-        n = len(next(iter(results.values()))[0]["emd"])
-        lines += [
-            "",
-            "Fréchet-EMD to the expert set, per agent (lower is better)",
-            "",
-            "| method | " + " | ".join(f"agent_{k}" for k in range(n)) + " |",
-            "|---|" + "---|" * n,
-        ]
-        for m, rs in results.items():
-            lines.append(
-                f"| {m} | " + " | ".join(_ms([r["emd"][k] for r in rs], 4) for k in range(n)) + " |"
-            )
+        title = "Fréchet-EMD to the expert set, per agent (lower is better)"
+        lines += _per_agent(title, {m: [r["emd"] for r in rs] for m, rs in results.items()})
         if any("emd_in_scene" in r for rs in results.values() for r in rs):
-            lines += [
-                "",
-                "Fréchet-EMD over the episodes that stayed in the scene, per agent",
-                "",
-                "| method | " + " | ".join(f"agent_{k}" for k in range(n)) + " |",
-                "|---|" + "---|" * n,
-            ]
-            for m, rs in results.items():
-                emd = [r.get("emd_in_scene", r["emd"]) for r in rs]
-                lines.append(
-                    f"| {m} | " + " | ".join(_ms([e[k] for e in emd], 4) for k in range(n)) + " |"
-                )
+            title = "Fréchet-EMD over the episodes that stayed in the scene, per agent"
+            stayed = {m: [r.get("emd_in_scene", r["emd"]) for r in rs] for m, rs in results.items()}
+            lines += _per_agent(title, stayed)
     if all("left_scene" in r for rs in results.values() for r in rs):
         lines += [
             "",
