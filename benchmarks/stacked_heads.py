@@ -28,7 +28,8 @@ import torch.nn.functional as F
 from policy_speed import interleaved
 
 from mimicd.nn import DiT, DiTConfig
-from mimicd.nn.dropout import keep_mask
+from mimicd.nn.dit import modulate
+from mimicd.nn.dropout import Dropout
 
 
 def linear(x, w, b):
@@ -38,31 +39,25 @@ def linear(x, w, b):
     return y.view(*s[:-1], w.shape[1])
 
 
-def dropout(x, p, train):
-    return torch.mul(x, keep_mask(x.shape, p, x.device)).mul_(1 / (1 - p)) if train else x
-
-
-def modulate(x, shift, scale):  # x [A, B, H, W], shift / scale [A, B, W]
-    return torch.addcmul(shift.unsqueeze(2), x, 1 + scale.unsqueeze(2))
-
-
-def attention(x, w_in, b_in, heads, drop=0.0, train=False):
-    """Self-attention over the token axis of ``x`` [A, B, T, W], qkv already projected."""
+def attention(x, w_in, b_in, heads, drop: Dropout | None = None):
+    """Self-attention over the token axis of ``x`` [A, B, T, W], with dropout ``drop`` on the
+    attention weights when it is training."""
     a, b, t, w = x.shape[0], x.shape[1], x.shape[2], w_in.shape[1] // 3
     qkv = linear(x, w_in, b_in).view(a * b, t, 3, heads, w // heads).permute(2, 0, 3, 1, 4)
     q, k, v = qkv.unbind(0)
-    if train and drop > 0:
+    if drop is not None and drop.training and drop.p > 0:
         weights = (q @ k.transpose(-2, -1) * q.shape[-1] ** -0.5).softmax(-1)
-        out = dropout(weights, drop, True) @ v
+        out = drop(weights) @ v
     else:
         out = F.scaled_dot_product_attention(q, k, v)
     return out.transpose(1, 2).reshape(a, b, t, w)
 
 
-def stacked_dit(p, x, c_noise, obs, cfg: DiTConfig, train: bool):
+def stacked_dit(p, x, c_noise, obs, cfg: DiTConfig, drop: Dropout):
     """Every agent's :class:`DiT` forward at once: ``p`` maps its parameter names to
-    ``[A, ...]`` stacks; ``x`` [A, B, H, D], ``c_noise`` [A, B], ``obs`` [A, B, Do]."""
-    a, b, w, drop = x.shape[0], x.shape[1], cfg.width, cfg.dropout
+    ``[A, ...]`` stacks; ``x`` [A, B, H, D], ``c_noise`` [A, B], ``obs`` [A, B, Do]; ``drop``
+    the blocks' dropout (a no-op unless training)."""
+    a, b, w = x.shape[0], x.shape[1], cfg.width
     tokens = linear(obs, p["obs_embed.embedding.weight"], p["obs_embed.embedding.bias"])
     tokens = tokens.view(a, b, cfg.obs_dim, cfg.obs_token_width)
     heads = max(1, min(8, cfg.obs_token_width // 16))
@@ -79,10 +74,10 @@ def stacked_dit(p, x, c_noise, obs, cfg: DiTConfig, train: bool):
         m = linear(F.silu(c), p[q + "modulation.1.weight"], p[q + "modulation.1.bias"])
         shift1, scale1, gate1, shift2, scale2, gate2 = m.chunk(6, -1)
         y = modulate(F.layer_norm(h, (w,), eps=1e-6), shift1, scale1)
-        y = attention(y, p[q + "attn.qkv.weight"], p[q + "attn.qkv.bias"], cfg.heads, drop, train)
+        y = attention(y, p[q + "attn.qkv.weight"], p[q + "attn.qkv.bias"], cfg.heads, drop)
         h = h + gate1.unsqueeze(2) * linear(y, p[q + "attn.proj.weight"], p[q + "attn.proj.bias"])
         y = modulate(F.layer_norm(h, (w,), eps=1e-6), shift2, scale2)
-        y = dropout(F.gelu(linear(y, p[q + "mlp.0.weight"], p[q + "mlp.0.bias"])), drop, train)
+        y = drop(F.gelu(linear(y, p[q + "mlp.0.weight"], p[q + "mlp.0.bias"])))
         h = h + gate2.unsqueeze(2) * linear(y, p[q + "mlp.3.weight"], p[q + "mlp.3.bias"])
     m = linear(F.silu(c), p["modulation_out.1.weight"], p["modulation_out.1.bias"])
     y = modulate(F.layer_norm(h, (w,), eps=1e-6), *m.chunk(2, -1))
@@ -113,7 +108,12 @@ def main():
 
     with torch.no_grad():
         ref = torch.stack([net.eval()(x[i], c_noise[i], obs[i]) for i, net in enumerate(nets)])
-        diff = (stacked_dit(stack(own), x, c_noise, obs, cfg, False) - ref).abs().max().item()
+        diff = (
+            (stacked_dit(stack(own), x, c_noise, obs, cfg, Dropout(cfg.dropout).eval()) - ref)
+            .abs()
+            .max()
+            .item()
+        )
     print(
         f"{a} agents x batch {b}; batched network against the heads in turn, fp32, "
         f"no dropout: max |difference| {diff:.1e} (outputs up to {ref.abs().max():.2f})"
@@ -121,11 +121,12 @@ def main():
     for net in nets:
         net.train()
 
+    drop = Dropout(cfg.dropout)  # training mode
     leaf = {k: v.detach().clone().requires_grad_() for k, v in stack(own).items()}
     compiled_heads = [torch.compile(net) for net in nets]
-    batched = torch.compile(lambda p: stacked_dit(p, x, c_noise, obs, cfg, True))
+    batched = torch.compile(lambda p: stacked_dit(p, x, c_noise, obs, cfg, drop))
     batched_own = torch.compile(
-        lambda params: stacked_dit(stack(params), x, c_noise, obs, cfg, True)
+        lambda params: stacked_dit(stack(params), x, c_noise, obs, cfg, drop)
     )
 
     def loss(out):  # per agent, then summed, as the joint loss

@@ -217,5 +217,5 @@ def test_score_gives_the_emd_without_the_episodes_that_left_the_scene(reference)
     text = table({"ours": [r]}, "swap")
     assert "stayed in the scene" in text
     assert "| ours | 1.0 |" in text.split("an agent left the scene")[1]
-    clean = score(np.delete(trajs, 7, axis=0), "swap", ref)
+    clean = score(stayed, "swap", ref)
     assert clean["left_scene"] == 0 and "emd_in_scene" not in clean

@@ -55,8 +55,8 @@ class DiTConfig:
 
 
 def modulate(x: torch.Tensor, shift: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
-    # x [B, H, W], shift/scale [B, W]: shift + x·(1 + scale) in one kernel
-    return torch.addcmul(shift.unsqueeze(1), x, 1 + scale.unsqueeze(1))
+    # x [..., H, W], shift/scale [..., W]: shift + x·(1 + scale) in one kernel
+    return torch.addcmul(shift.unsqueeze(-2), x, 1 + scale.unsqueeze(-2))
 
 
 class LinearObservationEmbedding(nn.Module):
