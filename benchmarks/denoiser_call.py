@@ -1,7 +1,7 @@
 """Where the batch-1 planning time goes: one paper-size DiT denoiser call, several ways.
 
-    uv run python benchmarks/denoiser_call.py                  # 2 threads
-    uv run python benchmarks/denoiser_call.py --max-autotune   # + Inductor's C++ GEMM templates
+    uv run python -m benchmarks.denoiser_call                  # 2 threads
+    uv run python -m benchmarks.denoiser_call --max_autotune true  # + C++ GEMM templates
 
 A plan is 10 such calls (N = 10 Euler steps), so the plan-latency target of 10 ms at batch 1
 needs about 1 ms per call. Printed (medians; variants timed in turn within each repeat):
@@ -20,15 +20,19 @@ zero-initialised output layers would otherwise make every call trivially exact).
 
 from __future__ import annotations
 
-import argparse
 import copy
 import time
+from dataclasses import dataclass
 
+import draccus
 import torch
-from policy_speed import interleaved
 from torch.func import functional_call, stack_module_state, vmap
 
-from mimicd.nn import DiT, DiTConfig
+from benchmarks.common import interleaved
+from mimicd.config import DiTConfig
+from mimicd.nn import DiT
+
+HORIZON = 25
 
 
 class Embedded(torch.nn.Module):
@@ -44,7 +48,7 @@ class Embedded(torch.nn.Module):
 
 def matmul_floor(cfg: DiTConfig, repeats: int) -> dict[str, float]:
     """Seconds of one call's block matmuls at batch 1 (M = horizon), fp32 and bf16."""
-    w, m, hidden = cfg.width, cfg.horizon, int(cfg.width * cfg.mlp_ratio)
+    w, m, hidden = cfg.width, HORIZON, int(cfg.width * cfg.mlp_ratio)
     shapes = [(m, w, 3 * w), (m, w, w), (m, w, hidden), (m, hidden, w), (1, w, 6 * w)]
     out = {}
     for dtype in (torch.float32, torch.bfloat16):
@@ -58,23 +62,25 @@ def matmul_floor(cfg: DiTConfig, repeats: int) -> dict[str, float]:
     return out
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--repeats", type=int, default=100)
-    ap.add_argument("--max-autotune", action="store_true", help="also Inductor max-autotune")
-    args = ap.parse_args()
-    torch.set_num_threads(args.threads)
+@dataclass
+class Config:
+    threads: int = 2
+    repeats: int = 100
+    max_autotune: bool = False  # also Inductor max-autotune
+
+
+def main(cfg: Config):
+    torch.set_num_threads(cfg.threads)
     torch.manual_seed(0)
-    cfg = DiTConfig(action_dim=2, obs_dim=4)  # paper size
-    nets = [DiT(cfg).eval() for _ in range(2)]
+    dit = DiTConfig()  # paper size
+    nets = [DiT(dit, action_dim=2, obs_dim=4, horizon=HORIZON).eval() for _ in range(2)]
     with torch.no_grad():
         for p in (p for net in nets for p in net.parameters()):
             p.add_(0.02 * torch.randn_like(p))
     net = nets[0]
     n = sum(p.numel() for p in net.parameters())
-    print(f"DiT width {cfg.width}, depth {cfg.depth}, H = {cfg.horizon}: {n / 1e6:.2f} M params")
-    floor = matmul_floor(cfg, args.repeats)
+    print(f"DiT width {dit.width}, depth {dit.depth}, H = {HORIZON}: {n / 1e6:.2f} M params")
+    floor = matmul_floor(dit, cfg.repeats)
     print(
         "matmul floor per call, batch 1: "
         + ", ".join(f"{k} {v * 1e3:.3f} ms" for k, v in floor.items())
@@ -86,7 +92,7 @@ def main():
         "fp32 compiled": torch.compile(net.forward_embedded, options=frozen, dynamic=False),
         "bf16 net compiled": torch.compile(half.forward_embedded, options=frozen, dynamic=False),
     }
-    if args.max_autotune:
+    if cfg.max_autotune:
         tuned = {**frozen, "max_autotune": True, "max_autotune_gemm_backends": "CPP,ATEN"}
         compiled["bf16 net max-autotune"] = torch.compile(
             half.forward_embedded, options=tuned, dynamic=False
@@ -96,13 +102,13 @@ def main():
     stacked = vmap(lambda p, b, x, c, e: functional_call(base, (p, b), (x, c, e)))
 
     for batch in (1, 100):
-        time_batch(batch, nets, half, compiled, stacked, params, buffers, args.repeats)
+        time_batch(batch, nets, half, compiled, stacked, params, buffers, cfg.repeats)
 
 
 def time_batch(batch, nets, half, compiled, stacked, params, buffers, repeats):
     """Check every variant against fp32 eager at ``batch``, then time them."""
     net, cfg = nets[0], nets[0].cfg
-    x = torch.randn(2, batch, cfg.horizon, 2)
+    x = torch.randn(2, batch, HORIZON, 2)
     c, e = torch.randn(2, batch), torch.randn(2, batch, cfg.width)
     xb, cb, eb = x[0].bfloat16(), c[0].bfloat16(), e[0].bfloat16()
     fns = {
@@ -131,4 +137,4 @@ def time_batch(batch, nets, half, compiled, stacked, params, buffers, repeats):
 
 
 if __name__ == "__main__":
-    main()
+    main(draccus.parse(Config))

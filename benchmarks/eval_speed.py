@@ -2,70 +2,70 @@
 paper-size MIMIC-D, in fp32, in bf16 autocast and with a compiled planner (bf16); and what each
 changes in the metrics against fp32.
 
-    uv run python benchmarks/eval_speed.py --checkpoint outputs/train/swap_mimicd
-    uv run python benchmarks/eval_speed.py            # untrained paper-size model (speed only)
-    uv run python benchmarks/eval_speed.py --precisions bf16
+    uv run python -m benchmarks.eval_speed --checkpoint outputs/train/swap_mimicd
+    uv run python -m benchmarks.eval_speed            # untrained paper-size model (speed only)
+    uv run python -m benchmarks.eval_speed --precisions bf16
 
 Target: <= 60 s per seed on the 2-core CPU (the official loop: 8.2 s per episode, 13.7 min).
 """
 
 from __future__ import annotations
 
-import argparse
 import time
 from contextlib import nullcontext
+from dataclasses import dataclass
 
+import draccus
 import numpy as np
 import torch
 
-from mimicd.checkpoint import load_policy
-from mimicd.config import PolicyConfig
+from mimicd.config import PolicyConfig, RolloutConfig
 from mimicd.data import compute_stats, load, read_info
 from mimicd.evaluation import dataset_reference, score
 from mimicd.factory import make_policy
-from mimicd.rollout import RolloutConfig, make_eval_env, rollout
+from mimicd.rollout import make_eval_env, rollout
+from mimicd.run import load_policy
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--checkpoint", default=None)
-    ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--episodes", type=int, default=100)
-    ap.add_argument(
-        "--precisions",
-        default="none,bf16,bf16+compile",
-        help="comma-separated: none, bf16, none+compile, bf16+compile (compiled planners are "
-        "warmed up before timing; the compile time is printed apart)",
-    )
-    ap.add_argument("--repeats", type=int, default=1, help="runs per variant (median printed)")
-    args = ap.parse_args()
-    torch.set_num_threads(args.threads)
-    if args.checkpoint:
-        policy, _ = load_policy(args.checkpoint)
+@dataclass
+class Config:
+    checkpoint: str | None = None  # a trained run (default: a fresh paper-size policy)
+    threads: int = 2
+    episodes: int = 100
+    # comma-separated: none, bf16, none+compile, bf16+compile (compiled planners are warmed up
+    # before timing; the compile time is printed apart)
+    precisions: str = "none,bf16,bf16+compile"
+    repeats: int = 1  # runs per variant (median printed)
+
+
+def main(cfg: Config):
+    torch.set_num_threads(cfg.threads)
+    if cfg.checkpoint:
+        policy, _ = load_policy(cfg.checkpoint)
     else:
         root = "datasets/swap_expert"
         data = load(root)
         policy = make_policy(PolicyConfig(), read_info(root).spec, compute_stats(data), data)
     reference = dataset_reference("datasets/swap_expert")
     scores, seconds = {}, {}
-    precisions = args.precisions.split(",")
-    for _ in range(args.repeats):  # variants in turn within each repeat: the machine is noisy
+    precisions = cfg.precisions.split(",")
+    for _ in range(cfg.repeats):  # variants in turn within each repeat: the machine is noisy
         for variant in precisions:
             amp, _, compiled = variant.partition("+")
-            cfg = RolloutConfig(
-                n_episodes=args.episodes, amp=amp, compile=bool(compiled), progress=False
+            rc = RolloutConfig(
+                n_episodes=cfg.episodes, amp=amp, compile=bool(compiled), progress=False
             )
             if compiled:
-                print(f"{variant}: compiled in {warm_up(policy, cfg):.1f} s")
-            out = rollout(policy, cfg)
+                print(f"{variant}: compiled in {warm_up(policy, rc):.1f} s")
+            out = rollout(policy, "swap", 0, rc)
             scores[variant] = score(out["trajs"], "swap", reference)
             seconds.setdefault(variant, []).append(float(out["seconds"]))
             print(
-                f"{variant:12s}: {seconds[variant][-1]:6.1f} s for {args.episodes} episodes x 99 "
+                f"{variant:12s}: {seconds[variant][-1]:6.1f} s for {cfg.episodes} episodes x 99 "
                 f"steps x 2 agents; collisions {scores[variant]['collisions']}, EMD "
                 f"{np.round(scores[variant]['emd'], 4).tolist()}"
             )
-    if args.repeats > 1:
+    if cfg.repeats > 1:
         for variant, ts in seconds.items():
             print(f"{variant:12s}: median {np.median(ts):6.1f} s over {len(ts)} runs")
     if "none" in scores:
@@ -85,8 +85,8 @@ def warm_up(policy, cfg: RolloutConfig) -> float:
     t0 = time.perf_counter()
     policy.eval()
     policy.compile_planner()
-    policy.reset(seed=cfg.seed)
-    obs = make_eval_env(cfg).reset()
+    policy.reset(seed=0)
+    obs = make_eval_env("swap", 0, cfg).reset()
     amp = torch.autocast("cpu", dtype=torch.bfloat16) if cfg.amp == "bf16" else nullcontext()
     with amp:
         policy.predict_action_chunk(obs)
@@ -94,4 +94,4 @@ def warm_up(policy, cfg: RolloutConfig) -> float:
 
 
 if __name__ == "__main__":
-    main()
+    main(draccus.parse(Config))

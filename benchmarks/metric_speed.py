@@ -1,6 +1,6 @@
 """Speed of the discrete-Fréchet matrix and its EMD: 100 × 100 pairs of 100-step 2-D paths.
 
-    uv run python benchmarks/metric_speed.py            # 2 threads, target <= 0.5 s
+    uv run python -m benchmarks.metric_speed            # 2 threads, target <= 0.5 s
 
 Uses the official swap demos against the official MIMIC-D seed-0 rollouts when the reference
 data is present, random walks otherwise (speed does not depend on the values). The first call
@@ -9,10 +9,11 @@ compiles (numba, cached on disk afterwards); the median of the following calls i
 
 from __future__ import annotations
 
-import argparse
 import statistics
 import time
+from dataclasses import dataclass
 
+import draccus
 import numba
 import numpy as np
 
@@ -20,12 +21,14 @@ from mimicd.metrics import frechet_emd, frechet_matrix
 from mimicd.reference import reference_dir
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--repeats", type=int, default=10)
-    args = ap.parse_args()
-    numba.set_num_threads(args.threads)
+@dataclass
+class Config:
+    threads: int = 2
+    repeats: int = 10
+
+
+def main(cfg: Config):
+    numba.set_num_threads(cfg.threads)
     ref = reference_dir()
     if ref is not None:
         a = np.load(ref / "swap/expert_data1_100_traj.npy")
@@ -39,15 +42,15 @@ def main():
     frechet_matrix(a, b)
     first = time.perf_counter() - t0
     times = {"frechet_matrix": [], "frechet_emd": []}
-    for _ in range(args.repeats):
+    for _ in range(cfg.repeats):
         for name, fn in (("frechet_matrix", frechet_matrix), ("frechet_emd", frechet_emd)):
             t0 = time.perf_counter()
             fn(a, b)
             times[name].append(time.perf_counter() - t0)
-    print(f"{source}; {args.threads} threads; first call (compile or load cache) {first:.2f} s")
+    print(f"{source}; {cfg.threads} threads; first call (compile or load cache) {first:.2f} s")
     for name, t in times.items():
         print(f"{name:15s} median {statistics.median(t) * 1e3:7.1f} ms  (100 x 100 pairs, T = 100)")
 
 
 if __name__ == "__main__":
-    main()
+    main(draccus.parse(Config))

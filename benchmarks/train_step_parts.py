@@ -1,8 +1,8 @@
 """Where a paper-size training step's time goes: the parts of one joint step, timed alone.
 
-    uv run python benchmarks/train_step_parts.py                  # bf16 + torch.compile, 2 threads
-    uv run python benchmarks/train_step_parts.py --no-compile --agents 3
-    uv run python benchmarks/train_step_parts.py --profile        # + time per kind of op
+    uv run python -m benchmarks.train_step_parts                  # bf16 + torch.compile, 2 threads
+    uv run python -m benchmarks.train_step_parts --compile false --agents 3
+    uv run python -m benchmarks.train_step_parts --profile true        # + time per kind of op
 
 The step is :meth:`mimicd.trainer.Trainer.train_step` on the paper-size MIMIC-D policy (width 256,
 depth 3, batch 32 per agent, independent draws). Its parts, each timed on its own with the same
@@ -17,32 +17,33 @@ does not depend on the values).
 
 from __future__ import annotations
 
-import argparse
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
+import draccus
 import torch
-from policy_speed import interleaved, make_data, paper_trainer
 
+from benchmarks.common import interleaved, make_data, paper_trainer
 from mimicd.data import compute_stats
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--agents", type=int, default=2)
-    ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--repeats", type=int, default=15)
-    ap.add_argument("--no-compile", action="store_true", help="eager networks (bf16 autocast)")
-    ap.add_argument(
-        "--profile", action="store_true", help="also profile whole steps: time per kind of op"
-    )
-    args = ap.parse_args()
-    torch.set_num_threads(args.threads)
+@dataclass
+class Config:
+    agents: int = 2
+    threads: int = 2
+    repeats: int = 15
+    compile: bool = True  # torch.compile the networks (False: bf16 eager)
+    profile: bool = False  # also profile whole steps: time per kind of op
+
+
+def main(cfg: Config):
+    torch.set_num_threads(cfg.threads)
     with tempfile.TemporaryDirectory() as tmp:
-        spec, data = make_data(Path(tmp) / "ds", args.agents)
+        spec, data = make_data(Path(tmp) / "ds", cfg.agents)
         stats = compute_stats(data)
-        tr = paper_trainer(spec, data, stats, Path(tmp) / "run", "bf16", not args.no_compile)
+        tr = paper_trainer(spec, data, stats, Path(tmp) / "run", "bf16", not (not cfg.compile))
         t0 = time.perf_counter()
         tr.train_step()
         print(f"first step (with any compiling) {time.perf_counter() - t0:.1f} s")
@@ -82,12 +83,12 @@ def main():
             "one DiT, forward + backward": dit_forward_backward,
         }
         n = sum(p.numel() for p in tr.params)
-        mode = "bf16 eager" if args.no_compile else "bf16 + compile"
-        print(f"{args.agents} agents x batch 32, {n / 1e6:.2f} M parameters, {mode}")
-        for name, t in interleaved(parts, args.repeats).items():
+        mode = "bf16 eager" if (not cfg.compile) else "bf16 + compile"
+        print(f"{cfg.agents} agents x batch 32, {n / 1e6:.2f} M parameters, {mode}")
+        for name, t in interleaved(parts, cfg.repeats).items():
             print(f"{name:28s} {t * 1e3:7.1f} ms")
-        if args.profile:
-            profile_steps(tr.train_step, args.repeats)
+        if cfg.profile:
+            profile_steps(tr.train_step, cfg.repeats)
 
 
 MATMULS = ("aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm")
@@ -108,4 +109,4 @@ def profile_steps(step, n: int) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    main(draccus.parse(Config))

@@ -1,7 +1,7 @@
 """Window sampling rate: batches/s of B windows × H steps from a loaded dataset.
 
-    uv run python benchmarks/window_sampling.py                       # official swap, 256 × 25
-    uv run python benchmarks/window_sampling.py --dataset DIR --batch 256 --horizon 25
+    uv run python -m benchmarks.window_sampling                       # official swap, 256 × 25
+    uv run python -m benchmarks.window_sampling --dataset DIR --batch 256 --horizon 25
 
 Compares mimicd's index-gathering WindowSampler with TorchRL's SliceSampler + ReplayBuffer over
 the same in-memory TensorDict (SliceSampler draws whole in-episode slices; it cannot end-pad, so
@@ -10,12 +10,13 @@ it is timed with strict_length=False, the closest equivalent). Medians over repe
 
 from __future__ import annotations
 
-import argparse
 import statistics
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
+import draccus
 import torch
 
 
@@ -31,20 +32,18 @@ def rate(fn, n: int, repeats: int) -> float:
     return statistics.median(runs)
 
 
-def main() -> None:
-    p = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    p.add_argument(
-        "--dataset", type=Path, help="dataset folder (default: import the official swap data)"
-    )
-    p.add_argument("--batch", type=int, default=256)
-    p.add_argument("--horizon", type=int, default=25)
-    p.add_argument("--batches", type=int, default=1000, help="batches per repeat")
-    p.add_argument("--repeats", type=int, default=5)
-    p.add_argument("--threads", type=int, default=2)
-    args = p.parse_args()
-    torch.set_num_threads(args.threads)
+@dataclass
+class Config:
+    dataset: Path | None = None  # dataset folder (default: import the official swap data)
+    batch: int = 256  # windows per batch
+    horizon: int = 25
+    batches: int = 1000  # batches per repeat
+    repeats: int = 5
+    threads: int = 2
+
+
+def main(cfg: Config):
+    torch.set_num_threads(cfg.threads)
 
     from torchrl.data import LazyTensorStorage, ReplayBuffer, SliceSampler
 
@@ -53,30 +52,29 @@ def main() -> None:
     from mimicd.reference import require_reference_dir
 
     with tempfile.TemporaryDirectory() as tmp:
-        dataset = args.dataset or import_official(
+        dataset = cfg.dataset or import_official(
             "swap", require_reference_dir() / "swap", Path(tmp) / "swap"
         )
         td = load(dataset)
     sampler = WindowSampler(
-        td, horizon=args.horizon, batch_size=args.batch, generator=torch.Generator().manual_seed(0)
+        td, horizon=cfg.horizon, batch_size=cfg.batch, generator=torch.Generator().manual_seed(0)
     )
-    ours = rate(sampler.sample, args.batches, args.repeats)
+    ours = rate(sampler.sample, cfg.batches, cfg.repeats)
 
     rb = ReplayBuffer(
         storage=LazyTensorStorage(td.shape[0]),
-        sampler=SliceSampler(slice_len=args.horizon, traj_key=keys.EPISODE, strict_length=False),
-        batch_size=args.batch * args.horizon,
+        sampler=SliceSampler(slice_len=cfg.horizon, traj_key=keys.EPISODE, strict_length=False),
+        batch_size=cfg.batch * cfg.horizon,
     )
     rb.extend(td)
-    theirs = rate(rb.sample, max(args.batches // 10, 20), args.repeats)
+    theirs = rate(rb.sample, max(cfg.batches // 10, 20), cfg.repeats)
 
     print(f"dataset {dataset}: {td.shape[0]} frames, {td[keys.AGENTS].shape[1]} agents")
     print(
-        f"WindowSampler (index gathering)   {ours:10.0f} batches/s of {args.batch} x {args.horizon}"
+        f"WindowSampler (index gathering)   {ours:10.0f} batches/s of {cfg.batch} x {cfg.horizon}"
     )
     print(
-        f"TorchRL SliceSampler+ReplayBuffer {theirs:10.0f} batches/s of {args.batch} x "
-        f"{args.horizon}"
+        f"TorchRL SliceSampler+ReplayBuffer {theirs:10.0f} batches/s of {cfg.batch} x {cfg.horizon}"
     )
     print(
         f"ratio {ours / theirs:.1f}x   target >= 1000 batches/s: "
@@ -85,4 +83,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    main(draccus.parse(Config))

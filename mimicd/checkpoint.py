@@ -14,13 +14,17 @@ What mimicd adds by hand:
 * :func:`load_checkpoint` turns every failure into one :class:`CheckpointError` naming the file,
   and :func:`load_latest_good` falls back to the newest checkpoint that loads;
 * :class:`StateOf` wraps the torch generators so they checkpoint like modules;
-* :func:`load_policy`, which rebuilds a policy from the stored config, dataset spec and
-  statistics (no code in the file) and loads its raw or EMA weights.
+* a format version (:data:`FORMAT_VERSION`) in every file, checked on load;
+* :class:`Checkpointer`, what the trainer saves through: its components, the run config and
+  the dataset's spec and statistics (from which :func:`mimicd.run.load_policy` rebuilds the
+  policy: no code is stored in the file).
+
+This module only reads and writes files; what a run folder holds and how a policy is rebuilt
+from it is :mod:`mimicd.run`.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import zipfile
 from collections.abc import Callable
@@ -34,6 +38,9 @@ from torchrl.checkpoint import CheckpointError as TorchRLCheckpointError
 log = logging.getLogger(__name__)
 
 PREFIX = "checkpoint"
+# Version of what a checkpoint holds (its components and the config layout). A file of another
+# version is refused with a message, never half-read.
+FORMAT_VERSION = 2
 
 
 class CheckpointError(RuntimeError):
@@ -65,8 +72,10 @@ def generators_state(gens: dict[str, torch.Generator]) -> StateOf:
 
 def make_checkpoint(**components) -> Checkpoint:
     """A single-file (zip) ``torchrl.checkpoint.Checkpoint`` of the given components, plus the
-    process-global RNGs under ``"rng"``. Dicts are stored as JSON, the rest by ``state_dict``."""
-    return Checkpoint(format="archive", rng=GlobalRNGState(), **components)
+    process-global RNGs under ``"rng"`` and the format version. Dicts are stored as JSON, the
+    rest by ``state_dict``."""
+    version = {"version": FORMAT_VERSION}
+    return Checkpoint(format="archive", rng=GlobalRNGState(), format_version=version, **components)
 
 
 def rotation(directory: str | Path, keep_last: int) -> CheckpointRotation:
@@ -142,28 +151,26 @@ def read_run(path: str | Path) -> tuple[dict, dict, dict]:
 
     ``config`` is the resolved run config (:func:`mimicd.config.to_dict` of a
     :class:`~mimicd.config.TrainRunConfig`), ``dataset`` holds ``spec`` and ``stats``,
-    ``trainer`` the step reached.
+    ``trainer`` the step reached. Raises :class:`CheckpointError` for a file of another
+    :data:`FORMAT_VERSION`.
     """
-    config, dataset, trainer = {}, {}, {}
-    ckpt = Checkpoint(format="archive", config=config, dataset=dataset, trainer=trainer)
+    config, dataset, trainer, version = {}, {}, {}, {}
+    ckpt = Checkpoint(
+        format="archive", config=config, dataset=dataset, trainer=trainer, format_version=version
+    )
+    try:
+        load_checkpoint(ckpt, path, components=["format_version"])
+    except CheckpointError as e:
+        if not Path(path).is_file() or "format_version" not in str(e):
+            raise
+    if version.get("version") != FORMAT_VERSION:
+        raise CheckpointError(
+            f"checkpoint {path} has format version {version.get('version', 1)}; this mimicd "
+            f"reads version {FORMAT_VERSION}. Retrain it, or load it with the mimicd release "
+            "that wrote it"
+        )
     load_checkpoint(ckpt, path, components=["config", "dataset", "trainer"])
-    return upgrade_config(config), dataset, trainer
-
-
-# Settings added after checkpoints were first written, with the value that every checkpoint
-# written before the setting existed was trained with: (path in the config, value).
-LEGACY_SETTINGS = ((("policy", "diffusion", "denoiser", "obs_embedding"), "tokens"),)
-
-
-def upgrade_config(config: dict) -> dict:
-    """Fill in the :data:`LEGACY_SETTINGS` a checkpoint's config predates (in place)."""
-    for path, value in LEGACY_SETTINGS:
-        d = config
-        for k in path[:-1]:
-            d = d.get(k) if isinstance(d, dict) else None
-        if isinstance(d, dict):
-            d.setdefault(path[-1], value)
-    return config
+    return config, dataset, trainer
 
 
 def stats_to_json(stats: TensorDict) -> dict:
@@ -177,26 +184,9 @@ def stats_from_json(d: dict) -> TensorDict:
     return td
 
 
-EXECUTION_SETTINGS = (
-    "n_action_steps",
-    "num_inference_steps",
-    "sampler",
-    "guidance_scale",
-    "warm_start_sigma",
-    "noise_persistence",
-    "plan_bound",
-)
-
-# Diffusion settings that shape only the training loss: a fine-tuned run (``init_from``) may
-# change them, and the execution settings, and nothing else of the policy.
-TRAINING_ONLY_SETTINGS = (
-    "P_mean",
-    "P_std",
-    "endpoint_loss_weight",
-    "condition_dropout",
-    "condition_dropout_mode",
-    "state_noise",
-)
+def load_component(path: str | Path, name: str, module) -> None:
+    """Load the stored component ``name`` (e.g. ``"policy"``, ``"ema"``) into ``module``."""
+    load_checkpoint(Checkpoint(format="archive", **{name: module}), path, components=[name])
 
 
 def load_weights(path: str | Path, policy: torch.nn.Module, ema: torch.nn.Module | None = None):
@@ -218,48 +208,42 @@ def load_weights(path: str | Path, policy: torch.nn.Module, ema: torch.nn.Module
         ema.module.load_state_dict(policy.state_dict())
 
 
-def load_policy(
-    path: str | Path,
-    ema: bool = True,
-    device: str | torch.device = "cpu",
-    execution: dict | None = None,
-):
-    """Rebuild the trained policy stored at ``path`` (a file or a run folder), in eval mode.
+class Checkpointer:
+    """Where and what a training run checkpoints.
 
     Args:
-        ema: load the EMA weights (what the paper evaluates) rather than the raw ones.
-        execution: diffusion settings to change for execution only (keys of
-            ``EXECUTION_SETTINGS``, e.g. ``{"num_inference_steps": 20}``); the trained weights
-            do not depend on them. The returned run config records them.
+        directory: the run's ``checkpoints`` folder.
+        keep_last: checkpoints kept (the newest).
+        run_config: the resolved run config (JSON data), stored in every checkpoint.
+        spec, stats: the dataset's spec and statistics, stored so a checkpoint rebuilds the
+            policy without the dataset.
 
-    Returns ``(policy, run_config)`` where ``run_config`` is a
-    :class:`~mimicd.config.TrainRunConfig`.
+    :meth:`attach` registers the trainer's stateful components once; :meth:`save` and
+    :meth:`load_latest` then write and restore all of them.
     """
-    from torch.optim.swa_utils import AveragedModel
 
-    from mimicd.config import TrainRunConfig, from_dict
-    from mimicd.data.schema import DatasetSpec
-    from mimicd.factory import make_policy
+    def __init__(
+        self, directory: str | Path, keep_last: int, run_config: dict, spec, stats: TensorDict
+    ):
+        self.directory, self.keep_last = Path(directory), keep_last
+        self.run_config = run_config
+        self.dataset = {"spec": spec.to_json(), "stats": stats_to_json(stats)}
+        self.checkpoint: Checkpoint | None = None  # the torchrl Checkpoint, once attached
 
-    path = resolve_checkpoint(path)
-    config, dataset, _ = read_run(path)
-    run = from_dict(TrainRunConfig, config)
-    if execution:
-        unknown = sorted(set(execution) - set(EXECUTION_SETTINGS))
-        if unknown:
-            raise ValueError(f"not execution settings: {unknown}; allowed: {EXECUTION_SETTINGS}")
-        if run.policy.method not in ("diffusion", "centralized"):
-            raise ValueError(
-                f"execution settings {sorted(execution)} apply to diffusion policies; "
-                f"{path} holds a {run.policy.method!r} policy"
-            )
-        run.policy.diffusion = dataclasses.replace(run.policy.diffusion, **execution)
-    spec = DatasetSpec.from_json(dataset["spec"])
-    policy = make_policy(run.policy, spec, stats_from_json(dataset["stats"]), measure=False)
-    if ema and run.train.ema_decay > 0:
-        averaged = AveragedModel(policy, use_buffers=True)
-        load_checkpoint(Checkpoint(format="archive", ema=averaged), path, components=["ema"])
-        policy = averaged.module
-    else:
-        load_checkpoint(Checkpoint(format="archive", policy=policy), path, components=["policy"])
-    return policy.to(device).eval(), run
+    @property
+    def run_dir(self) -> Path:
+        return self.directory.parent
+
+    def attach(self, **components) -> None:
+        """Register the components (modules, optimizer, scheduler, :class:`StateOf`, dicts)."""
+        self.checkpoint = make_checkpoint(
+            config=self.run_config, dataset=self.dataset, **components
+        )
+
+    def save(self, step: int) -> Path:
+        return save_checkpoint(self.checkpoint, self.directory, step, self.keep_last)
+
+    def load_latest(self) -> Path:
+        """Restore the newest checkpoint that loads; returns its path."""
+        path, _ = load_latest_good(self.checkpoint, self.directory)
+        return path

@@ -1,15 +1,21 @@
 """EDM (Karras et al. 2022) for action chunks: preconditioning, loss, σ schedule, samplers.
 
-Symbols follow the paper (Table 1): the denoiser is
+Each unit is one row or algorithm of the paper, in its symbols (Table 1):
 
-    D(x; σ) = c_skip(σ)·x + c_out(σ)·F(c_in(σ)·x, c_noise(σ), o)
-    c_skip = σd² / (σ² + σd²)    c_out = σ·σd / √(σ² + σd²)
-    c_in = 1 / √(σ² + σd²)       c_noise = ¼ ln σ
+* :func:`preconditioning` and :func:`denoise`, the denoiser
 
-with σd = ``sigma_data`` (per agent in MIMIC-D). Training draws ln σ ~ N(P_mean, P_std²) and
-weights the squared error by λ(σ) = (σ² + σd²) / (σ·σd)². Sampling integrates the
-probability-flow ODE dx/dσ = (x − D(x; σ)) / σ over the Karras schedule with Euler steps (the
-official MIMIC-D sampler) or Heun steps (EDM's Algorithm 1), the last step landing on σ = 0.
+      D(x; σ) = c_skip(σ)·x + c_out(σ)·F(c_in(σ)·x, c_noise(σ), o)
+      c_skip = σd² / (σ² + σd²)    c_out = σ·σd / √(σ² + σd²)
+      c_in = 1 / √(σ² + σd²)       c_noise = ¼ ln σ
+
+  with σd = ``sigma_data`` (per agent in MIMIC-D);
+* :func:`edm_loss`: ln σ ~ N(P_mean, P_std²), n ~ N(0, I), λ(σ)·‖D(y + σn; σ) − y‖² with
+  λ(σ) = (σ² + σd²) / (σ·σd)² (:func:`loss_weight`), averaged over the unpadded steps;
+* :func:`karras_sigmas`: σ_i = (σ_max^(1/ρ) + i/(N−1)·(σ_min^(1/ρ) − σ_max^(1/ρ)))^ρ, σ_N = 0;
+* :func:`sample`: the probability-flow ODE dx/dσ = (x − D(x; σ)) / σ integrated over that
+  schedule by Euler steps (the official MIMIC-D sampler) or Heun steps (Algorithm 1, without
+  stochastic churn), with optional inpainting of the first plan step;
+* :func:`guided`: classifier-free guidance, F_u + w·(F_c − F_u).
 
 Every function is pure: ``net`` comes first, randomness through an explicit ``torch.Generator``.
 ``net(x, c_noise, obs)`` maps ``[B, H, D]``, ``[B]``, ``[B, Do]`` to ``[B, H, D]``.
@@ -22,13 +28,6 @@ from collections.abc import Callable
 import torch
 
 Net = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
-
-# the official MIMIC-D settings (DESIGN.md §1)
-SIGMA_MIN = 0.001
-SIGMA_MAX = 50.0
-RHO = 7.0
-P_MEAN = -1.2
-P_STD = 1.2
 
 
 def preconditioning(sigma: torch.Tensor, sigma_data: float | torch.Tensor):
@@ -47,35 +46,13 @@ def denoise(
 ) -> torch.Tensor:
     """The preconditioned denoiser D(x; σ, o). ``x`` [B, H, D], ``sigma`` [B], ``obs`` [B, Do]."""
     c_skip, c_out, c_in, c_noise = preconditioning(sigma, sigma_data)
-    c = (c_skip.view(-1, 1, 1), c_out.view(-1, 1, 1), c_in.view(-1, 1, 1))  # [B, 1, 1]
-    return c[0] * x + c[1] * net(c[2] * x, c_noise, obs)
+    c_skip, c_out, c_in = (c.view(-1, 1, 1) for c in (c_skip, c_out, c_in))  # [B, 1, 1]
+    return c_skip * x + c_out * net(c_in * x, c_noise, obs)
 
 
 def loss_weight(sigma: torch.Tensor, sigma_data) -> torch.Tensor:
     """λ(σ) = (σ² + σd²) / (σ·σd)²."""
     return (sigma**2 + sigma_data**2) / (sigma * sigma_data) ** 2
-
-
-def training_denoise(
-    net: Net,
-    actions: torch.Tensor,
-    obs: torch.Tensor,
-    sigma_data,
-    generator: torch.Generator | None = None,
-    P_mean: float = P_MEAN,
-    P_std: float = P_STD,
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Draw ln σ ~ N(P_mean, P_std²) and noise n, then denoise.
-
-    Returns ``(D(actions + σ·n; σ) [B, H, D], σ [B])``.
-    """
-    b = actions.shape[0]
-    rnd = torch.randn(b, generator=generator, device=actions.device, dtype=actions.dtype)
-    sigma = (rnd * P_std + P_mean).exp()  # [B]
-    noise = torch.randn(
-        actions.shape, generator=generator, device=actions.device, dtype=actions.dtype
-    )
-    return denoise(net, actions + sigma.view(-1, 1, 1) * noise, sigma, obs, sigma_data), sigma
 
 
 def masked_mse(err: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
@@ -88,36 +65,33 @@ def masked_mse(err: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
 
 def edm_loss(
     net: Net,
-    actions: torch.Tensor,
+    y: torch.Tensor,
     obs: torch.Tensor,
     sigma_data,
     generator: torch.Generator | None = None,
     mask: torch.Tensor | None = None,
-    P_mean: float = P_MEAN,
-    P_std: float = P_STD,
-) -> torch.Tensor:
-    """Weighted denoising loss per sample, ``[B]``, of clean (normalised) chunks ``actions``.
+    P_mean: float = -1.2,
+    P_std: float = 1.2,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The weighted denoising loss of clean (normalised) chunks ``y`` ``[B, H, D]``.
 
     Args:
-        actions: ``[B, H, D]`` clean action chunks; ``obs``: ``[B, Do]``.
-        mask: optional ``[B, H]`` weights of each step (e.g. ``~action_is_pad``); the loss is the
-            mean over the weighted steps and dims.
+        obs: ``[B, Do]`` conditioning.
+        mask: optional ``[B, H]`` steps that count (e.g. not end-padding); the error is
+            averaged over them and the dims.
+
+    Returns ``(loss [B], D(y + σn; σ) [B, H, D])``: the denoised chunk, so that a caller can
+    compose further terms on it (MIMIC-D's endpoint loss).
     """
-    d, sigma = training_denoise(net, actions, obs, sigma_data, generator, P_mean, P_std)
-    return loss_weight(sigma, sigma_data) * masked_mse((d - actions) ** 2, mask)
-
-
-def warm_sigmas(sigmas: torch.Tensor, sigma_start: float) -> torch.Tensor:
-    """The part of a schedule ``sigmas`` (ending in 0) below ``sigma_start``, led by
-    ``sigma_start``: the steps of a sampler that starts from a clean chunk noised to it."""
-    if not 0 < sigma_start < float(sigmas[0]):
-        raise ValueError(f"need 0 < sigma_start < {float(sigmas[0])}, got {sigma_start}")
-    rest = sigmas[sigmas < sigma_start]
-    return torch.cat([torch.tensor([sigma_start], dtype=sigmas.dtype), rest])
+    rnd = torch.randn(y.shape[0], generator=generator, device=y.device, dtype=y.dtype)
+    sigma = (rnd * P_std + P_mean).exp()  # [B]
+    n = torch.randn(y.shape, generator=generator, device=y.device, dtype=y.dtype)
+    d = denoise(net, y + sigma.view(-1, 1, 1) * n, sigma, obs, sigma_data)  # [B, H, D]
+    return loss_weight(sigma, sigma_data) * masked_mse((d - y) ** 2, mask), d
 
 
 def karras_sigmas(
-    n: int, sigma_min: float = SIGMA_MIN, sigma_max: float = SIGMA_MAX, rho: float = RHO
+    n: int, sigma_min: float = 0.001, sigma_max: float = 50.0, rho: float = 7.0
 ) -> torch.Tensor:
     """The Karras schedule σ_0 = σ_max > … > σ_{n−1} = σ_min, with σ_n = 0 appended: ``[n + 1]``."""
     if n < 1:
@@ -131,45 +105,43 @@ def karras_sigmas(
     return torch.cat([sigmas, torch.zeros(1, dtype=torch.float64)]).float()
 
 
+def guided(net_cond: Net, net_uncond: Net, w: float) -> Net:
+    """Classifier-free guidance: F_u + w·(F_c − F_u) (w = 1 is the conditional model alone)."""
+
+    def net(x, c_noise, obs):
+        f_u = net_uncond(x, c_noise, obs)
+        return f_u + w * (net_cond(x, c_noise, obs) - f_u)
+
+    return net
+
+
 def sample(
     net: Net,
     obs: torch.Tensor,
     shape: tuple[int, int],
     sigma_data,
-    n_steps: int = 10,
+    sigmas: torch.Tensor,
     generator: torch.Generator | None = None,
     method: str = "euler",
     inpaint: torch.Tensor | None = None,
-    sigmas: torch.Tensor | None = None,
-    x_init: torch.Tensor | None = None,
-    noise: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Sample action chunks ``[B, H, D]`` for observations ``obs`` ``[B, Do]`` (deterministic ODE).
 
     Args:
         shape: ``(H, D)`` of one chunk.
+        sigmas: the schedule, ending in 0 (:func:`karras_sigmas`).
         method: ``"euler"`` (the official MIMIC-D sampler) or ``"heun"`` (EDM Algorithm 1; its
             second-order correction is skipped on the last step, to σ = 0).
-        inpaint: optional ``[B, D]`` value forced on the chunk's first step after every step
-            (MIMIC-D: the agent's current state, normalised like its actions).
-        x_init: optional ``[B, H, D]`` clean chunk to start from (warm start): the sampler
-            starts at ``x_init + sigmas[0]·ε`` instead of ``sigmas[0]·ε`` (see
-            :func:`warm_sigmas` for the schedule's tail).
-        noise: optional ``[B, H, D]`` standard-normal draw to start from instead of drawing one
-            from ``generator`` (the sampler is otherwise deterministic).
+        inpaint: optional ``[B, D]`` value forced on the chunk's first step before every
+            denoiser call and at the end (MIMIC-D: the agent's current state, normalised like
+            its actions).
     """
     if method not in ("euler", "heun"):
         raise ValueError(f"method must be 'euler' or 'heun', got {method!r}")
-    sigmas = karras_sigmas(n_steps) if sigmas is None else sigmas
     sigmas = sigmas.to(device=obs.device, dtype=obs.dtype)
     b = obs.shape[0]
-    if noise is None:
-        noise = torch.randn((b, *shape), generator=generator, device=obs.device, dtype=obs.dtype)
-    elif noise.shape != (b, *shape):
-        raise ValueError(f"noise must have shape {(b, *shape)}, got {tuple(noise.shape)}")
-    x = noise.to(obs.dtype) * sigmas[0]
-    if x_init is not None:
-        x = x + x_init
+    x = torch.randn((b, *shape), generator=generator, device=obs.device, dtype=obs.dtype)
+    x = x * sigmas[0]  # x_0 ~ N(0, σ_0² I)
     for i in range(len(sigmas) - 1):
         s, s_next = sigmas[i], sigmas[i + 1]
         if inpaint is not None:

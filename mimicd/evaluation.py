@@ -1,4 +1,10 @@
-"""Score trajectory sets the paper's way and write its tables.
+"""Evaluate policies and score trajectory sets the paper's way, and write its tables.
+
+:func:`evaluate_policy` rolls a policy out decentralized over seeds (:mod:`mimicd.rollout`) and
+scores every seed; :func:`score_runs` scores trajectories made elsewhere (e.g. the official
+stored rollouts); :func:`save_evaluation` writes ``metrics.json``, ``table.md``,
+``trajectories.npz`` and ``trajectories.png``. Both recipes (evaluate, reproduce) go through
+these.
 
 ``score(trajs, env, reference)`` gives, for one seed's ``(E, N, T, 2)`` rollouts: collisions
 (agent / obstacle / total at the paper's thresholds, plus a sweep), the Fréchet-EMD per agent
@@ -15,12 +21,15 @@ EMD is also given over the other episodes, since one run-away path dominates a F
 
 from __future__ import annotations
 
+import json
 import re
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from mimicd.config import RolloutConfig
 from mimicd.metrics import (
     collision_sweep,
     count_collisions,
@@ -29,6 +38,7 @@ from mimicd.metrics import (
     mode_histogram,
     total_variation,
 )
+from mimicd.rollout import rollout, save_trajectories
 
 PAPER = {
     "swap": {"threshold": 2.7, "obstacles": [(10.0, 0.0, 3.9)], "sweep": (2.7, 2.25, 0.75)},
@@ -83,6 +93,100 @@ def dataset_reference(root: str | Path, n: int = 100) -> np.ndarray:
     if len(trajs) > n:
         trajs = trajs[np.random.RandomState(0).choice(len(trajs), n, replace=False)]
     return trajs
+
+
+def expert_set(reference: str, env: str, datasets: Sequence[str] = ()):
+    """The expert trajectories ``(100, N, T, 2)`` EMD is measured against, and their name.
+
+    ``reference``: ``official`` (the reference README's deterministic sets, from
+    ``$MIMICD_REFERENCE``), ``auto`` (official when that is found, else the first of
+    ``datasets``), ``none`` (no EMD: returns ``(None, "none")``) or a dataset folder.
+    """
+    from mimicd.data import resolve_dataset
+    from mimicd.reference import reference_dir, require_reference_dir
+
+    if reference == "none":
+        return None, "none"
+    if reference == "official" or (reference == "auto" and reference_dir() is not None):
+        return official_reference(env, require_reference_dir()), "the official expert set"
+    if reference == "auto":
+        if not datasets:
+            raise ValueError("reference=auto needs $MIMICD_REFERENCE or a dataset")
+        reference = datasets[0]
+    return dataset_reference(resolve_dataset(reference)), f"{reference} (100 episodes)"
+
+
+@dataclass
+class Evaluation:
+    """Rollouts (or stored trajectories) of one or more methods and their scores."""
+
+    env: str
+    runs: dict[str, list[tuple[int, np.ndarray]]]  # label -> [(seed, (E, N, T, 2))]
+    results: dict[str, list[dict]]  # label -> one score() per seed
+    seconds: float = 0.0  # wall time of the rollouts
+    info: dict = field(default_factory=dict)  # recorded in metrics.json (e.g. execution)
+
+    def warnings(self) -> list[str]:
+        """One line per method whose agents left the scene in some episodes."""
+        lines = []
+        for m, rs in self.results.items():
+            if away := sum(r["left_scene"] for r in rs):
+                episodes = sum(r["episodes"] for r in rs)
+                lines.append(
+                    f"warning: {m}: in {away} of {episodes} episodes an agent left the scene; "
+                    "their paths dominate the Fréchet-EMD (the table also gives it without them)"
+                )
+        return lines
+
+
+def score_runs(env: str, runs: dict, reference: np.ndarray | None, seconds=0.0) -> Evaluation:
+    """Score ``runs`` (label -> [(seed, trajectories)]) seed by seed."""
+    results = {m: [score(t, env, reference) | {"seed": s} for s, t in v] for m, v in runs.items()}
+    return Evaluation(env, runs, results, seconds)
+
+
+def evaluate_policy(
+    policy,
+    env: str,
+    seeds: Sequence[int],
+    rollout_cfg: RolloutConfig,
+    reference: np.ndarray | None,
+    label: str,
+    echo=print,
+) -> Evaluation:
+    """Roll ``policy`` out decentralized in ``env`` for each seed (``rollout_cfg.n_episodes``
+    episodes at once) and score each seed against the expert ``reference``."""
+    runs, seconds = [], 0.0
+    for s in seeds:
+        res = rollout(policy, env, s, rollout_cfg)
+        seconds += float(res["seconds"])
+        echo(
+            f"{label} seed {s}: {rollout_cfg.n_episodes} episodes in {float(res['seconds']):.1f} s"
+        )
+        runs.append((s, res["trajs"]))
+    return score_runs(env, {label: runs}, reference, seconds)
+
+
+def save_evaluation(out: Path, ev: Evaluation, title: str, trajectories: bool = True) -> str:
+    """Write ``metrics.json``, ``table.md``, ``trajectories.png`` (the first method's first
+    seed) and, with ``trajectories``, ``trajectories.npz`` into ``out``; returns the table."""
+    from mimicd.envs.render import render_overlay
+    from mimicd.envs.tasks import task_config
+
+    out.mkdir(parents=True, exist_ok=True)
+    record = {"env": ev.env, "results": ev.results, "rollout_seconds": ev.seconds, **ev.info}
+    (out / "metrics.json").write_text(json.dumps(record, indent=2))
+    text = table(ev.results, ev.env)
+    (out / "table.md").write_text(text)
+    if trajectories:
+        arrays = {f"{m}_seed{s}": t for m, v in ev.runs.items() for s, t in v}
+        save_trajectories(out / "trajectories.npz", arrays)
+    method, first = next(iter(ev.runs.items()))
+    scene = task_config(ev.env).scene
+    render_overlay(
+        first[0][1], scene, out / "trajectories.png", f"{title}: {method} seed {first[0][0]}"
+    )
+    return text
 
 
 def score(trajs: np.ndarray, env: str, reference: np.ndarray | None = None) -> dict:

@@ -23,34 +23,18 @@ by head i, with agent i's own generator; nothing is shared between agents at exe
 
 from __future__ import annotations
 
-from collections import deque
-
 import torch
 from tensordict import TensorDict
 from torch import nn
 
 from mimicd import edm, keys
 from mimicd.config import DiffusionConfig
-from mimicd.nn.dit import DiT, DiTConfig
+from mimicd.nn.dit import DiT
+from mimicd.nn.normalizer import Normalizer
 from mimicd.observation import ObservationFunction, agent_entry, perturb_states
+from mimicd.replanning import ActionQueues, PlanBound
 
 STATE_KEY = (keys.OBSERVATION, keys.STATE)
-
-
-class Normalizer(nn.Module):
-    """Per-dim ``(x − mean) / std`` with the statistics held as buffers (saved in checkpoints)."""
-
-    def __init__(self, mean: torch.Tensor, std: torch.Tensor, eps: float = 1e-6):
-        super().__init__()
-        std = torch.where(std < eps, torch.ones_like(std), std)  # constant dims pass through
-        self.register_buffer("mean", mean.detach().float().clone())
-        self.register_buffer("std", std.detach().float().clone())
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return (x - self.mean) / self.std
-
-    def unnormalize(self, x: torch.Tensor) -> torch.Tensor:
-        return x * self.std + self.mean
 
 
 class MultiAgentPolicy(nn.Module):
@@ -58,15 +42,25 @@ class MultiAgentPolicy(nn.Module):
 
     Subclasses implement :meth:`agent_loss` (a dict of scalar terms for agent i; or
     :meth:`losses` for terms shared between agents) and :meth:`plan` (agent i's plan
-    ``[B, h', D]`` from an observation TensorDict).
+    ``[B, h', D]`` from an observation TensorDict). ``bounds`` (one
+    :class:`~mimicd.replanning.PlanBound` or None per agent) clamp every plan before it is
+    queued.
     """
 
-    def __init__(self, agents: list[str], obs_fns: list[ObservationFunction], n_action_steps: int):
+    def __init__(
+        self,
+        agents: list[str],
+        obs_fns: list[ObservationFunction],
+        n_action_steps: int,
+        bounds: list[PlanBound | None] | None = None,
+    ):
         super().__init__()
         self.agents = list(agents)
         self.obs_fns = obs_fns
         self.n_action_steps = n_action_steps
-        self._queues: list[deque] = [deque() for _ in agents]
+        self.queues = ActionQueues(len(agents), n_action_steps)
+        bounds = bounds or [None] * len(agents)
+        self.bounds = nn.ModuleList(b if b is not None else nn.Identity() for b in bounds)
         self._generators: list[torch.Generator] | None = None
 
     @property
@@ -111,21 +105,24 @@ class MultiAgentPolicy(nn.Module):
         gens = self._generators or [None] * len(self.agents)
         return {i: self.plan(i, obs, gens[i]) for i in agents}
 
+    def _bounded_plans(self, obs: TensorDict, agents: list[int]) -> dict[int, torch.Tensor]:
+        return {i: self.bounds[i](p) for i, p in self.plan_agents(obs, agents).items()}
+
     @torch.no_grad()
     def predict_action_chunk(self, obs: TensorDict) -> TensorDict:
         """Every agent's plan, packed like the dataset's actions: ``("agents", "action")``
         ``[B, N, h', D]`` (stacked layout) or ``(<agent>, "action")`` ``[B, h', D]``."""
-        plans = self.plan_agents(obs, list(range(len(self.agents))))
+        plans = self._bounded_plans(obs, list(range(len(self.agents))))
         return self._pack(obs, [plans[i] for i in range(len(self.agents))])
 
     @torch.no_grad()
     def select_action(self, obs: TensorDict) -> TensorDict:
         """One action per agent (``[B, N, D]`` or ``[B, D]`` per group); receding horizon."""
-        empty = [i for i, q in enumerate(self._queues) if not q]
+        empty = self.queues.empty()
         if empty:
-            for i, plan in self.plan_agents(obs, empty).items():
-                self._queues[i].extend(plan[:, : self.n_action_steps].unbind(1))
-        return self._pack(obs, [q.popleft() for q in self._queues])
+            for i, plan in self._bounded_plans(obs, empty).items():
+                self.queues.push(i, plan)
+        return self._pack(obs, self.queues.pop())
 
     def compile_planner(self, enable: bool = True) -> None:
         """Compile every diffusion head's denoiser for planning (see
@@ -135,13 +132,8 @@ class MultiAgentPolicy(nn.Module):
                 m.compile_planner(enable)
 
     def reset(self, seed: int | None = None) -> None:
-        """Clear the action queues and the plans diffusion heads keep for warm starts; with
-        ``seed``, give agent i its own generator (seed, i)."""
-        for q in self._queues:
-            q.clear()
-        for m in self.modules():
-            if isinstance(m, DiffusionHead):
-                m.forget()
+        """Clear the action queues; with ``seed``, give agent i its own generator (seed, i)."""
+        self.queues.clear()
         if seed is None:
             self._generators = None
             return
@@ -172,47 +164,19 @@ class DiffusionHead(nn.Module):
     ``plan_frame="absolute"`` (the official choice) normalises the plan per dim with the
     dataset's action statistics. ``"relative"`` subtracts the current state first and
     normalises each plan step with its own statistics (``action_norm`` then holds ``[H, D]``):
-    the next waypoint, a step of about 0.25 in a 20-unit swap world, is resolved at unit scale
-    instead of 1/25 of it. On the official swap demos, 1,000 training steps give a teacher-forced
-    next-waypoint error of 0.07 (relative) against 0.46 (absolute), for a demonstrated step of
-    0.23 (``benchmarks/next_waypoint.py``; ``benchmarks/README.md``).
+    the next waypoint, a small step in the scene's units, is resolved at unit scale.
     """
 
     def __init__(
-        self,
-        cfg: DiffusionConfig,
-        obs_norm: Normalizer,
-        action_norm: Normalizer,
-        sigma_data: float,
-        action_range: tuple[torch.Tensor, torch.Tensor] | None = None,
+        self, cfg: DiffusionConfig, obs_norm: Normalizer, action_norm: Normalizer, sigma_data: float
     ):
         super().__init__()
         self.cfg = cfg
         self.obs_norm, self.action_norm = obs_norm, action_norm
+        self.action_dim = action_norm.mean.shape[-1]
         self.register_buffer("sigma_data", torch.tensor(float(sigma_data)))
-        # demonstrated min and max of each raw action dim [D] (plan_bound); rebuilt from the
-        # dataset stats with the head, so not part of its weights
-        low, high = action_range if action_range is not None else (None, None)
-        self.register_buffer("action_low", low, persistent=False)
-        self.register_buffer("action_high", high, persistent=False)
-        self._compiled = None  # the compiled planner's denoiser (compile_planner)
-        self._previous = None  # the last plan, kept for a warm start (warm_start_sigma)
-        self._noise = None  # the last plan's starting noise (noise_persistence)
-        d = cfg.denoiser
-        self.net = DiT(
-            DiTConfig(
-                action_dim=action_norm.mean.shape[-1],
-                obs_dim=obs_norm.mean.numel(),
-                horizon=cfg.horizon,
-                width=d.width,
-                depth=d.depth,
-                heads=d.heads,
-                mlp_ratio=d.mlp_ratio,
-                obs_token_width=d.obs_token_width,
-                obs_embedding=d.obs_embedding,
-                dropout=d.dropout,
-            )
-        )
+        self.net = DiT(cfg.network, self.action_dim, obs_norm.mean.numel(), cfg.horizon)
+        self._planner = None  # a torch.compile-d denoiser for planning (compile_planner)
 
     def clean_plan(self, actions: torch.Tensor, state: torch.Tensor | None) -> torch.Tensor:
         """Normalised training plan ``[B, H, D]`` from raw actions ``[B, H, D]`` and state."""
@@ -238,27 +202,24 @@ class DiffusionHead(nn.Module):
         generator: torch.Generator | None = None,
     ) -> torch.Tensor:
         """Mean EDM loss (+ endpoint term) of raw ``obs`` [B, Do], ``actions`` [B, H, D]."""
-        cfg = self.cfg
-        x0 = self.clean_plan(actions, state)  # [B, H, D]
+        cfg, lc = self.cfg, self.cfg.loss
+        y = self.clean_plan(actions, state)  # [B, H, D]
         mask = ~is_pad
-        if cfg.inpaint_state:
+        if cfg.inpaint_state:  # the first plan step is the (never padded) current state
             mask = torch.cat([torch.ones_like(mask[:, :1]), mask[:, : cfg.horizon - 1]], dim=1)
         o = self.obs_norm(obs)  # [B, Do]
         keep = None
-        if self.training and cfg.condition_dropout > 0:
+        if self.training and lc.condition_dropout > 0:
             u = torch.rand(o.shape, generator=generator, device=o.device)
-            keep = u >= cfg.condition_dropout  # [B, Do]
-
-        tokens_only = cfg.condition_dropout_mode == "token"
+            keep = u >= lc.condition_dropout  # [B, Do]
 
         def net(x, c_noise, obs_):
-            return self.net(x, c_noise, obs_, keep, tokens_only)
+            return self.net(x, c_noise, obs_, keep)
 
-        sd = self.sigma_data
-        d, sigma = edm.training_denoise(net, x0, o, sd, generator, cfg.P_mean, cfg.P_std)
-        loss = edm.loss_weight(sigma, sd) * edm.masked_mse((d - x0) ** 2, mask)  # [B]
-        if cfg.inpaint_state and cfg.endpoint_loss_weight > 0:
-            loss = loss + cfg.endpoint_loss_weight * ((d[:, 0] - x0[:, 0]) ** 2).mean(-1)
+        e = cfg.edm
+        loss, d = edm.edm_loss(net, y, o, self.sigma_data, generator, mask, e.P_mean, e.P_std)
+        if cfg.inpaint_state and lc.endpoint_loss_weight > 0:
+            loss = loss + lc.endpoint_loss_weight * endpoint_loss(d, y)
         return loss.mean()
 
     def compile_planner(self, enable: bool = True) -> None:
@@ -268,121 +229,51 @@ class DiffusionHead(nn.Module):
         again is a no-op; ``enable=False`` goes back to eager planning. Each new batch size
         compiles once (seconds)."""
         if not enable:
-            self._compiled = None
-            return
-        if self._compiled is not None:
-            return
-        options = {"freezing": True, "cpp_wrapper": True}
-        self._compiled = torch.compile(self.net.forward_embedded, options=options, dynamic=False)
+            self._planner = None
+        elif self._planner is None:
+            options = {"freezing": True, "cpp_wrapper": True}
+            self._planner = torch.compile(self.net.forward_embedded, options=options, dynamic=False)
 
-    def _denoiser(self):
-        if self._compiled is not None and not self.training and not torch.is_grad_enabled():
-            return self._compiled
-        return self.net.forward_embedded
-
-    def guided_net(self, obs: torch.Tensor):
-        """F for sampling given normalised ``obs``: conditional, or classifier-free guided when
-        ``guidance_scale`` ≠ 1. The observation is embedded once per plan, not once per step."""
+    def conditioned(self, obs: torch.Tensor) -> edm.Net:
+        """F for sampling given normalised ``obs`` [B, Do]: the conditional network, or
+        classifier-free guided when ``guidance_scale`` ≠ 1. The observation is embedded once
+        per plan, not once per sampler step."""
+        f = self.net.forward_embedded
+        if self._planner is not None and not self.training and not torch.is_grad_enabled():
+            f = self._planner
         e = self.net.obs_embed(obs)  # [B, W]
-        w = self.cfg.guidance_scale
-        f = self._denoiser()
+
+        def cond(x, c_noise, _obs):
+            return f(x, c_noise, e)
+
+        w = self.cfg.execution.guidance_scale
         if w == 1:
-            return lambda x, c_noise, _obs: f(x, c_noise, e)
-        drop = torch.zeros(obs.shape, dtype=torch.bool, device=obs.device)
-        e_u = self.net.obs_embed(obs, drop)  # every scalar dropped: the unconditional model
-
-        def net(x, c_noise, _obs):
-            f_u = f(x, c_noise, e_u)
-            return f_u + w * (f(x, c_noise, e) - f_u)
-
-        return net
-
-    def forget(self) -> None:
-        """Drop the plan kept for a warm start and the kept sampler noise: the next plan
-        starts from a fresh draw."""
-        self._previous = None
-        self._noise = None
-
-    def _correlated_noise(self, batch: int, generator, device) -> torch.Tensor | None:
-        """The standard-normal noise this plan starts from under ``noise_persistence`` ρ > 0:
-        ρ·z + √(1 − ρ²)·ε, with z the previous plan's (kept until :meth:`forget`, or until the
-        batch of episodes changes) and ε drawn from ``generator``; the first plan takes ε.
-        None when the setting is off: the sampler draws its own."""
-        rho = self.cfg.noise_persistence
-        if rho == 0:
-            return None
-        shape = (batch, self.cfg.horizon, self.action_norm.mean.shape[-1])
-        kept = self._noise if self._noise is not None and self._noise.shape == shape else None
-        if kept is not None and rho == 1:
-            return kept
-        eps = torch.randn(shape, generator=generator, device=device)
-        if kept is not None:
-            eps = rho * kept + (1 - rho**2) ** 0.5 * eps
-        self._noise = eps
-        return eps
-
-    def _warm_start(self, batch: int) -> torch.Tensor | None:
-        """The kept plan ``[B, h', D]`` after its first h actions were executed, padded by
-        holding its last action to the ``H`` actions of a training plan; None without one (or
-        for another batch of episodes)."""
-        plan = self._previous
-        if plan is None or plan.shape[0] != batch:
-            return None
-        rest = plan[:, self.cfg.n_action_steps :]
-        pad = self.cfg.horizon - rest.shape[1]
-        return torch.cat([rest, rest[:, -1:].expand(-1, pad, -1)], dim=1)
-
-    def bound(self, actions: torch.Tensor) -> torch.Tensor:
-        """Raw actions ``[B, H, D]`` clamped to the demonstrated range widened by
-        ``plan_bound`` × its span on each side; unchanged when ``plan_bound`` is None."""
-        m = self.cfg.plan_bound
-        if m is None:
-            return actions
-        if self.action_low is None:
-            raise ValueError(
-                "plan_bound needs the demonstrated action range: build the head "
-                "through mimicd.factory.make_policy"
-            )
-        span = self.action_high - self.action_low
-        return torch.clamp(actions, self.action_low - m * span, self.action_high + m * span)
+            return cond
+        e_u = self.net.obs_embed(obs, torch.zeros(obs.shape, dtype=torch.bool, device=obs.device))
+        return edm.guided(cond, lambda x, c_noise, _obs: f(x, c_noise, e_u), w)
 
     def sample(self, obs: torch.Tensor, state: torch.Tensor | None, generator=None) -> torch.Tensor:
-        """Raw actions ``[B, plan_actions, D]`` for raw observations ``[B, Do]``.
-
-        With ``warm_start_sigma`` > 0 the plan starts from this head's previous plan (see
-        :meth:`_warm_start`; :meth:`forget` drops it), and is kept for the next one. With
-        ``noise_persistence`` ρ > 0 its starting noise is correlated with the previous plan's;
-        with ``plan_bound`` the plan is clamped by :meth:`bound`."""
-        cfg = self.cfg
+        """Raw actions ``[B, plan_actions, D]`` for raw observations ``[B, Do]``: noise ->
+        sampler (first step inpainted with the current state) -> unnormalise."""
+        cfg, e, ex = self.cfg, self.cfg.edm, self.cfg.execution
         o = self.obs_norm(obs)
         inpaint = None
         if cfg.inpaint_state:  # the plan's first step is the current state, as in training
             held = state.unsqueeze(1).expand(-1, cfg.horizon, -1)  # a plan that stays put
             inpaint = self.clean_plan(held, state)[:, 0]
-        sigmas = edm.karras_sigmas(cfg.num_inference_steps, cfg.sigma_min, cfg.sigma_max, cfg.rho)
-        x_init, previous = None, None
-        if cfg.warm_start_sigma > 0:
-            previous = self._warm_start(obs.shape[0])
-        if previous is not None:
-            sigmas = edm.warm_sigmas(sigmas, cfg.warm_start_sigma)
-            x_init = self.clean_plan(previous, state)
+        sigmas = edm.karras_sigmas(ex.num_inference_steps, e.sigma_min, e.sigma_max, e.rho)
+        shape = (cfg.horizon, self.action_dim)
         x = edm.sample(
-            self.guided_net(o),
-            o,
-            (cfg.horizon, self.action_norm.mean.shape[-1]),
-            self.sigma_data,
-            generator=generator,
-            method=cfg.sampler,
-            inpaint=inpaint,
-            sigmas=sigmas,
-            x_init=x_init,
-            noise=self._correlated_noise(obs.shape[0], generator, obs.device),
+            self.conditioned(o), o, shape, self.sigma_data, sigmas, generator, ex.sampler, inpaint
         )
-        actions = self.bound(self.raw_plan(x, state))  # [B, H, D]
-        plan = actions[:, 1:] if cfg.inpaint_state else actions
-        if cfg.warm_start_sigma > 0:
-            self._previous = plan
-        return plan
+        actions = self.raw_plan(x, state)  # [B, H, D]
+        return actions[:, 1:] if cfg.inpaint_state else actions
+
+
+def endpoint_loss(denoised: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """MIMIC-D's endpoint term: the squared error of the denoised first plan step (the
+    inpainted current state), mean over dims: ``[B]``."""
+    return ((denoised[:, 0] - y[:, 0]) ** 2).mean(-1)
 
 
 class DiffusionPolicy(MultiAgentPolicy):
@@ -397,14 +288,15 @@ class DiffusionPolicy(MultiAgentPolicy):
         agents: list[str],
         obs_fns: list[ObservationFunction],
         heads: list[DiffusionHead],
+        bounds: list[PlanBound | None] | None = None,
     ):
-        super().__init__(agents, obs_fns, cfg.n_action_steps)
+        super().__init__(agents, obs_fns, cfg.n_action_steps, bounds)
         self.cfg = cfg
         self.heads = nn.ModuleList(heads)
 
     def agent_loss(self, i, batch, generator=None):
-        if self.training and self.cfg.state_noise > 0:
-            batch = perturb_states(batch, self.agents, self.cfg.state_noise, generator)
+        if self.training and self.cfg.loss.state_noise > 0:
+            batch = perturb_states(batch, self.agents, self.cfg.loss.state_noise, generator)
         state = agent_entry(batch, self.agents, i, STATE_KEY) if self.cfg.uses_state else None
         loss = self.heads[i].loss(
             self.obs_fns[i](batch),

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import time
 from contextlib import nullcontext
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -23,55 +22,38 @@ import torch
 from tqdm.auto import tqdm
 
 from mimicd import keys
+from mimicd.config import RolloutConfig
 from mimicd.envs.navigation import NavigationEnv
 from mimicd.envs.tasks import make_env
 from mimicd.policy import MultiAgentPolicy
 
 
-@dataclass
-class RolloutConfig:
-    """Where and how to execute a policy."""
-
-    env: str = "swap"  # swap | road
-    convention: str = "paper"  # start convention: "paper" (evaluation) or "data" (demos)
-    n_episodes: int = 100  # E, run at once
-    seed: int = 0  # starts and every agent's noise
-    tracking: str = "perfect"  # "perfect" (the official evaluation) or "env" (dynamics)
-    amp: str = "none"  # "none" or "bf16" (autocast while planning)
-    compile: bool = False  # plan through torch.compile-d denoisers (policy.compile_planner)
-    progress: bool = True
-
-    def __post_init__(self):
-        if self.tracking not in ("perfect", "env"):
-            raise ValueError(
-                f"RolloutConfig.tracking must be 'perfect' or 'env', got {self.tracking!r}"
-            )
-        if self.amp not in ("none", "bf16"):
-            raise ValueError(f"RolloutConfig.amp must be 'none' or 'bf16', got {self.amp!r}")
-        if self.n_episodes < 1:
-            raise ValueError(f"RolloutConfig.n_episodes must be >= 1, got {self.n_episodes}")
-
-
-def make_eval_env(cfg: RolloutConfig, device="cpu") -> NavigationEnv:
+def make_eval_env(env: str, seed: int, cfg: RolloutConfig, device="cpu") -> NavigationEnv:
+    """The batched environment ``env`` of ``cfg.n_episodes`` episodes, starts drawn by ``seed``."""
     perfect = {"max_step": 1e9, "dynamics": "integrator"} if cfg.tracking == "perfect" else {}
-    return make_env(cfg.env, cfg.n_episodes, cfg.convention, device, cfg.seed, **perfect)
+    return make_env(env, cfg.n_episodes, cfg.convention, device, seed, **perfect)
 
 
 @torch.no_grad()
-def rollout(policy: MultiAgentPolicy, cfg: RolloutConfig) -> dict[str, np.ndarray]:
-    """Run ``policy`` decentralized in ``cfg.env``; returns ``trajs`` ``(E, N, T, 2)``, the
-    ``goals`` ``(E, N, 2)`` and ``seconds`` (wall time of the loop)."""
+def rollout(
+    policy: MultiAgentPolicy, env_name: str, seed: int, cfg: RolloutConfig
+) -> dict[str, np.ndarray]:
+    """Run ``policy`` decentralized in ``env_name`` (swap | road) with starts and every agent's
+    noise drawn from ``seed``; returns ``trajs`` ``(E, N, T, 2)``, the ``goals`` ``(E, N, 2)``
+    and ``seconds`` (wall time of the loop)."""
     device = policy.device
-    env = make_eval_env(cfg, device)
+    env = make_eval_env(env_name, seed, cfg, device)
     policy.eval()
     policy.compile_planner(cfg.compile)
-    policy.reset(seed=cfg.seed)
+    policy.reset(seed=seed)
     td = env.reset()
     steps = env.cfg.steps
     states = [td[keys.AGENTS, keys.OBSERVATION, keys.STATE]]
     amp = torch.autocast(device.type, dtype=torch.bfloat16) if cfg.amp == "bf16" else nullcontext()
     t0 = time.perf_counter()
-    for _ in tqdm(range(steps - 1), disable=not cfg.progress, desc=f"rollout {cfg.env}"):
+    for _ in tqdm(
+        range(steps - 1), disable=not cfg.progress, desc=f"rollout {env_name} seed {seed}"
+    ):
         with amp:
             action = policy.select_action(td)[keys.AGENTS, keys.ACTION].float()  # [E, N, D]
         td[keys.AGENTS, keys.ACTION] = action

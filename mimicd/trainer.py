@@ -5,7 +5,8 @@ Per step: draw windows (time-aligned joint windows, or each agent its own batch)
 step AdamW and the learning-rate schedule, update the EMA of the weights. Library pieces used:
 ``torch.optim.AdamW``, ``torch.optim.lr_scheduler`` (``LinearLR`` warm-up, ``CosineAnnealingLR``),
 ``torch.optim.swa_utils.AveragedModel`` (the EMA: one averaged copy of the whole policy is
-exactly one EMA per agent, since EMA is elementwise; :func:`ema_update` adds the warm-up), and
+exactly one EMA per agent, since EMA is elementwise: its first update copies the weights, update
+n >= 1 is e ← d·e + (1 − d)·w; :func:`ema_update` gives d, with the optional warm-up), and
 ``torchrl.checkpoint`` through :mod:`mimicd.checkpoint`.
 
 Everything random flows from ``TrainConfig.seed``: the window sampler and the diffusion noise
@@ -34,9 +35,8 @@ from torch.optim.lr_scheduler import ConstantLR, CosineAnnealingLR, LinearLR, Se
 from torch.optim.swa_utils import AveragedModel
 from tqdm.auto import tqdm
 
-from mimicd import checkpoint as ckpt_io
+from mimicd.checkpoint import Checkpointer, generators_state, load_weights, resolve_checkpoint
 from mimicd.config import TrainConfig, WandbConfig
-from mimicd.data.schema import DatasetSpec
 from mimicd.data.windows import WindowSampler
 from mimicd.nn import MLP, DiT
 from mimicd.policy import MultiAgentPolicy
@@ -86,28 +86,22 @@ def compile_networks(policy: torch.nn.Module) -> None:
 
 
 class Trainer:
-    """Train ``policy`` on the frames ``data`` (a :func:`mimicd.data.load` TensorDict).
+    """Train ``policy`` on windows drawn by ``sampler``, saving through ``checkpointer``.
 
-    Args:
-        horizon: window length H the method trains on.
-        run_config: the resolved run config (JSON data), saved with every checkpoint.
-        spec, stats: the dataset's spec and statistics, saved so checkpoints rebuild the policy.
+    The run folder is the checkpointer's (``config.json``, ``metrics.jsonl`` and
+    ``checkpoints/`` inside it). ``wandb_cfg``: optional Weights & Biases logging.
     """
 
     def __init__(
         self,
         policy: MultiAgentPolicy,
-        data: TensorDict,
-        horizon: int,
+        sampler: WindowSampler,
         cfg: TrainConfig,
-        output_dir: str | Path,
-        run_config: dict,
-        spec: DatasetSpec,
-        stats: TensorDict,
+        checkpointer: Checkpointer,
         wandb_cfg: WandbConfig | None = None,
     ):
-        self.cfg, self.run_config = cfg, run_config
-        self.out = Path(output_dir)
+        self.cfg, self.checkpointer = cfg, checkpointer
+        self.out = checkpointer.run_dir
         self.wandb_cfg = wandb_cfg or WandbConfig()
         self.device = resolve_device(cfg.device)
         if cfg.num_threads:
@@ -117,9 +111,8 @@ class Trainer:
         if cfg.compile:
             compile_networks(policy)
         self.n_agents = len(policy.agents)
-        self.sampler_gen = torch.Generator().manual_seed(cfg.seed)
+        self.sampler = sampler
         self.noise_gen = torch.Generator(self.device).manual_seed(cfg.seed + 1)
-        self.sampler = WindowSampler(data, horizon, cfg.batch_size, self.sampler_gen)
         self.params = [p for p in policy.parameters() if p.requires_grad]
         self.optimizer = torch.optim.AdamW(
             self.params, lr=cfg.lr, weight_decay=cfg.weight_decay, betas=cfg.betas, fused=True
@@ -132,22 +125,19 @@ class Trainer:
             )
         self.step = 0
         self.state = {"step": 0, "run_id": uuid.uuid4().hex[:8]}
-        self.checkpoint = ckpt_io.make_checkpoint(
+        gens = {"sampler": sampler.generator, "noise": self.noise_gen}
+        checkpointer.attach(
             policy=self.policy,
             optimizer=self.optimizer,
             scheduler=self.scheduler,
-            generators=ckpt_io.generators_state(
-                {"sampler": self.sampler_gen, "noise": self.noise_gen}
-            ),
-            config=run_config,
-            dataset={"spec": spec.to_json(), "stats": ckpt_io.stats_to_json(stats)},
+            generators=generators_state(gens),
             trainer=self.state,
             **({"ema": self.ema} if self.ema is not None else {}),
         )
 
     @property
     def checkpoint_dir(self) -> Path:
-        return self.out / "checkpoints"
+        return self.checkpointer.directory
 
     def next_batch(self) -> TensorDict:
         if self.cfg.batching == "independent":  # each agent its own draw: batch [N, B]
@@ -179,7 +169,7 @@ class Trainer:
 
     def resume(self) -> Path:
         """Restore the newest good checkpoint of the output folder; returns its path."""
-        path, _ = ckpt_io.load_latest_good(self.checkpoint, self.checkpoint_dir)
+        path = self.checkpointer.load_latest()
         self.step = int(self.state["step"])
         self._truncate_metrics()
         return path
@@ -187,24 +177,24 @@ class Trainer:
     def init_weights(self, path: str | Path) -> Path:
         """Start from the trained weights (and EMA) at ``path``, a checkpoint file or run folder;
         the optimizer, schedule and step stay fresh. Returns the checkpoint used."""
-        path = ckpt_io.resolve_checkpoint(path)
-        ckpt_io.load_weights(path, self.policy, self.ema)
+        path = resolve_checkpoint(path)
+        load_weights(path, self.policy, self.ema)
         return path
 
     def save(self) -> Path:
         self.state["step"] = self.step
-        return ckpt_io.save_checkpoint(
-            self.checkpoint, self.checkpoint_dir, self.step, self.cfg.keep_last
-        )
+        return self.checkpointer.save(self.step)
 
-    def fit(self, stop_after: int | None = None) -> dict:
+    def train(self, stop_after: int | None = None) -> dict:
         """Train to ``cfg.steps`` (or stop after ``stop_after`` steps, for tests of resume).
 
         Returns the last logged record.
         """
         cfg = self.cfg
         self.out.mkdir(parents=True, exist_ok=True)
-        (self.out / "config.json").write_text(json.dumps(self.run_config, indent=2) + "\n")
+        (self.out / "config.json").write_text(
+            json.dumps(self.checkpointer.run_config, indent=2) + "\n"
+        )
         end = cfg.steps if stop_after is None else min(cfg.steps, stop_after)
         run = self._wandb()
         bar = tqdm(total=cfg.steps, initial=self.step, disable=not cfg.progress, desc="train")
@@ -233,6 +223,8 @@ class Trainer:
         bar.close()
         if run is not None:
             run.finish()
+        losses = ", ".join(f"{k} {v:.4f}" for k, v in record.items() if k.startswith("loss"))
+        print(f"step {self.step}: {losses}; checkpoints in {self.checkpoint_dir}")
         return record
 
     def _truncate_metrics(self) -> None:
@@ -255,7 +247,7 @@ class Trainer:
             name=w.name or self.out.name,
             mode=w.mode,
             dir=str(self.out),
-            config=self.run_config,
+            config=self.checkpointer.run_config,
             id=self.state["run_id"],
             resume="allow",
         )

@@ -11,11 +11,11 @@
     # continue an interrupted run from its newest good checkpoint
     uv run python recipes/train.py --config_path=... --output_dir=DIR --resume=true
     # fine-tune a trained run: its weights and EMA, a fresh optimizer, schedule and step count;
-    # only the loss-shaping settings (condition_dropout, state_noise, ...) may differ from it
+    # only the loss and execution settings (policy.diffusion.loss.*, ...) may differ from it
     uv run python recipes/train.py --config_path=RUN/config.yaml --init_from=RUN --output_dir=NEW
 
 Writes ``output_dir``: ``config.yaml`` (reusable as ``--config_path``), ``config.json``,
-``metrics.jsonl`` and ``checkpoints/``. Load a result with ``mimicd.checkpoint.load_policy(DIR)``.
+``metrics.jsonl`` and ``checkpoints/``. Load a result with ``mimicd.run.load_policy(DIR)``.
 """
 
 from __future__ import annotations
@@ -27,16 +27,19 @@ import draccus
 from mimicd.checkpoint import CheckpointError
 from mimicd.config import TrainRunConfig
 from mimicd.data import DatasetError
-from mimicd.pipeline import check_output, output_dir, train_run
+from mimicd.factory import make_policy
+from mimicd.run import make_dataset, make_trainer, prepare_output
 
 
 def main(cfg: TrainRunConfig):
-    out = output_dir(cfg)
-    check_output(out, cfg)
-    out.mkdir(parents=True, exist_ok=True)
+    out = prepare_output(cfg)
     with open(out / "config.yaml", "w") as f:  # reusable as --config_path
         draccus.dump(cfg, f)
-    return train_run(cfg)[0]
+    data = make_dataset(cfg)
+    policy = make_policy(cfg.policy, data.spec, data.stats, data.frames, seed=cfg.train.seed)
+    trainer = make_trainer(cfg, policy, data, out)
+    trainer.train()
+    return out
 
 
 if __name__ == "__main__":

@@ -34,18 +34,19 @@ def test_zero_network_denoiser_is_c_skip_x():
 def test_karras_schedule():
     s = edm.karras_sigmas(10)
     assert s.shape == (11,)
-    assert s[0] == pytest.approx(edm.SIGMA_MAX) and s[-2] == pytest.approx(edm.SIGMA_MIN)
+    assert s[0] == pytest.approx(50.0) and s[-2] == pytest.approx(0.001)
     assert s[-1] == 0 and (s[1:] < s[:-1]).all()
-    assert edm.karras_sigmas(1).tolist() == pytest.approx([edm.SIGMA_MAX, 0.0])
+    assert edm.karras_sigmas(1).tolist() == pytest.approx([50.0, 0.0])
     with pytest.raises(ValueError, match="sampling steps"):
         edm.karras_sigmas(0)
 
 
 def test_samplers_are_deterministic_under_a_generator():
     obs = torch.randn(6, 3)
-    a = edm.sample(zero_net, obs, (8, 2), 1.0, generator=torch.Generator().manual_seed(1))
-    b = edm.sample(zero_net, obs, (8, 2), 1.0, generator=torch.Generator().manual_seed(1))
-    c = edm.sample(zero_net, obs, (8, 2), 1.0, generator=torch.Generator().manual_seed(2))
+    s = edm.karras_sigmas(10)
+    a = edm.sample(zero_net, obs, (8, 2), 1.0, s, generator=torch.Generator().manual_seed(1))
+    b = edm.sample(zero_net, obs, (8, 2), 1.0, s, generator=torch.Generator().manual_seed(1))
+    c = edm.sample(zero_net, obs, (8, 2), 1.0, s, generator=torch.Generator().manual_seed(2))
     assert torch.equal(a, b) and not torch.equal(a, c)
 
 
@@ -58,7 +59,7 @@ def test_samplers_reach_the_data_distribution(method, steps, tol):
         torch.zeros(20000, 1),
         (1, 1),
         sigma_data,
-        n_steps=steps,
+        edm.karras_sigmas(steps),
         generator=torch.Generator().manual_seed(0),
         method=method,
     )
@@ -72,6 +73,7 @@ def test_inpainting_fixes_the_first_step():
         torch.randn(5, 3),
         (6, 2),
         1.0,
+        edm.karras_sigmas(10),
         generator=torch.Generator().manual_seed(0),
         inpaint=state,
         method="heun",
@@ -86,21 +88,47 @@ def test_loss_ignores_padded_steps_and_weights_by_lambda():
     changed = actions.clone()
     changed[:, 4:] += 100.0
 
-    l1 = edm.edm_loss(
+    l1, _ = edm.edm_loss(
         zero_net, actions, torch.zeros(4, 1), 1.0, torch.Generator().manual_seed(0), mask
     )
-    l2 = edm.edm_loss(
+    l2, _ = edm.edm_loss(
         zero_net, changed, torch.zeros(4, 1), 1.0, torch.Generator().manual_seed(0), mask
     )
     assert torch.allclose(l1, l2)
     # F ≡ 0, σd = 1: the weighted loss is λ(σ)·mean(((c_skip − 1)·x + c_skip·σ·n)²)
     g = torch.Generator().manual_seed(0)
-    sigma = (torch.randn(4, generator=g) * edm.P_STD + edm.P_MEAN).exp()
+    sigma = (torch.randn(4, generator=g) * 1.2 - 1.2).exp()  # the paper's P_mean, P_std
     noise = torch.randn(actions.shape, generator=g)
     c_skip = edm.preconditioning(sigma, 1.0)[0].view(-1, 1, 1)
     err = ((c_skip - 1) * actions + c_skip * sigma.view(-1, 1, 1) * noise) ** 2
     expected = edm.loss_weight(sigma, 1.0) * err.mean((1, 2))
-    assert torch.allclose(
-        edm.edm_loss(zero_net, actions, torch.zeros(4, 1), 1.0, torch.Generator().manual_seed(0)),
-        expected,
+    loss, denoised = edm.edm_loss(
+        zero_net, actions, torch.zeros(4, 1), 1.0, torch.Generator().manual_seed(0)
     )
+    assert torch.allclose(loss, expected)
+    # the denoised chunk it returns is D(y + σn; σ) = c_skip·(y + σn) for F ≡ 0
+    assert torch.allclose(denoised, c_skip * (actions + sigma.view(-1, 1, 1) * noise))
+
+
+def test_preconditioning_matches_karras_table_1_by_value():
+    sigma, sd = torch.tensor([0.3, 2.0]), 0.7
+    c_skip, c_out, c_in, c_noise = edm.preconditioning(sigma, sd)
+    assert torch.allclose(c_skip, sd**2 / (sigma**2 + sd**2))
+    assert torch.allclose(c_out, sigma * sd / (sigma**2 + sd**2).sqrt())
+    assert torch.allclose(c_in, 1 / (sigma**2 + sd**2).sqrt())
+    assert torch.allclose(c_noise, sigma.log() / 4)
+    assert torch.allclose(edm.loss_weight(sigma, sd), (sigma**2 + sd**2) / (sigma * sd) ** 2)
+
+
+def test_guidance_is_an_extrapolation_from_the_unconditional_model():
+    x, c = torch.randn(3, 4, 2), torch.zeros(3)
+
+    def cond(x, c_noise, obs):
+        return torch.ones_like(x)
+
+    def uncond(x, c_noise, obs):
+        return torch.zeros_like(x)
+
+    assert torch.equal(edm.guided(cond, uncond, 1.0)(x, c, None), torch.ones_like(x))
+    assert torch.equal(edm.guided(cond, uncond, 3.0)(x, c, None), torch.full_like(x, 3.0))
+    assert torch.equal(edm.guided(cond, uncond, 0.0)(x, c, None), torch.zeros_like(x))

@@ -6,10 +6,13 @@ import pytest
 import torch
 from conftest import make_spec, write_dataset
 
-from mimicd import edm, keys
+from mimicd import keys
 from mimicd.config import (
-    DenoiserConfig,
     DiffusionConfig,
+    DiffusionLossConfig,
+    DiTConfig,
+    EDMConfig,
+    ExecutionConfig,
     ObservationConfig,
     PolicyConfig,
     TrainRunConfig,
@@ -21,8 +24,19 @@ from mimicd.factory import make_policy
 from mimicd.observation import ObservationFunction, perturb_states
 
 METHODS = ["diffusion", "centralized", "bc", "magail"]
-TINY = DenoiserConfig(width=32, depth=1, heads=2, obs_token_width=16)
-TINY_NO_DROPOUT = DenoiserConfig(width=32, depth=1, heads=2, obs_token_width=16, dropout=0.0)
+TINY = DiTConfig(width=32, depth=1, heads=2, obs_token_width=16)
+TINY_NO_DROPOUT = DiTConfig(width=32, depth=1, heads=2, obs_token_width=16, dropout=0.0)
+GROUPS = {"edm": EDMConfig, "loss": DiffusionLossConfig, "execution": ExecutionConfig}
+
+
+def diffusion_cfg(**settings) -> DiffusionConfig:
+    """A DiffusionConfig from flat settings, each sorted into its group (network, edm, ...)."""
+    groups = {g: {} for g in GROUPS}
+    for name in list(settings):
+        for g, cls in GROUPS.items():
+            if name in cls.__dataclass_fields__:
+                groups[g][name] = settings.pop(name)
+    return DiffusionConfig(**settings, **{g: GROUPS[g](**kw) for g, kw in groups.items()})
 
 
 @pytest.fixture(scope="module")
@@ -35,11 +49,11 @@ def dataset(tmp_path_factory):
 
 
 def policy_cfg(method="diffusion", other_states=True, **diffusion):
-    diffusion = {"horizon": 6, "denoiser": TINY, **diffusion}
+    diffusion = {"horizon": 6, "network": TINY, **diffusion}
     return PolicyConfig(
         method=method,
         observation=ObservationConfig(other_states=other_states),
-        diffusion=DiffusionConfig(**diffusion),
+        diffusion=diffusion_cfg(**diffusion),
     )
 
 
@@ -91,9 +105,7 @@ def _warm(policy, cfg, dataset, steps=3):
 @pytest.mark.parametrize("method", ["diffusion", "bc", "magail"])
 def test_gradients_reach_every_head_and_only_its_own(dataset, method):
     cfg = (
-        policy_cfg(method, denoiser=TINY_NO_DROPOUT)
-        if method == "diffusion"
-        else policy_cfg(method)
+        policy_cfg(method, network=TINY_NO_DROPOUT) if method == "diffusion" else policy_cfg(method)
     )
     policy = build(dataset, cfg)
     s = _warm(policy, cfg, dataset)
@@ -285,37 +297,38 @@ def test_guidance_and_sigma_data(dataset):
     obs = dataset[1][:4]
     with torch.no_grad():
         a = _plan(guided, obs, 0)
-        guided.heads[0].cfg.guidance_scale = 1.0
+        guided.heads[0].cfg.execution.guidance_scale = 1.0
         b = _plan(guided, obs, 0)
     assert not torch.equal(a, b)
     with pytest.raises(ValueError, match="condition_dropout > 0"):
-        DiffusionConfig(guidance_scale=2.0, condition_dropout=0.0)
+        diffusion_cfg(guidance_scale=2.0, condition_dropout=0.0)
 
 
-def test_condition_dropout_mode_changes_only_the_training_loss(dataset):
+def test_condition_dropout_changes_only_the_training_loss(dataset):
     torch.manual_seed(0)
     batch = windows(dataset, 6).sample()
     losses = {}
-    for mode in ("scalar", "token"):
-        policy = build(dataset, policy_cfg(condition_dropout=0.5, condition_dropout_mode=mode))
+    for p_drop in (0.0, 0.5):
+        policy = build(dataset, policy_cfg(condition_dropout=p_drop))
         with torch.no_grad():  # undo adaLN-Zero, so that what the network sees matters
             for p in policy.parameters():
                 if not p.any():
                     p.normal_(0, 0.3)
+        policy.train()
         gen = torch.Generator().manual_seed(3)
-        losses[mode] = policy(batch, generator=gen)["loss"].item()
+        losses[p_drop] = policy(batch, generator=gen)["loss"].item()
         policy.eval()
         with torch.no_grad():
-            losses[mode, "plan"] = _plan(policy, dataset[1][:4], 0)
-    assert losses["scalar"] != losses["token"]
-    assert torch.equal(losses["scalar", "plan"], losses["token", "plan"])
-    with pytest.raises(ValueError, match="condition_dropout_mode must be one of"):
-        DiffusionConfig(condition_dropout_mode="tokens")
+            losses[p_drop, "plan"] = _plan(policy, dataset[1][:4], 0)
+    assert losses[0.0] != losses[0.5]
+    assert torch.equal(losses[0.0, "plan"], losses[0.5, "plan"])
+    with pytest.raises(ValueError, match="condition_dropout must be in"):
+        DiffusionLossConfig(condition_dropout=1.0)
 
 
 def test_one_batch_overfit(dataset):
-    big = DenoiserConfig(width=64, depth=2, heads=4, obs_token_width=16, dropout=0.0)
-    cfg = policy_cfg(denoiser=big, condition_dropout=0.0)
+    big = DiTConfig(width=64, depth=2, heads=4, obs_token_width=16, dropout=0.0)
+    cfg = policy_cfg(network=big, condition_dropout=0.0)
     policy = build(dataset, cfg)
     batch = windows(dataset, cfg.horizon, batch=16).sample()
     opt = torch.optim.AdamW(policy.parameters(), lr=2e-3)
@@ -335,9 +348,9 @@ def test_configs_validate_and_round_trip():
     with pytest.raises(ValueError, match=r"PolicyConfig.method must be one of .* got 'gail'"):
         PolicyConfig(method="gail")
     with pytest.raises(ValueError, match=r"n_action_steps .* exceeds the actions in a plan"):
-        DiffusionConfig(horizon=4, n_action_steps=4)
+        diffusion_cfg(horizon=4, n_action_steps=4)
     with pytest.raises(ValueError, match="sampler"):
-        DiffusionConfig(sampler="ddim")
+        ExecutionConfig(sampler="ddim")
     cfg = TrainRunConfig()
     cfg.policy.bc.hidden = (7, 8)
     cfg.train.betas = (0.8, 0.9)
@@ -391,7 +404,7 @@ def test_state_noise_perturbs_only_states_and_only_in_training(dataset):
     assert 0.22 < float(delta.std()) < 0.28 and abs(float(delta.mean())) < 0.03
     for key in [("agents", "action"), ("agents", "observation", "goal")]:
         assert torch.equal(noisy[key], batch[key])
-    cfg = policy_cfg(state_noise=0.25, condition_dropout=0.0, denoiser=TINY_NO_DROPOUT)
+    cfg = policy_cfg(state_noise=0.25, condition_dropout=0.0, network=TINY_NO_DROPOUT)
     policy = build(dataset, cfg)
     _warm(policy, cfg, dataset, steps=3)
     small = batch[:16]
@@ -401,15 +414,15 @@ def test_state_noise_perturbs_only_states_and_only_in_training(dataset):
 
     policy.train()
     noisy_loss = loss(policy)
-    policy.cfg.state_noise = 0.0
+    policy.cfg.loss.state_noise = 0.0
     clean_loss = loss(policy)
     assert not torch.equal(noisy_loss, clean_loss)
     policy.eval()  # evaluation losses never see the noise
     eval_clean = loss(policy)
-    policy.cfg.state_noise = 0.25
+    policy.cfg.loss.state_noise = 0.25
     assert torch.equal(loss(policy), eval_clean)
     with pytest.raises(ValueError, match="state_noise"):
-        DiffusionConfig(state_noise=-1.0)
+        DiffusionLossConfig(state_noise=-1.0)
 
 
 def test_compiled_planner_matches_eager_planning_and_leaves_training_eager(dataset):
@@ -424,126 +437,13 @@ def test_compiled_planner_matches_eager_planning_and_leaves_training_eager(datas
         compiled = [_plan(policy, obs, i) for i in range(2)]
     for a, b in zip(eager, compiled, strict=True):
         torch.testing.assert_close(b, a, rtol=1e-4, atol=1e-4)
-    assert policy.heads[0]._denoiser() is not policy.heads[0].net.forward_embedded
+    assert policy.heads[0]._planner is not None
     policy.train()  # training never goes through the frozen graph
-    assert policy.heads[0]._denoiser() == policy.heads[0].net.forward_embedded
     loss = policy(windows(dataset, 6).sample())["loss"]
     loss.backward()
     assert all(p.grad is not None for p in policy.heads[0].net.parameters() if p.requires_grad)
     policy.compile_planner(False)
-    policy.eval()
-    with torch.no_grad():
-        assert policy.heads[0]._denoiser() == policy.heads[0].net.forward_embedded
-
-
-def test_warm_start_replans_from_the_agents_own_shifted_plan(dataset):
-    cfg = policy_cfg(n_action_steps=2, warm_start_sigma=0.5, num_inference_steps=10)
-    cold_cfg = policy_cfg(n_action_steps=2)
-    policy, cold = build(dataset, cfg), build(dataset, cold_cfg)
-    _warm(policy, cfg, dataset)
-    cold.load_state_dict(policy.state_dict())
-    policy.eval(), cold.eval()
-    obs = dataset[1][:4]
-    calls = []
-    for head in policy.heads:
-        net = head.net.forward_embedded
-        head.net.forward_embedded = lambda *a, net=net: calls.append(1) or net(*a)
-    with torch.no_grad():
-        policy.reset(seed=5), cold.reset(seed=5)
-        first = policy.predict_action_chunk(obs)["agents", "action"]
-        assert torch.equal(first, cold.predict_action_chunk(obs)["agents", "action"])
-        assert len(calls) == 3 * 10  # a first plan starts from noise: all 10 steps
-        calls.clear()
-        second = policy.predict_action_chunk(obs)["agents", "action"]
-    n_warm = int((edm.karras_sigmas(10) < 0.5).sum())  # steps from 0.5 down to σ = 0
-    assert len(calls) == 3 * n_warm and 0 < n_warm < 10
-    again = cold.predict_action_chunk(obs)["agents", "action"]
-    assert not torch.equal(second, again)  # started from the previous plan, not from noise
-    assert (second - first).abs().mean() < (again - first).abs().mean()  # and stays near it
-    # agent i's warm start is its own plan: replanning one agent alone gives the same plan
-    with torch.no_grad():
-        policy.reset(seed=5)
-        policy.predict_action_chunk(obs)
-        kept = policy.heads[1]._previous
-        alone = policy.plan(1, obs, policy._generators[1])
-    assert torch.equal(alone, second[:, 1]) and kept is not None
-    policy.reset()
-    assert [h._previous for h in policy.heads] == [None, None, None]  # reset forgets the plans
-
-
-def test_warm_sigmas_is_the_schedule_tail_below_the_start():
-    sigmas = edm.karras_sigmas(10, 0.001, 50.0, 7.0)
-    tail = edm.warm_sigmas(sigmas, 0.5)
-    assert tail[0] == 0.5 and tail[-1] == 0
-    assert torch.equal(tail[1:], sigmas[sigmas < 0.5])
-    assert (tail[:-1] > tail[1:]).all()
-    with pytest.raises(ValueError, match="sigma_start"):
-        edm.warm_sigmas(sigmas, 60.0)
-    with pytest.raises(ValueError, match="warm_start_sigma"):
-        DiffusionConfig(warm_start_sigma=-1.0)
-
-
-def test_the_centralized_reference_warm_starts_through_the_same_head(dataset):
-    cfg = policy_cfg("centralized", warm_start_sigma=0.5)
-    policy = build(dataset, cfg).eval()
-    calls = []
-    net = policy.head.net.forward_embedded
-    policy.head.net.forward_embedded = lambda *a: calls.append(1) or net(*a)
-    obs = dataset[1][:4]
-    with torch.no_grad():
-        policy.reset(seed=1)
-        policy.predict_action_chunk(obs)
-        policy.predict_action_chunk(obs)
-        policy.reset(seed=1)
-        policy.predict_action_chunk(obs)
-    n_warm = int((edm.karras_sigmas(10) < 0.5).sum())
-    assert len(calls) == 10 + n_warm + 10  # cold, warm, cold again after reset
-
-
-def test_noise_persistence_correlates_each_agents_sampler_noise_across_replans(dataset):
-    fresh_cfg = policy_cfg()
-    fresh = build(dataset, fresh_cfg)
-    _warm(fresh, fresh_cfg, dataset)
-    fresh.eval()
-    obs = dataset[1][:4]
-    policies = {}
-    for rho in (0.5, 1.0):
-        policies[rho] = build(dataset, policy_cfg(noise_persistence=rho)).eval()
-        policies[rho].load_state_dict(fresh.state_dict())
-    with torch.no_grad():
-        fresh.reset(seed=3)
-        first = fresh.predict_action_chunk(obs)["agents", "action"]
-        second = fresh.predict_action_chunk(obs)["agents", "action"]
-        assert not torch.equal(first, second)  # off (official): every plan draws new noise
-
-        once = policies[1.0]
-        once.reset(seed=3)
-        assert torch.equal(once.predict_action_chunk(obs)["agents", "action"], first)
-        assert torch.equal(once.predict_action_chunk(obs)["agents", "action"], first)  # ρ = 1
-        once.reset(seed=3)
-        assert [h._noise for h in once.heads] == [None, None, None]  # reset forgets the draw
-
-        half = policies[0.5]
-        half.reset(seed=3)
-        half.predict_action_chunk(obs)
-        z1 = [h._noise.clone() for h in half.heads]
-        gens = [torch.Generator().set_state(g.get_state()) for g in half._generators]
-        half.predict_action_chunk(obs)
-    for head, z, g in zip(half.heads, z1, gens, strict=True):
-        eps = torch.randn(z.shape, generator=g)  # agent i's own next draw
-        torch.testing.assert_close(head._noise, 0.5 * z + 0.75**0.5 * eps)
-    with pytest.raises(ValueError, match="noise_persistence"):
-        DiffusionConfig(noise_persistence=1.5)
-
-
-def test_the_sampler_starts_from_a_given_noise_draw():
-    net = lambda x, c_noise, obs: torch.zeros_like(x)  # noqa: E731
-    obs = torch.zeros(3, 2)
-    noise = torch.randn(3, 5, 2, generator=torch.Generator().manual_seed(0))
-    drawn = edm.sample(net, obs, (5, 2), 1.0, generator=torch.Generator().manual_seed(0))
-    assert torch.equal(edm.sample(net, obs, (5, 2), 1.0, noise=noise), drawn)
-    with pytest.raises(ValueError, match="noise must have shape"):
-        edm.sample(net, obs, (5, 2), 1.0, noise=noise[:, :4])
+    assert policy.heads[0]._planner is None
 
 
 @pytest.mark.parametrize("method", ["diffusion", "centralized"])
@@ -566,6 +466,6 @@ def test_plan_bound_clamps_plans_to_the_demonstrated_action_range(dataset, metho
     assert ((a < low) | (a > high)).any()  # unbounded, the plans leave the range
     assert ((b >= low) & (b <= high)).all()
     torch.testing.assert_close(b, torch.maximum(torch.minimum(a, high), low))  # exactly clamped
-    assert not any("action_low" in k for k in bounded.state_dict())
+    assert bounded.state_dict().keys() == free.state_dict().keys()
     with pytest.raises(ValueError, match="plan_bound"):
-        DiffusionConfig(plan_bound=-0.5)
+        ExecutionConfig(plan_bound=-0.5)

@@ -13,22 +13,29 @@ run = run_recipe
 
 
 @pytest.mark.parametrize(
-    ("recipe", "flag"),
+    ("config", "flag"),
     [
-        ("recipes/convert.py", "--dst"),
-        ("recipes/inspect_dataset.py", "--plot"),
-        ("recipes/train.py", "--policy.diffusion.num_inference_steps"),
+        ("TrainRunConfig", "--policy.diffusion.execution.num_inference_steps"),
+        ("EvaluateConfig", "--execution.plan_bound"),
+        ("ReproduceConfig", "--progress"),
     ],
 )
-def test_help(recipe, flag):
-    out = run(recipe, "--help").stdout
+def test_help_explains_every_setting(config, flag, capsys):
+    import draccus
+
+    from mimicd import config as configs
+
+    with pytest.raises(SystemExit):
+        draccus.parse(getattr(configs, config), args=["--help"])
+    out = capsys.readouterr().out
     assert "usage" in out.lower() and flag in out
 
 
 def test_train_smoke_preset_resume_and_errors(tmp_path):
     from conftest import make_spec, write_dataset
 
-    from mimicd.checkpoint import load_policy
+    from mimicd import run as runs
+    from mimicd.config import TrainRunConfig, from_dict
 
     write_dataset(tmp_path / "ds", make_spec(2), [30, 40, 20])
     out = tmp_path / "run"
@@ -37,31 +44,77 @@ def test_train_smoke_preset_resume_and_errors(tmp_path):
     t0 = time.perf_counter()
     proc = run(*args)
     assert time.perf_counter() - t0 < 60
-    assert "done in" in proc.stdout and "step 20" in proc.stdout
+    assert "step 20: loss_agent_0" in proc.stdout and "M parameters" in proc.stdout
     assert (out / "config.yaml").exists() and (out / "metrics.jsonl").exists()
-    policy, cfg = load_policy(out)
+    policy, cfg = runs.load_policy(out)
     assert not policy.training and cfg.train.steps == 20 and cfg.policy.diffusion.horizon == 8
-    again = run(*args, check=False)
-    assert again.returncode != 0 and "already holds a run: pass --resume=true" in again.stderr
-    proc = run(*args, "--resume=true", "--train.steps=25")
-    assert "resumed from" in proc.stdout and "(step 20)" in proc.stdout
-    assert "step 25" in proc.stdout
-    bad = run(*args[:2], f"--dataset={tmp_path / 'ds'}", "--policy.method=gail", check=False)
-    assert bad.returncode != 0 and "PolicyConfig.method must be one of" in bad.stderr
+    again = run(*args, check=False)  # a used folder: one clear line, nothing overwritten
+    assert again.returncode != 0
+    assert again.stderr.strip().splitlines() == [
+        f"error: {out} already holds a run: pass --resume=true to continue it, or choose "
+        "another --output_dir"
+    ]
+    # resume in process, with the config the recipe saved
+    saved = from_dict(TrainRunConfig, __import__("json").loads((out / "config.json").read_text()))
+    saved.resume, saved.train.steps, lines = True, 25, []
+    data = runs.make_dataset(saved)
+    policy = runs.make_policy(saved.policy, data.spec, data.stats, data.frames, seed=0)
+    trainer = runs.make_trainer(saved, policy, data, runs.prepare_output(saved), lines.append)
+    assert any("resumed from" in x and "(step 20)" in x for x in lines)
+    trainer.train()
+    assert trainer.step == 25
+
+
+# What each preset must parse to: (method, dataset, steps, other_states, batching, extra checks)
+PRESETS = {
+    "swap_mimicd": ("diffusion", "datasets/swap_expert", 50_000, True, "independent"),
+    "swap_vanilla": ("diffusion", "datasets/swap_expert", 50_000, False, "independent"),
+    "swap_bc": ("bc", "datasets/swap_expert", 50_000, True, "independent"),
+    "swap_magail": ("magail", "datasets/swap_expert", 50_000, True, "independent"),
+    "swap_centralized": ("centralized", "datasets/swap_expert", 50_000, True, "paired"),
+    "swap_mimicd_paper": ("diffusion", "official:swap", 50_000, True, "independent"),
+    "swap_vanilla_paper": ("diffusion", "official:swap", 50_000, False, "independent"),
+    "road_mimicd": ("diffusion", "datasets/road_expert", 250_000, True, "independent"),
+    "road_vanilla": ("diffusion", "datasets/road_expert", 250_000, False, "independent"),
+    "road_bc": ("bc", "datasets/road_expert", 250_000, True, "independent"),
+    "road_magail": ("magail", "datasets/road_expert", 250_000, True, "independent"),
+    "road_centralized": ("centralized", "datasets/road_expert", 250_000, True, "paired"),
+    "road_mimicd_w128": ("diffusion", "official:road", 50_000, True, "independent"),
+    "smoke": ("diffusion", "datasets/swap_expert", 20, True, "independent"),
+}
 
 
 @pytest.mark.parametrize("preset", sorted((REPO / "recipes/configs").glob("*.yaml")))
-def test_presets_parse(preset):
+def test_presets_parse_to_their_documented_values(preset):
     import draccus
 
     from mimicd.config import TrainRunConfig
 
     cfg = draccus.parse(TrainRunConfig, config_path=str(preset), args=[])
-    assert cfg.policy.method in ("diffusion", "centralized", "bc", "magail")
-    if "vanilla" in preset.name:
-        assert not cfg.policy.observation.other_states
-    if "mimicd" in preset.name:
-        assert cfg.policy.observation.other_states
+    method, dataset, steps, others, batching = PRESETS[preset.stem]  # every preset is listed
+    assert (cfg.policy.method, cfg.dataset, cfg.train.steps) == (method, dataset, steps)
+    assert cfg.policy.observation.other_states is others and cfg.train.batching == batching
+    if preset.stem != "smoke":
+        assert cfg.policy.label == preset.stem.split("_")[1]
+    paper_defaults = {"batch_size": 32, "lr": 2e-4, "weight_decay": 1e-4, "grad_clip": 10.0}
+    if preset.stem != "smoke":
+        assert {k: getattr(cfg.train, k) for k in paper_defaults} == paper_defaults
+    d = cfg.policy.diffusion
+    if method in ("diffusion", "centralized") and preset.stem != "smoke":
+        assert (d.horizon, d.execution.num_inference_steps, d.execution.sampler) == (
+            25,
+            10,
+            "euler",
+        )
+        assert d.network.width == (128 if preset.stem.endswith("w128") else 256)
+        paper_run = preset.stem.endswith(("paper", "w128"))
+        assert d.loss.condition_dropout == (0.0 if paper_run else 0.2)
+        assert (cfg.train.amp, cfg.train.compile) == (
+            ("bf16", True) if paper_run else ("none", False)
+        )
+    if method in ("bc", "magail"):
+        assert cfg.train.ema_decay == 0.0
+        assert getattr(cfg.policy, method).horizon == 1
 
 
 def test_convert_and_inspect(reference, tmp_path):

@@ -11,27 +11,27 @@ import pytest
 import torch
 from conftest import make_spec, write_dataset
 
+from mimicd import run
 from mimicd.checkpoint import (
     CheckpointError,
     checkpoints,
     load_checkpoint,
-    load_policy,
 )
 from mimicd.config import (
-    DenoiserConfig,
     DiffusionConfig,
+    DiffusionLossConfig,
+    DiTConfig,
     PolicyConfig,
     TrainConfig,
     TrainRunConfig,
     WandbConfig,
-    to_dict,
 )
 from mimicd.data import compute_stats, load
 from mimicd.factory import make_policy
-from mimicd.pipeline import check_init, check_output, train_run
-from mimicd.trainer import Trainer
+from mimicd.run import init_stats, load_policy, prepare_output
+from mimicd.trainer import Trainer, ema_update
 
-TINY = DenoiserConfig(width=32, depth=1, heads=2, obs_token_width=16)
+TINY = DiTConfig(width=32, depth=1, heads=2, obs_token_width=16)
 
 
 @pytest.fixture(scope="module")
@@ -56,18 +56,25 @@ def run_cfg(dataset, method="diffusion", **train):
     }
     return TrainRunConfig(
         dataset=str(dataset[0]),
-        policy=PolicyConfig(method=method, diffusion=DiffusionConfig(horizon=6, denoiser=TINY)),
+        policy=PolicyConfig(method=method, diffusion=DiffusionConfig(horizon=6, network=TINY)),
         train=TrainConfig(**train),
     )
 
 
 def make_trainer(dataset, out, cfg: TrainRunConfig, wandb=None) -> Trainer:
-    _, spec, data, stats = dataset
-    torch.manual_seed(cfg.train.seed)
-    policy = make_policy(cfg.policy, spec, stats, data)
-    return Trainer(
-        policy, data, cfg.policy.horizon, cfg.train, out, to_dict(cfg), spec, stats, wandb
-    )
+    root, spec, data, stats = dataset
+    cfg = dataclasses.replace(cfg, wandb=wandb or WandbConfig())
+    policy = make_policy(cfg.policy, spec, stats, data, seed=cfg.train.seed)
+    data = run.TrainingData(root, spec, data, stats, 3)
+    return run.make_trainer(cfg, policy, data, out, echo=lambda _: None)
+
+
+def train_run(cfg: TrainRunConfig, echo=print) -> None:
+    """The train recipe's steps, in process."""
+    out = prepare_output(cfg)
+    data = run.make_dataset(cfg)
+    policy = make_policy(cfg.policy, data.spec, data.stats, data.frames, seed=cfg.train.seed)
+    run.make_trainer(cfg, policy, data, out, echo=echo).train()
 
 
 def params(module) -> dict[str, torch.Tensor]:
@@ -81,12 +88,12 @@ def params(module) -> dict[str, torch.Tensor]:
 def test_resume_reproduces_the_uninterrupted_run_exactly(dataset, tmp_path, method, batching):
     cfg = run_cfg(dataset, method, batching=batching)
     full = make_trainer(dataset, tmp_path / "full", cfg)
-    full.fit()
+    full.train()
     part = make_trainer(dataset, tmp_path / "part", cfg)
-    part.fit(stop_after=6)  # "killed" after the checkpoint of step 6
+    part.train(stop_after=6)  # "killed" after the checkpoint of step 6
     resumed = make_trainer(dataset, tmp_path / "part", cfg)
     assert resumed.resume().name == "checkpoint-000000000006.torchrl"
-    resumed.fit()
+    resumed.train()
     a, b = params(full.policy), params(resumed.policy)
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
     if full.ema is not None:
@@ -107,7 +114,7 @@ def test_resume_reproduces_the_uninterrupted_run_exactly(dataset, tmp_path, meth
 def test_the_loss_goes_down_and_checkpoints_rotate(dataset, tmp_path):
     cfg = run_cfg(dataset, steps=60, checkpoint_every=10, keep_last=2, log_every=20, lr=2e-3)
     t = make_trainer(dataset, tmp_path, cfg)
-    t.fit()
+    t.train()
     names = [p.name for p in checkpoints(tmp_path / "checkpoints")]
     assert names == ["checkpoint-000000000050.torchrl", "checkpoint-000000000060.torchrl"]
     records = [json.loads(x) for x in (tmp_path / "metrics.jsonl").read_text().splitlines()]
@@ -120,7 +127,7 @@ def test_corrupt_checkpoints_give_a_clear_error_and_resume_uses_the_last_good_on
     dataset, tmp_path, caplog
 ):
     cfg = run_cfg(dataset)
-    make_trainer(dataset, tmp_path, cfg).fit()
+    make_trainer(dataset, tmp_path, cfg).train()
     ckpts = checkpoints(tmp_path / "checkpoints")
     assert len(ckpts) == 2
     newest = ckpts[-1]
@@ -129,21 +136,21 @@ def test_corrupt_checkpoints_give_a_clear_error_and_resume_uses_the_last_good_on
     newest.write_bytes(bytes(raw))
     t = make_trainer(dataset, tmp_path, cfg)
     with pytest.raises(CheckpointError, match=f"checkpoint {newest} is truncated or corrupt"):
-        load_checkpoint(t.checkpoint, newest)
+        load_checkpoint(t.checkpointer.checkpoint, newest)
     with caplog.at_level(logging.WARNING):
         assert t.resume() == ckpts[0]  # falls back to step 6
     assert t.step == 6 and "skipping checkpoint-000000000012.torchrl" in caplog.text
     newest.write_bytes(bytes(raw[: len(raw) // 3]))  # truncated
     with pytest.raises(CheckpointError, match="truncated or corrupt"):
-        load_checkpoint(t.checkpoint, newest)
+        load_checkpoint(t.checkpointer.checkpoint, newest)
     with pytest.raises(CheckpointError, match="does not exist"):
-        load_checkpoint(t.checkpoint, tmp_path / "nope.torchrl")
+        load_checkpoint(t.checkpointer.checkpoint, tmp_path / "nope.torchrl")
 
 
 def test_a_failed_save_never_replaces_the_last_good_checkpoint(dataset, tmp_path):
     cfg = run_cfg(dataset, steps=6)
     t = make_trainer(dataset, tmp_path, cfg)
-    t.fit()
+    t.train()
     good = checkpoints(tmp_path / "checkpoints")
     before = {p.name: p.read_bytes() for p in good}
 
@@ -154,7 +161,7 @@ def test_a_failed_save_never_replaces_the_last_good_checkpoint(dataset, tmp_path
         def load_state_dict(self, state):
             pass
 
-    t.checkpoint.register("zz_explodes", Exploding())
+    t.checkpointer.checkpoint.register("zz_explodes", Exploding())
     t.step = 12
     with pytest.raises(CheckpointError, match="could not write the checkpoint of step 12"):
         t.save()
@@ -167,9 +174,9 @@ def test_a_failed_save_never_replaces_the_last_good_checkpoint(dataset, tmp_path
 def test_load_policy_rebuilds_the_trained_policy_without_code(dataset, tmp_path):
     cfg = run_cfg(dataset)
     t = make_trainer(dataset, tmp_path, cfg)
-    t.fit()
+    t.train()
     policy, run = load_policy(tmp_path)  # the run folder: its newest checkpoint
-    assert run == cfg and not policy.training
+    assert run == dataclasses.replace(cfg, output_dir=str(tmp_path)) and not policy.training
     ema = params(t.ema.module)
     assert all(torch.equal(v, ema[k]) for k, v in params(policy).items())
     raw, _ = load_policy(tmp_path, ema=False)
@@ -183,7 +190,7 @@ def test_load_policy_rebuilds_the_trained_policy_without_code(dataset, tmp_path)
 
 def test_ema_follows_the_weights(dataset, tmp_path):
     t = make_trainer(dataset, tmp_path, run_cfg(dataset, steps=3, ema_decay=0.5))
-    t.fit()
+    t.train()
     w, e = params(t.policy), params(t.ema.module)
     moved = [k for k in w if w[k].is_floating_point() and not torch.equal(w[k], e[k])]
     assert moved  # the EMA lags the weights ...
@@ -192,7 +199,7 @@ def test_ema_follows_the_weights(dataset, tmp_path):
 
 def test_wandb_offline_writes_a_local_run(dataset, tmp_path):
     t = make_trainer(dataset, tmp_path, run_cfg(dataset, steps=3), WandbConfig(mode="offline"))
-    t.fit()
+    t.train()
     runs = list((tmp_path / "wandb").glob("offline-run-*"))
     assert len(runs) == 1 and any(runs[0].rglob("*.wandb"))
 
@@ -203,14 +210,15 @@ def test_init_from_starts_a_fresh_run_from_trained_weights_of_the_same_network(d
     raw, _ = load_policy(tmp_path / "base", ema=False)
     ema, _ = load_policy(tmp_path / "base")
     # a fine-tune may change what shapes only the loss (and execution), nothing else
-    diffusion = dataclasses.replace(base.policy.diffusion, condition_dropout=0.0, state_noise=0.01)
+    loss = DiffusionLossConfig(condition_dropout=0.0, state_noise=0.01)
+    diffusion = dataclasses.replace(base.policy.diffusion, loss=loss)
     cfg = dataclasses.replace(
         run_cfg(dataset, seed=1, steps=6),
         policy=dataclasses.replace(base.policy, diffusion=diffusion),
         init_from=str(tmp_path / "base"),
         output_dir=str(tmp_path / "tuned"),
     )
-    path, stats = check_init(cfg, dataset[1])
+    path, stats = init_stats(cfg, dataset[1])
     t = make_trainer(dataset, tmp_path / "tuned", cfg)
     assert t.init_weights(path) == path
     assert all(torch.equal(v, params(raw)[k]) for k, v in params(t.policy).items())
@@ -225,7 +233,7 @@ def test_init_from_starts_a_fresh_run_from_trained_weights_of_the_same_network(d
     resumed = dataclasses.replace(cfg, resume=True, train=dataclasses.replace(cfg.train, steps=9))
     lines.clear()
     with pytest.raises(ValueError, match="settings differ"):  # a resume keeps the policy settings
-        check_output(tmp_path / "tuned", dataclasses.replace(resumed, policy=base.policy))
+        prepare_output(dataclasses.replace(resumed, policy=base.policy))
     (tmp_path / "base").rename(tmp_path / "moved")  # a resumed fine-tune needs only its own run
     train_run(resumed, echo=lines.append)  # ... and it is not re-initialised
     assert any("resumed from" in line for line in lines)
@@ -234,57 +242,54 @@ def test_init_from_starts_a_fresh_run_from_trained_weights_of_the_same_network(d
     assert [r["step"] for r in records] == [3, 6, 9]
     (tmp_path / "moved").rename(tmp_path / "base")
 
-    wider = dataclasses.replace(diffusion, denoiser=dataclasses.replace(TINY, width=48))
+    wider = dataclasses.replace(diffusion, network=dataclasses.replace(TINY, width=48))
     for changed, name in [
-        (wider, "policy.diffusion.denoiser.width"),
+        (wider, "policy.diffusion.network.width"),
         (dataclasses.replace(diffusion, plan_frame="relative"), "policy.diffusion.plan_frame"),
     ]:
         bad = dataclasses.replace(cfg, policy=dataclasses.replace(cfg.policy, diffusion=changed))
         with pytest.raises(ValueError, match=re.escape(f"differ in ['{name}']")):
-            check_init(bad, dataset[1])
+            init_stats(bad, dataset[1])
     other_bc = dataclasses.replace(cfg.policy, bc=dataclasses.replace(cfg.policy.bc, hidden=(8,)))
-    assert check_init(dataclasses.replace(cfg, policy=other_bc), dataset[1])[0] == path  # unused
+    assert init_stats(dataclasses.replace(cfg, policy=other_bc), dataset[1])[0] == path  # unused
     with pytest.raises(ValueError, match="differ from this dataset"):
-        check_init(cfg, make_spec(3))
+        init_stats(cfg, make_spec(3))
     with pytest.raises(CheckpointError, match="neither a checkpoint file nor a folder"):
-        check_init(dataclasses.replace(cfg, init_from=str(tmp_path / "nothing")), dataset[1])
+        init_stats(dataclasses.replace(cfg, init_from=str(tmp_path / "nothing")), dataset[1])
 
 
-def test_checkpoints_from_before_a_setting_existed_load_with_the_value_they_were_trained_with(
-    dataset, tmp_path
-):
-    # a run of the per-scalar token embedding, saved with a config that predates the setting
-    _, spec, data, stats = dataset
-    tokens = dataclasses.replace(TINY, obs_embedding="tokens")
-    cfg = run_cfg(dataset, steps=6, checkpoint_every=6)
-    cfg = dataclasses.replace(
-        cfg, policy=dataclasses.replace(cfg.policy, diffusion=DiffusionConfig(6, denoiser=tokens))
-    )
-    legacy = to_dict(cfg)
-    del legacy["policy"]["diffusion"]["denoiser"]["obs_embedding"]
-    for later in ("noise_persistence", "plan_bound", "condition_dropout_mode"):  # newer, default
-        del legacy["policy"]["diffusion"][later]
-    legacy = json.loads(json.dumps(legacy | {"dataset": str(cfg.dataset)}))
-    torch.manual_seed(0)
-    policy = make_policy(cfg.policy, spec, stats, data)
-    t = Trainer(policy, data, 6, cfg.train, tmp_path / "old", legacy, spec, stats)
-    t.fit()
+def test_a_checkpoint_of_another_format_version_is_refused_by_name(dataset, tmp_path, monkeypatch):
+    cfg = run_cfg(dataset, steps=3, checkpoint_every=3)
+    make_trainer(dataset, tmp_path, cfg).train()
+    monkeypatch.setattr("mimicd.checkpoint.FORMAT_VERSION", 99)
+    with pytest.raises(CheckpointError, match="format version 2; this mimicd reads version 99"):
+        load_policy(tmp_path)
 
-    loaded, run = load_policy(tmp_path / "old")
-    assert run.policy.diffusion.denoiser.obs_embedding == "tokens"
-    assert all(torch.equal(v, params(t.ema.module)[k]) for k, v in params(loaded).items())
-    assert type(loaded.heads[0].net.obs_embed).__name__ == "ObservationEmbedding"
-    old = str(tmp_path / "old")
-    tuned = dataclasses.replace(cfg, init_from=old, output_dir=str(tmp_path / "t"))
-    assert check_init(tuned, spec)[0].parent.parent == tmp_path / "old"
-    default = dataclasses.replace(tuned, policy=run_cfg(dataset).policy)  # the "linear" default
-    with pytest.raises(ValueError, match=re.escape("['policy.diffusion.denoiser.obs_embedding']")):
-        check_init(default, spec)
-    # --resume of such a run compares its config.json the same way
-    again = dataclasses.replace(cfg, resume=True, output_dir=str(tmp_path / "old"))
-    (tmp_path / "old/config.json").write_text(
-        json.dumps(legacy | {"output_dir": str(tmp_path / "old")})
-    )
-    check_output(tmp_path / "old", again)
-    with pytest.raises(ValueError, match="settings differ"):
-        check_output(tmp_path / "old", dataclasses.replace(again, policy=default.policy))
+
+@pytest.mark.parametrize("warmup", [False, True])
+def test_ema_update_is_the_exact_formula(warmup):
+    update = ema_update(0.999, warmup)
+    ema, w = [torch.zeros(3)], [torch.ones(3)]
+    expected = torch.zeros(3)
+    for n in range(40):
+        d = min(0.999, (1 + n) / (10 + n)) if warmup else 0.999
+        expected = d * expected + (1 - d) * 1.0  # e <- d·e + (1 − d)·w
+        update(ema, w, torch.tensor(n))
+        torch.testing.assert_close(ema[0], expected, rtol=1e-6, atol=0)
+    # with the warm-up the first update decays by 1/10 only; without it, by 0.999
+    assert float(expected[0]) > 0.5 if warmup else float(expected[0]) < 0.05
+
+
+@pytest.mark.parametrize("warmup", [False, True])
+def test_the_trainers_ema_is_the_update_applied_to_every_step(dataset, tmp_path, warmup):
+    cfg = run_cfg(dataset, steps=4, ema_warmup=warmup, ema_decay=0.9, lr_schedule="constant")
+    t = make_trainer(dataset, tmp_path, cfg)
+    expected = {}
+    for n in range(4):  # update n: the first copies the weights (AveragedModel), then the EMA
+        t.train_step()
+        d = 0.0 if n == 0 else min(0.9, (1 + n) / (10 + n)) if warmup else 0.9
+        for k, v in params(t.policy).items():
+            if v.is_floating_point():
+                expected[k] = d * expected.get(k, v) + (1 - d) * v
+    for k, v in params(t.ema.module).items():
+        torch.testing.assert_close(v, expected[k], rtol=1e-5, atol=1e-7)

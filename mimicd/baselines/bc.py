@@ -13,8 +13,9 @@ from mimicd import keys
 from mimicd.config import BCConfig
 from mimicd.edm import masked_mse
 from mimicd.nn.mlp import MLP
+from mimicd.nn.normalizer import Normalizer
 from mimicd.observation import ObservationFunction, agent_entry
-from mimicd.policy import MultiAgentPolicy, Normalizer
+from mimicd.policy import MultiAgentPolicy
 
 
 class BCHead(nn.Module):

@@ -14,6 +14,7 @@ from mimicd import keys
 from mimicd.config import DiffusionConfig
 from mimicd.observation import ObservationFunction, agent_entry, perturb_states
 from mimicd.policy import STATE_KEY, DiffusionHead, MultiAgentPolicy
+from mimicd.replanning import PlanBound
 
 
 class CentralizedDiffusionPolicy(MultiAgentPolicy):
@@ -26,8 +27,9 @@ class CentralizedDiffusionPolicy(MultiAgentPolicy):
         joint_obs: ObservationFunction,
         head: DiffusionHead,
         action_dims: list[int],
+        bounds: list[PlanBound | None] | None = None,
     ):
-        super().__init__(agents, [joint_obs] * len(agents), cfg.n_action_steps)
+        super().__init__(agents, [joint_obs] * len(agents), cfg.n_action_steps, bounds)
         self.cfg = cfg
         self.head = head
         self.action_dims = list(action_dims)
@@ -39,8 +41,8 @@ class CentralizedDiffusionPolicy(MultiAgentPolicy):
 
     def losses(self, batches, generator=None):
         batch = batches[0]  # one joint sample: per-agent draws do not apply
-        if self.training and self.cfg.state_noise > 0:
-            batch = perturb_states(batch, self.agents, self.cfg.state_noise, generator)
+        if self.training and self.cfg.loss.state_noise > 0:
+            batch = perturb_states(batch, self.agents, self.cfg.loss.state_noise, generator)
         is_pad = agent_entry(batch, self.agents, 0, (keys.ACTION_IS_PAD,))
         state = self._joint(batch, STATE_KEY) if self.cfg.uses_state else None
         loss = self.head.loss(

@@ -23,8 +23,9 @@ from torch.func import functional_call
 from mimicd import keys
 from mimicd.config import GAILConfig
 from mimicd.nn.mlp import MLP
+from mimicd.nn.normalizer import Normalizer
 from mimicd.observation import ObservationFunction, agent_entry
-from mimicd.policy import MultiAgentPolicy, Normalizer
+from mimicd.policy import MultiAgentPolicy
 
 
 class GeneratorHead(nn.Module):

@@ -1,6 +1,6 @@
 """Network backbones: the DiT denoiser and a plain MLP."""
 
-from mimicd.nn.dit import DiT, DiTConfig
+from mimicd.nn.dit import DiT
 from mimicd.nn.mlp import MLP
 
-__all__ = ["MLP", "DiT", "DiTConfig"]
+__all__ = ["MLP", "DiT"]

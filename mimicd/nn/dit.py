@@ -1,7 +1,7 @@
 """A 1-D DiT denoiser over an action chunk: one token per time step, adaLN-Zero conditioning.
 
 The conditioning vector is the noise embedding (c_noise = ¼ ln σ through a 2-layer Mish MLP)
-plus the observation embedding (:class:`LinearObservationEmbedding`: one token per observation
+plus the observation embedding (:class:`ObservationEmbedding`: one token per observation
 scalar, each a linear function of the whole observation, one self-attention layer, the tokens
 flattened and projected to the model width), as in the official MIMIC-D denoiser. Each block is a
 pre-LN transformer block whose LayerNorm shift/scale and residual gates come from the
@@ -14,44 +14,12 @@ a 4-D observation).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from mimicd.config import OBS_EMBEDDINGS
+from mimicd.config import DiTConfig
 from mimicd.nn.dropout import Dropout
-
-
-@dataclass
-class DiTConfig:
-    action_dim: int  # D, dims of one action
-    obs_dim: int  # Do, dims of the agent's observation
-    horizon: int = 25  # H, steps in a chunk
-    width: int = 256  # model width
-    depth: int = 3  # transformer blocks
-    heads: int = 4  # attention heads
-    mlp_ratio: float = 4.0  # MLP hidden width / model width
-    obs_token_width: int = 128  # width of the per-scalar observation tokens
-    obs_embedding: str = "linear"  # "linear" or "tokens" (see DenoiserConfig)
-    dropout: float = 0.1
-
-    def __post_init__(self):
-        for name in ("action_dim", "obs_dim", "horizon", "width", "depth", "heads"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"DiTConfig.{name} must be >= 1, got {getattr(self, name)}")
-        if self.width % self.heads:
-            raise ValueError(
-                f"DiTConfig.width ({self.width}) must be divisible by heads ({self.heads})"
-            )
-        if not 0 <= self.dropout < 1:
-            raise ValueError(f"DiTConfig.dropout must be in [0, 1), got {self.dropout}")
-        if self.obs_embedding not in OBS_EMBEDDINGS:
-            raise ValueError(
-                f"DiTConfig.obs_embedding must be one of {OBS_EMBEDDINGS}, "
-                f"got {self.obs_embedding!r}"
-            )
 
 
 def modulate(x: torch.Tensor, shift: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
@@ -59,14 +27,12 @@ def modulate(x: torch.Tensor, shift: torch.Tensor, scale: torch.Tensor) -> torch
     return torch.addcmul(shift.unsqueeze(-2), x, 1 + scale.unsqueeze(-2))
 
 
-class LinearObservationEmbedding(nn.Module):
+class ObservationEmbedding(nn.Module):
     """The observation ``[B, Do]`` as ``Do`` tokens of one linear map of all of it, one
     self-attention layer (no residual, norm or dropout), flattened and projected: ``[B, W]``.
 
     No normalisation, dropout or pooling stands between an observation scalar and the
-    conditioning vector. With the per-scalar tokens of :class:`ObservationEmbedding` instead,
-    plans of the swap demos ran about one step ahead near their start and lagged near their end
-    (``benchmarks/next_waypoint.py --phases``; ``benchmarks/README.md``).
+    conditioning vector.
     """
 
     def __init__(self, obs_dim: int, token_width: int, width: int):
@@ -80,50 +46,15 @@ class LinearObservationEmbedding(nn.Module):
         self.attn = nn.MultiheadAttention(token_width, heads, batch_first=True)
         self.proj = nn.Linear(obs_dim * token_width, width)
 
-    def forward(
-        self, obs: torch.Tensor, keep: torch.Tensor | None = None, tokens_only: bool = False
-    ) -> torch.Tensor:
-        """``keep`` [B, Do]: scalars to keep. A dropped scalar reaches no token, or with
-        ``tokens_only`` (the official masking) only its own token is replaced and the others,
-        linear in the whole observation, still carry it."""
-        if keep is not None and not tokens_only:
-            obs = torch.where(keep, obs, torch.zeros_like(obs))
+    def forward(self, obs: torch.Tensor, keep: torch.Tensor | None = None) -> torch.Tensor:
+        """``keep`` [B, Do]: scalars to keep. A dropped scalar's own token is replaced by the
+        null token, as in the official code; the other tokens, each linear in the whole
+        observation, still carry it (all dropped: the unconditional model)."""
         tokens = self.embedding(obs).unflatten(-1, (self.obs_dim, self.token_width))  # [B, Do, Wo]
         if keep is not None:  # condition dropout / the unconditional pass of guidance
             tokens = torch.where(keep.unsqueeze(-1), tokens, self.null)
         tokens = self.attn(tokens, tokens, tokens, need_weights=False)[0]  # [B, Do, Wo]
         return self.proj(tokens.flatten(1))  # [B, W]
-
-
-class ObservationEmbedding(nn.Module):
-    """One affine token per observation scalar, one pre-LN transformer layer, mean pool,
-    project (``obs_embedding="tokens"``, the embedding of checkpoints that predate the
-    setting)."""
-
-    def __init__(self, obs_dim: int, token_width: int, width: int, dropout: float):
-        super().__init__()
-        self.weight = nn.Parameter(torch.empty(obs_dim, token_width))  # scalar -> token
-        self.bias = nn.Parameter(torch.empty(obs_dim, token_width))  # also a per-dim identity
-        self.null = nn.Parameter(torch.empty(obs_dim, token_width))  # a dropped scalar's token
-        self.attn = nn.TransformerEncoderLayer(
-            token_width,
-            nhead=4,
-            dim_feedforward=2 * token_width,
-            dropout=dropout,
-            batch_first=True,
-            norm_first=True,
-        )
-        self.proj = nn.Linear(token_width, width)
-
-    def forward(
-        self, obs: torch.Tensor, keep: torch.Tensor | None = None, tokens_only: bool = False
-    ) -> torch.Tensor:
-        # each token sees only its own scalar: both dropout modes are the same here
-        tokens = obs.unsqueeze(-1) * self.weight + self.bias  # [B, Do, Wo]
-        if keep is not None:  # condition dropout / the unconditional pass of guidance
-            tokens = torch.where(keep.unsqueeze(-1), tokens, self.null)  # keep [B, Do]
-        tokens = self.attn(tokens)  # [B, Do, Wo]
-        return self.proj(tokens.mean(1))  # [B, W]
 
 
 class Attention(nn.Module):
@@ -174,25 +105,30 @@ class DiTBlock(nn.Module):
 
 
 class DiT(nn.Module):
-    """F(c_in·x, c_noise, o) of EDM: ``[B, H, D]``, ``[B]``, ``[B, Do]`` -> ``[B, H, D]``."""
+    """F(c_in·x, c_noise, o) of EDM: ``[B, H, D]``, ``[B]``, ``[B, Do]`` -> ``[B, H, D]``.
 
-    def __init__(self, cfg: DiTConfig):
+    Args:
+        cfg: the network's size.
+        action_dim: D, dims of one action; ``obs_dim``: Do; ``horizon``: H, steps in a chunk.
+    """
+
+    def __init__(self, cfg: DiTConfig, action_dim: int, obs_dim: int, horizon: int):
         super().__init__()
+        for name, value in (("action_dim", action_dim), ("obs_dim", obs_dim), ("horizon", horizon)):
+            if value < 1:
+                raise ValueError(f"DiT {name} must be >= 1, got {value}")
         self.cfg = cfg
         w = cfg.width
-        self.action_in = nn.Linear(cfg.action_dim, w)
-        self.position = nn.Parameter(torch.zeros(1, cfg.horizon, w))
+        self.action_in = nn.Linear(action_dim, w)
+        self.position = nn.Parameter(torch.zeros(1, horizon, w))
         self.noise_embed = nn.Sequential(nn.Linear(1, w), nn.Mish(), nn.Linear(w, w))
-        if cfg.obs_embedding == "linear":
-            self.obs_embed = LinearObservationEmbedding(cfg.obs_dim, cfg.obs_token_width, w)
-        else:
-            self.obs_embed = ObservationEmbedding(cfg.obs_dim, cfg.obs_token_width, w, cfg.dropout)
+        self.obs_embed = ObservationEmbedding(obs_dim, cfg.obs_token_width, w)
         self.blocks = nn.ModuleList(
             DiTBlock(w, cfg.heads, cfg.mlp_ratio, cfg.dropout) for _ in range(cfg.depth)
         )
         self.norm_out = nn.LayerNorm(w, elementwise_affine=False, eps=1e-6)
         self.modulation_out = nn.Sequential(nn.SiLU(), nn.Linear(w, 2 * w))
-        self.action_out = nn.Linear(w, cfg.action_dim)
+        self.action_out = nn.Linear(w, action_dim)
         self.initialize_weights()
 
     def initialize_weights(self) -> None:
@@ -205,9 +141,6 @@ class DiT(nn.Module):
                     nn.init.zeros_(m.bias)
         # Positional embedding and observation tokens: small Gaussian.
         nn.init.normal_(self.position, std=0.02)
-        if isinstance(self.obs_embed, ObservationEmbedding):
-            nn.init.normal_(self.obs_embed.weight, std=0.02)
-            nn.init.normal_(self.obs_embed.bias, std=0.02)
         nn.init.normal_(self.obs_embed.null, std=0.02)
         # adaLN-Zero: every block starts as the identity (zero shift, scale and gates) ...
         for block in self.blocks:
@@ -225,13 +158,11 @@ class DiT(nn.Module):
         c_noise: torch.Tensor,
         obs: torch.Tensor,
         obs_keep: torch.Tensor | None = None,
-        tokens_only: bool = False,
     ) -> torch.Tensor:
-        """``obs_keep`` ``[B, Do]`` (bool): observation scalars to keep; the others are replaced
-        by a learned null token (condition dropout; all False = the unconditional model).
-        ``tokens_only``: the official masking, see ``DiffusionConfig.condition_dropout_mode``."""
-        embedding = self.obs_embed(obs, obs_keep, tokens_only)
-        return self.forward_embedded(x, c_noise, embedding)
+        """``obs_keep`` ``[B, Do]`` (bool): observation scalars to keep; the others' tokens are
+        replaced by a learned null token (condition dropout; all False = the unconditional
+        model)."""
+        return self.forward_embedded(x, c_noise, self.obs_embed(obs, obs_keep))
 
     def forward_embedded(
         self, x: torch.Tensor, c_noise: torch.Tensor, obs_embedding: torch.Tensor

@@ -5,4 +5,4 @@ policy:
   method: centralized
 train:
   steps: 250000
-  batch_size: 32
+  batching: paired  # one joint plan: time-aligned windows of all agents

@@ -5,5 +5,3 @@ policy:
   observation: {own_state: true, other_states: false}
 train:
   steps: 250000
-  batch_size: 32
-  batching: independent

@@ -4,7 +4,7 @@ policy:
   method: diffusion
   diffusion:
     horizon: 8
-    denoiser: {width: 32, depth: 1, heads: 2, obs_token_width: 16}
+    network: {width: 32, depth: 1, heads: 2, obs_token_width: 16}
 train:
   steps: 20
   batch_size: 8

@@ -7,5 +7,4 @@ policy:
   bc: {horizon: 1, n_action_steps: 1, hidden: [512, 512, 512]}
 train:
   steps: 50000
-  batch_size: 32
   ema_decay: 0.0

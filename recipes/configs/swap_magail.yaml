@@ -7,5 +7,4 @@ policy:
   magail: {horizon: 1, n_action_steps: 1, noise_dim: 0}
 train:
   steps: 50000
-  batch_size: 32
   ema_decay: 0.0

@@ -1,0 +1,250 @@
+"""Training runs: the run folder, the builders a recipe calls, resume and fine-tune checks, and
+loading a trained policy back.
+
+A recipe trains in this order (TorchRL sota-script style)::
+
+    out = prepare_output(cfg)              # the run folder; refuses to mix runs
+    data = make_dataset(cfg)               # frames, spec and normalisation statistics
+    policy = make_policy(cfg.policy, data.spec, data.stats, data.frames, seed=cfg.train.seed)
+    trainer = make_trainer(cfg, policy, data, out)   # restores a resumed or fine-tuned run
+    trainer.train()
+
+A run folder (``TrainRunConfig.output_dir``) holds ``config.json`` (the resolved run config),
+``config.yaml`` (written by the train recipe, reusable as ``--config_path``), ``metrics.jsonl``
+and ``checkpoints/`` (:mod:`mimicd.checkpoint`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from tensordict import TensorDict
+from torch.optim.swa_utils import AveragedModel
+
+from mimicd.checkpoint import (
+    Checkpointer,
+    CheckpointError,
+    load_component,
+    read_run,
+    resolve_checkpoint,
+    stats_from_json,
+)
+from mimicd.config import (
+    EXECUTION_SETTINGS,
+    ExecutionConfig,
+    PolicyConfig,
+    TrainRunConfig,
+    from_dict,
+    json_ready,
+    to_dict,
+)
+from mimicd.data import compute_stats, load, read_info, resolve_dataset
+from mimicd.data.schema import DatasetSpec
+from mimicd.data.windows import WindowSampler
+from mimicd.factory import make_policy
+from mimicd.policy import MultiAgentPolicy
+from mimicd.trainer import Trainer
+
+# What a fine-tune (``init_from``) may change of the policy settings: how the loss is shaped and
+# how the policy plans. Anything else changes the network or what it was trained to predict.
+FINE_TUNE_FREE = (
+    "diffusion.loss",
+    "diffusion.execution",
+    "diffusion.edm.P_mean",
+    "diffusion.edm.P_std",
+)
+# Settings of how a run ran, not of what it learns: a resumed run may change them.
+HOW_IT_RAN = ("progress", "num_threads", "device")
+
+
+def output_dir(cfg: TrainRunConfig) -> Path:
+    """``cfg.output_dir``, or ``outputs/train/<dataset name>-<method label>``."""
+    if cfg.output_dir:
+        return Path(cfg.output_dir)
+    name = str(cfg.dataset).rstrip("/").replace("official:", "official_").split("/")[-1]
+    return Path("outputs/train") / f"{name}-{cfg.policy.label}"
+
+
+def prepare_output(cfg: TrainRunConfig) -> Path:
+    """The run folder, created; refuses to mix runs: a used folder needs ``resume``, and then
+    the same dataset and policy settings."""
+    out = output_dir(cfg)
+    saved = out / "config.json"
+    if not saved.exists():
+        if cfg.resume:
+            raise CheckpointError(f"--resume=true but {out} holds no run to resume")
+    elif not cfg.resume:
+        raise FileExistsError(
+            f"{out} already holds a run: pass --resume=true to continue it, or choose another "
+            "--output_dir"
+        )
+    elif (section := differing_settings(out, cfg)) is not None:
+        raise ValueError(
+            f"--resume: the {section} settings differ from the run in {saved}; resume with the "
+            "same --config_path and overrides"
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def differing_settings(
+    out: Path, cfg: TrainRunConfig, sections: tuple[str, ...] = ("dataset", "policy")
+) -> str | None:
+    """The first of ``sections`` in which the run saved in ``out`` differs from ``cfg``, or
+    None. ``"train"`` compares what the run learns with, not how it ran (:data:`HOW_IT_RAN`)."""
+    saved = from_dict(TrainRunConfig, json.loads((out / "config.json").read_text()))
+    runs = [to_dict(saved), to_dict(cfg)]
+    for run in runs:
+        for key in HOW_IT_RAN:
+            run["train"].pop(key, None)
+    return next((s for s in sections if runs[0].get(s) != runs[1].get(s)), None)
+
+
+def _flatten(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        out |= _flatten(v, f"{prefix}{k}.") if isinstance(v, dict) else {prefix + k: v}
+    return out
+
+
+def init_stats(cfg: TrainRunConfig, spec: DatasetSpec) -> tuple[Path, TensorDict]:
+    """The checkpoint ``cfg.init_from`` names, checked to fit ``cfg`` and the dataset ``spec``,
+    and its normalisation statistics (a fine-tuned policy keeps the ones it was trained with)."""
+    path = resolve_checkpoint(cfg.init_from)
+    config, dataset, _ = read_run(path)
+    trained_on = DatasetSpec.from_json(dataset["spec"])
+    if trained_on.agents != spec.agents:
+        raise ValueError(
+            f"--init_from {path}: it was trained on agents/features {trained_on.agent_names} "
+            f"that differ from this dataset's {spec.agent_names} (names, state or action features)"
+        )
+
+    def network(policy: PolicyConfig) -> dict:  # dotted names -> values, free settings dropped
+        d = to_dict(policy)
+        d = _flatten({k: d[k] for k in ("method", "observation", policy.settings_field)})
+        return {k: v for k, v in d.items() if not k.startswith(FINE_TUNE_FREE)}
+
+    saved, wanted = network(from_dict(TrainRunConfig, config).policy), network(cfg.policy)
+    if saved != wanted:
+        diff = [f"policy.{k}" for k in sorted(saved | wanted) if saved.get(k) != wanted.get(k)]
+        raise ValueError(
+            f"--init_from {path}: its policy settings differ in {diff}; only "
+            f"{['policy.' + f for f in FINE_TUNE_FREE]} may change when fine-tuning (use that "
+            "run's --config_path)"
+        )
+    return path, stats_from_json(dataset["stats"])
+
+
+@dataclass
+class TrainingData:
+    """A dataset ready to train on: where it is, its spec, its frames and their statistics."""
+
+    root: Path
+    spec: DatasetSpec
+    frames: TensorDict  # batch [F]
+    stats: TensorDict  # per-agent statistics (the normalisers are built from these)
+    num_episodes: int
+    init_from: Path | None = None  # the checkpoint a fine-tune starts from
+
+
+def make_dataset(cfg: TrainRunConfig) -> TrainingData:
+    """Load ``cfg.dataset`` (a folder or ``official:<env>``) and its statistics: computed from
+    the frames, or, for a fine-tune, the ones the policy it starts from was trained with."""
+    root = resolve_dataset(cfg.dataset)
+    info = read_info(root)
+    frames = load(root)
+    init, stats = None, None
+    if cfg.init_from and cfg.resume:  # a resumed fine-tune keeps the statistics it started from
+        stats = stats_from_json(read_run(resolve_checkpoint(output_dir(cfg)))[1]["stats"])
+    elif cfg.init_from:
+        init, stats = init_stats(cfg, info.spec)
+    stats = compute_stats(frames) if stats is None else stats
+    return TrainingData(root, info.spec, frames, stats, info.num_episodes, init)
+
+
+def make_trainer(
+    cfg: TrainRunConfig,
+    policy: MultiAgentPolicy,
+    data: TrainingData,
+    out: Path,
+    echo: Callable[[str], None] = print,
+) -> Trainer:
+    """The joint trainer of ``policy`` on ``data``, checkpointing into ``out/checkpoints``;
+    restored from the run's newest checkpoint on ``resume``, or from the weights of
+    ``init_from``."""
+    n_params = sum(p.numel() for p in policy.parameters())
+    echo(
+        f"{cfg.policy.label} on {data.root}: {data.num_episodes} episodes, "
+        f"{data.frames.batch_size[0]} frames, agents {data.spec.agent_names}; "
+        f"{n_params / 1e6:.2f} M parameters"
+    )
+    run_config = to_dict(cfg) | {"dataset": str(cfg.dataset), "output_dir": str(out)}
+    sampler_gen = torch.Generator().manual_seed(cfg.train.seed)
+    sampler = WindowSampler(data.frames, cfg.policy.horizon, cfg.train.batch_size, sampler_gen)
+    checkpointer = Checkpointer(
+        out / "checkpoints", cfg.train.keep_last, run_config, data.spec, data.stats
+    )
+    trainer = Trainer(policy, sampler, cfg.train, checkpointer, cfg.wandb)
+    if cfg.resume:
+        echo(f"resumed from {trainer.resume()} (step {trainer.step})")
+    elif data.init_from is not None:
+        echo(f"initialised from {trainer.init_weights(data.init_from)} (weights and EMA)")
+    t = cfg.train
+    echo(f"device {trainer.device}, {t.steps} steps, batch {t.batch_size}/agent, amp {t.amp}")
+    return trainer
+
+
+def load_policy(
+    path: str | Path,
+    ema: bool = True,
+    device: str | torch.device = "cpu",
+    execution: dict | ExecutionConfig | None = None,
+) -> tuple[MultiAgentPolicy, TrainRunConfig]:
+    """Rebuild the trained policy stored at ``path`` (a file or a run folder), in eval mode.
+
+    Args:
+        ema: load the EMA weights (what the paper evaluates) rather than the raw ones.
+        execution: how a diffusion policy plans instead of as trained: an
+            :class:`~mimicd.config.ExecutionConfig`, or a dict of some of its fields (e.g.
+            ``{"num_inference_steps": 20}``). The weights do not depend on it; the returned run
+            config records it.
+
+    Returns ``(policy, run_config)`` where ``run_config`` is a
+    :class:`~mimicd.config.TrainRunConfig`.
+    """
+    path = resolve_checkpoint(path)
+    config, dataset, _ = read_run(path)
+    run = from_dict(TrainRunConfig, config)
+    if execution:
+        run.policy = with_execution(run.policy, execution, path)
+    spec = DatasetSpec.from_json(dataset["spec"])
+    policy = make_policy(run.policy, spec, stats_from_json(dataset["stats"]), measure=False)
+    if ema and run.train.ema_decay > 0:
+        averaged = AveragedModel(policy, use_buffers=True)
+        load_component(path, "ema", averaged)
+        policy = averaged.module
+    else:
+        load_component(path, "policy", policy)
+    return policy.to(device).eval(), run
+
+
+def with_execution(policy: PolicyConfig, execution, path) -> PolicyConfig:
+    """``policy`` with its diffusion execution settings replaced (all, or the dict's fields)."""
+    if isinstance(execution, ExecutionConfig):
+        execution = dataclasses.asdict(execution)
+    unknown = sorted(set(execution) - set(EXECUTION_SETTINGS))
+    if unknown:
+        raise ValueError(f"not execution settings: {unknown}; allowed: {EXECUTION_SETTINGS}")
+    if policy.method not in ("diffusion", "centralized"):
+        raise ValueError(
+            f"execution settings {sorted(execution)} apply to diffusion policies; {path} holds "
+            f"a {policy.label!r} policy"
+        )
+    dc = policy.diffusion
+    new = dataclasses.replace(dc.execution, **json_ready(execution))
+    return dataclasses.replace(policy, diffusion=dataclasses.replace(dc, execution=new))
