@@ -470,6 +470,7 @@ class DiagnoseConfig:
     diagnostic: str = "meetings"
     trajectories: str | None = None  # a .npz of <method>_seed<s> arrays (episodes, 2, T, 2)
     methods: str | None = None  # comma-separated methods of --trajectories (default: all)
+    seeds: str | None = None  # comma-separated seeds of --trajectories (default: all)
     checkpoint: str | None = None  # a run folder or checkpoint file
     dataset: str | None = None  # demonstrations to start from (default: the run's dataset)
     start_t: str = "30,38,42"  # closed_loop: comma-separated start times

@@ -37,7 +37,7 @@ from mimicd.run import load_policy
 def meetings(cfg: DiagnoseConfig) -> None:
     arrays = {
         f"{m}_seed{s}": t
-        for m, v in load_arrays(cfg.trajectories, cfg.methods).items()
+        for m, v in load_arrays(cfg.trajectories, cfg.methods, cfg.seeds).items()
         for s, t in v
     }
     if len(arrays) > 1:  # every array together, as one set of episodes
@@ -90,7 +90,7 @@ def next_waypoint(cfg: DiagnoseConfig, policy, data) -> None:
 
 
 def emd_by_mode(cfg: DiagnoseConfig) -> None:
-    runs = load_arrays(cfg.trajectories, cfg.methods)
+    runs = load_arrays(cfg.trajectories, cfg.methods, cfg.seeds)
     arrays = [t for v in runs.values() for _, t in v]
     names = [f"{m}, seed {s}" for m, v in runs.items() for s, _ in v]
     r = diag.emd_by_mode(arrays, official_reference("swap", require_reference_dir()))

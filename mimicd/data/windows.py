@@ -5,9 +5,9 @@ end-padded by repeating the episode's last frame (as the official MIMIC-D code d
 ``action_is_pad`` marks the padded steps. Windows never cross episodes.
 
 Sampling is plain index gathering over the in-memory TensorDict: a precomputed ``[F, H]`` table of
-frame indices turns a batch of start frames into one ``index_select`` per feature. It measures
-about 6× faster than TorchRL's ``SliceSampler`` + ``ReplayBuffer`` at 256 × 25 windows (which also
-cannot end-pad short tails); see ``benchmarks/window_sampling.py``.
+frame indices turns a batch of start frames into one ``index_select`` per feature. TorchRL's
+``SliceSampler`` + ``ReplayBuffer`` is several times slower and cannot end-pad short tails
+(``python -m benchmarks.window_sampling``).
 
 A batch of ``B`` windows from a homogeneous dataset::
 

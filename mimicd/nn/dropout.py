@@ -1,12 +1,11 @@
-"""Dropout whose mask costs a third of a random draw per element.
+"""Dropout whose mask costs a quarter of a random draw per element.
 
-``torch.nn.Dropout`` on the CPU draws one Bernoulli sample per element; on the DiT's MLP
-activations (64 × 25 × 1024 per training step) that measured 14–18 ms per call, a fifth of the
-whole training step. :class:`Dropout` draws uniform 64-bit integers instead and reads them as
-four 16-bit lanes, so one draw serves four elements: the mask takes 3 ms for the same tensor.
-The keep probability is ``1 − p`` rounded to a multiple of 2⁻¹⁶ (|error| ≤ 8·10⁻⁶); kept
-values are scaled by ``1 / (1 − p)`` exactly as ``torch.nn.Dropout``. Randomness comes from
-the global torch RNG.
+``torch.nn.Dropout`` on the CPU draws one Bernoulli sample per element, which dominates the cost
+of dropout on the DiT's MLP activations. :class:`Dropout` draws uniform 64-bit integers instead
+and reads them as four 16-bit lanes, so one draw serves four elements (timings in
+``benchmarks/README.md``). The keep probability is ``1 − p`` rounded to a multiple of 2⁻¹⁶
+(|error| ≤ 8·10⁻⁶); kept values are scaled by ``1 / (1 − p)`` exactly as ``torch.nn.Dropout``.
+Randomness comes from the global torch RNG.
 """
 
 from __future__ import annotations
