@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import json
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -39,6 +39,7 @@ from mimicd.metrics import (
     total_variation,
 )
 from mimicd.rollout import rollout, save_trajectories
+from mimicd.tables import table
 
 PAPER = {
     "swap": {"threshold": 2.7, "obstacles": [(10.0, 0.0, 3.9)], "sweep": (2.7, 2.25, 0.75)},
@@ -215,88 +216,3 @@ def score(trajs: np.ndarray, env: str, reference: np.ndarray | None = None) -> d
         if reference is not None:
             out["mode_tv"] = total_variation(hist, mode_histogram(reference))
     return out
-
-
-def _ms(values: Sequence[float], digits: int) -> str:
-    v = np.asarray(values, dtype=np.float64)
-    if len(v) == 1:
-        return f"{v[0]:.{digits}f}"
-    return f"{v.mean():.{digits}f} ± {v.std():.{digits}f}"
-
-
-def _per_agent(title: str, values: Mapping[str, Sequence[Sequence[float]]]) -> list[str]:
-    """A markdown table of one value per agent: ``values[method]`` = one list per seed."""
-    n = len(next(iter(values.values()))[0])
-    lines = ["", title, "", "| method | " + " | ".join(f"agent_{k}" for k in range(n)) + " |"]
-    lines.append("|---|" + "---|" * n)
-    for m, vs in values.items():
-        lines.append(f"| {m} | " + " | ".join(_ms([v[k] for v in vs], 4) for k in range(n)) + " |")
-    return lines
-
-
-def table(results: Mapping[str, Sequence[dict]], env: str) -> str:
-    """Markdown tables in the paper's form: ``results[method]`` = one :func:`score` per seed."""
-    p = PAPER[env]
-    lines = []
-    n_seeds = {m: len(r) for m, r in results.items()}
-    if env == "swap":
-        head = "| method | seeds | agent | obstacle | total |"
-    else:
-        head = "| method | seeds | collisions |"
-    episodes = next(iter(results.values()))[0]["episodes"]
-    caption = f"Collisions (episodes of {episodes}; mean ± std over seeds), threshold "
-    caption += str(p["threshold"])
-    if p["obstacles"]:
-        caption += f", obstacle radius {p['obstacles'][0][2]}"
-    lines += [caption, "", head, "|" + "---|" * (head.count("|") - 1)]
-    for m, rs in results.items():
-        c = [r["collisions"] for r in rs]
-        if env == "swap":
-            lines.append(
-                f"| {m} | {n_seeds[m]} | {_ms([x['agent'] for x in c], 1)} | "
-                f"{_ms([x['obstacle'] for x in c], 1)} | {_ms([x['total'] for x in c], 1)} |"
-            )
-        else:
-            lines.append(f"| {m} | {n_seeds[m]} | {_ms([x['agent'] for x in c], 1)} |")
-    sweep = list(next(iter(results.values()))[0]["sweep"])
-    lines += [
-        "",
-        "Agent-agent collisions per threshold",
-        "",
-        "| method | " + " | ".join(sweep) + " |",
-        "|---|" + "---|" * len(sweep),
-    ]
-    for m, rs in results.items():
-        lines.append(
-            f"| {m} | " + " | ".join(_ms([r["sweep"][t] for r in rs], 1) for t in sweep) + " |"
-        )
-    if all("emd" in r for rs in results.values() for r in rs):
-        title = "Fréchet-EMD to the expert set, per agent (lower is better)"
-        lines += _per_agent(title, {m: [r["emd"] for r in rs] for m, rs in results.items()})
-        if any("emd_in_scene" in r for rs in results.values() for r in rs):
-            title = "Fréchet-EMD over the episodes that stayed in the scene, per agent"
-            stayed = {m: [r.get("emd_in_scene", r["emd"]) for r in rs] for m, rs in results.items()}
-            lines += _per_agent(title, stayed)
-    if all("left_scene" in r for rs in results.values() for r in rs):
-        lines += [
-            "",
-            "Episodes in which an agent left the scene (its window widened by its size each side)",
-            "",
-            "| method | episodes |",
-            "|---|---|",
-        ]
-        for m, rs in results.items():
-            lines.append(f"| {m} | {_ms([r['left_scene'] for r in rs], 1)} |")
-    if env == "swap":
-        lines += [
-            "",
-            "Swap coordination modes (% of episodes, mean over seeds)",
-            "",
-            "| method | m1 | m2 | m3 | m4 | m5 | m6 | TV to expert |",
-            "|---|" + "---|" * 7,
-        ]
-        for m, rs in results.items():
-            h = np.mean([r["modes"] for r in rs], axis=0) * 100
-            tv = _ms([r["mode_tv"] for r in rs], 3) if "mode_tv" in rs[0] else "—"
-            lines.append(f"| {m} | " + " | ".join(f"{x:.1f}" for x in h) + f" | {tv} |")
-    return "\n".join(lines) + "\n"

@@ -36,6 +36,13 @@ def run_recipe(*args, check: bool = True, timeout: int = 600) -> subprocess.Comp
     return proc
 
 
+def recipe(path: str) -> dict:
+    """A recipe's functions, loaded in process (its ``__main__`` block does not run)."""
+    import runpy
+
+    return runpy.run_path(str(REPO / path))
+
+
 def make_spec(
     n_agents: int = 2, goal: bool = True, env_state: bool = False, hetero: bool = False
 ) -> DatasetSpec:

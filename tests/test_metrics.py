@@ -161,24 +161,21 @@ def test_frechet_emd_reproduces_the_reference_targets(reference):
 def test_evaluate_recipe_scores_the_official_rollouts(reference, tmp_path):
     import json
 
-    from conftest import run_recipe
+    from conftest import recipe, run_recipe
+
+    from mimicd.config import EvaluateConfig
 
     cases = (("swap", "swap_sampled.npz", SWAP_TOTAL), ("road", "road_sampled.npz", ROAD_0675))
     for env, npz, want in cases:
         out = tmp_path / env
-        run_recipe(
-            "recipes/evaluate.py",
-            "--env",
-            env,
-            "--trajectories",
-            reference / npz,
-            "--methods",
-            ",".join(want),
-            "--seeds",
-            0,
-            "--out",
-            out,
-        )
+        args = ["--env", env, "--trajectories", reference / npz, "--methods", ",".join(want)]
+        args += ["--seeds", 0, "--out", out]
+        if env == "swap":  # as the README runs it
+            run_recipe("recipes/evaluate.py", *args)
+        else:  # the same recipe in process
+            cfg = EvaluateConfig(env=env, trajectories=str(reference / npz), out=str(out))
+            cfg.methods, cfg.seeds = ",".join(want), "0"
+            recipe("recipes/evaluate.py")["main"](cfg)
         results = json.loads((out / "metrics.json").read_text())["results"]
         assert {m: r[0]["collisions"]["total"] for m, r in results.items()} == want
         assert results["magail"][0]["left_scene"] == (2 if env == "swap" else 0)

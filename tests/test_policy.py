@@ -431,10 +431,10 @@ def test_compiled_planner_matches_eager_planning_and_leaves_training_eager(datas
     _warm(policy, cfg, dataset, steps=3)
     policy.eval()
     obs = dataset[1][:4]
-    eager = [_plan(policy, obs, i) for i in range(2)]
-    policy.compile_planner()
-    with torch.no_grad():  # each head compiles at its first plan: two heads, two compiles
-        compiled = [_plan(policy, obs, i) for i in range(2)]
+    eager = [_plan(policy, obs, 0)]
+    policy.heads[0].compile_planner()  # one head: each head compiles at its first plan
+    with torch.no_grad():
+        compiled = [_plan(policy, obs, 0)]
     for a, b in zip(eager, compiled, strict=True):
         torch.testing.assert_close(b, a, rtol=1e-4, atol=1e-4)
     assert policy.heads[0]._planner is not None
@@ -469,3 +469,46 @@ def test_plan_bound_clamps_plans_to_the_demonstrated_action_range(dataset, metho
     assert bounded.state_dict().keys() == free.state_dict().keys()
     with pytest.raises(ValueError, match="plan_bound"):
         ExecutionConfig(plan_bound=-0.5)
+
+
+def test_the_endpoint_term_is_its_weight_times_the_first_steps_squared_error(dataset):
+    from mimicd import edm
+    from mimicd.observation import agent_entry
+    from mimicd.policy import STATE_KEY, endpoint_loss
+
+    batch = windows(dataset, 6, batch=16).sample()
+    losses = {}
+    for w in (0.0, 2.0, 3.0):
+        cfg = policy_cfg(network=TINY_NO_DROPOUT, condition_dropout=0.0, endpoint_loss_weight=w)
+        policy = build(dataset, cfg)
+        with torch.no_grad():  # a network that is not zero, so the first step's error is too
+            for p in policy.parameters():
+                p.add_(0.05 * torch.randn_like(p))
+        losses[w] = policy(batch, generator=torch.Generator().manual_seed(4))
+    # the same draws in every run: the term is linear in its weight, and exactly w · E[...]
+    for k in ("loss_agent_0", "loss_agent_1", "loss_agent_2"):
+        d2, d3 = losses[2.0][k] - losses[0.0][k], losses[3.0][k] - losses[0.0][k]
+        assert d2 > 0 and torch.allclose(d3, 1.5 * d2, rtol=1e-4)
+    # recompute agent 0's term from the EDM loss the head calls
+    head, agents = policy.heads[0], policy.agents
+    state = agent_entry(batch, agents, 0, STATE_KEY)
+    y = head.clean_plan(agent_entry(batch, agents, 0, ("action",)), state)
+    mask = torch.cat(
+        [
+            torch.ones_like(batch["agents", "action_is_pad"][:, 0, :1]),
+            ~batch["agents", "action_is_pad"][:, 0, :5],
+        ],
+        dim=1,
+    )
+    gen = torch.Generator().manual_seed(4)
+    o = head.obs_norm(policy.obs_fns[0](batch))
+    base, d = edm.edm_loss(head.net, y, o, head.sigma_data, gen, mask, -1.2, 1.2)
+    torch.testing.assert_close(
+        losses[3.0]["loss_agent_0"], (base + 3.0 * endpoint_loss(d, y)).mean()
+    )
+    # without inpainting there is no first step to hold: the weight changes nothing
+    free = {}
+    for w in (0.0, 2.0):
+        cfg = policy_cfg(inpaint_state=False, network=TINY_NO_DROPOUT, endpoint_loss_weight=w)
+        free[w] = build(dataset, cfg)(batch, generator=torch.Generator().manual_seed(4))["loss"]
+    assert torch.equal(free[0.0], free[2.0])

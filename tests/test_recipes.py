@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 
 import pytest
-from conftest import REPO, run_recipe
+from conftest import REPO, recipe, run_recipe
 
 from mimicd.data import load
 
@@ -128,8 +128,9 @@ def test_convert_and_inspect(reference, tmp_path):
         "recipes/convert.py", "--env", "swap", "--src", str(reference / "swap"), "--dst", str(ds)
     ).stdout
     assert "100 episodes, 10000 frames" in out
-    run("recipes/convert.py", "--src", str(ds), "--dst", str(h5))
-    run("recipes/convert.py", "--src", str(h5), "--dst", str(back))
+    convert = recipe("recipes/convert.py")  # the HDF5 directions in process
+    convert["main"](convert["ConvertConfig"](src=ds, dst=h5))
+    convert["main"](convert["ConvertConfig"](src=h5, dst=back))
     assert (load(ds) == load(back)).all()
     out = run("recipes/inspect_dataset.py", "--dataset", str(ds), "--plot", str(png)).stdout
     assert "episodes  100   frames 10000" in out
@@ -140,7 +141,6 @@ def test_convert_and_inspect(reference, tmp_path):
 def test_errors_are_one_clear_line(tmp_path):
     proc = run("recipes/inspect_dataset.py", "--dataset", str(tmp_path / "missing"), check=False)
     assert proc.returncode != 0 and "error:" in proc.stderr and "is not a folder" in proc.stderr
-    proc = run(
-        "recipes/convert.py", "--src", str(tmp_path), "--dst", str(tmp_path / "x"), check=False
-    )
-    assert proc.returncode != 0 and "cannot tell what to convert" in proc.stderr
+    convert = recipe("recipes/convert.py")
+    with pytest.raises(ValueError, match="cannot tell what to convert"):
+        convert["main"](convert["ConvertConfig"](src=tmp_path, dst=tmp_path / "x"))

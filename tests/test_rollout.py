@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from conftest import run_recipe
+from conftest import recipe, run_recipe
 
 from mimicd.config import DiffusionConfig, DiTConfig, PolicyConfig, RolloutConfig
 from mimicd.data import compute_stats, load
@@ -70,13 +70,13 @@ def test_perfect_tracking_executes_the_planned_waypoint(swap_data):
 
 
 def test_evaluate_recipe_on_a_trained_run(tmp_path):
-    run = tmp_path / "run"
-    run_recipe(
-        "recipes/train.py",
-        "--config_path=recipes/configs/smoke.yaml",
-        f"--output_dir={run}",
-        "--train.steps=10",
-    )
+    import draccus
+
+    from mimicd.config import TrainRunConfig
+
+    run = tmp_path / "run"  # trained in process, through the train recipe's main
+    args = ["--config_path=recipes/configs/smoke.yaml", f"--output_dir={run}", "--train.steps=10"]
+    recipe("recipes/train.py")["main"](draccus.parse(TrainRunConfig, args=args))
     out = tmp_path / "eval"
     args = ["--checkpoint", run, "--seeds", "0,1", "--rollout.n_episodes", 5]
     args += ["--reference", SWAP, "--out", out, "--execution.num_inference_steps=4"]
@@ -137,7 +137,19 @@ def test_reproduce_recipe_smoke(tmp_path):
     for name in ("trajectories.png", "trajectories.npz", "table.md", "metrics.json"):
         assert (tmp_path / "runs/swap/swap_expert-mimicd" / name).exists()
     # a run trained with other settings is never reused silently
-    args = ["--env", "swap", "--datasets", SWAP, "--methods", "mimicd", "--steps", 20]
-    args += ["--width", 32, "--seeds", 0, "--n_episodes", 3, "--out", tmp_path / "runs"]
-    proc = run_recipe("recipes/reproduce.py", *args, "--state_noise", 0.1, check=False)
-    assert proc.returncode != 0 and "other policy settings" in proc.stderr
+    from mimicd.config import ReproduceConfig
+
+    reproduce = recipe("recipes/reproduce.py")
+    other = ReproduceConfig(
+        datasets=str(SWAP),
+        methods="mimicd",
+        steps=20,
+        width=32,
+        state_noise=0.1,
+        seeds="0",
+        n_episodes=3,
+        out=tmp_path / "runs",
+        progress=False,
+    )
+    with pytest.raises(ValueError, match="other policy settings"):
+        reproduce["main"](other)

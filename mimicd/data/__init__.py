@@ -13,12 +13,13 @@ Public API (stable names):
 """
 
 from mimicd.data.hdf5 import from_hdf5, to_hdf5
+from mimicd.data.lerobot_io import recover
 from mimicd.data.official import import_official, resolve_dataset
 from mimicd.data.reader import DatasetInfo, load, read_info
 from mimicd.data.schema import AgentSpec, DatasetError, DatasetSpec, Obstacle, Scene
 from mimicd.data.stats import compute_stats, load_stats
 from mimicd.data.windows import WindowSampler, window_table
-from mimicd.data.writer import MultiAgentDatasetWriter, recover
+from mimicd.data.writer import MultiAgentDatasetWriter
 
 __all__ = [
     "AgentSpec",

@@ -21,9 +21,10 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from mimicd import keys
+from mimicd.data.lerobot_io import CARD_META_PATH
 from mimicd.data.reader import load, read_info
 from mimicd.data.schema import AgentSpec, DatasetError, DatasetSpec, Scene
-from mimicd.data.writer import CARD_META_PATH, MultiAgentDatasetWriter
+from mimicd.data.writer import MultiAgentDatasetWriter
 
 _OBS_KIND = {keys.FEATURE_STATE: "state", keys.FEATURE_GOAL: "goal"}
 

@@ -125,68 +125,14 @@ def import_official(env: str, src: str | Path, dst: str | Path) -> Path:
     src, dst = Path(src), Path(dst)
     if not src.is_dir():
         raise DatasetError(f"{src} is not a folder (expected the official '{env}' files)")
-    tasks: list[str] = []
     if env == "swap":
-        names = ["expert_data1_100_traj.npy", "expert_data2_100_traj.npy"]
-        trajs = [_load(src, n, (100, 2)) for n in names]
-        modes = swap_modes(trajs[0], trajs[1])
-        episodes = _positions(trajs)
-        for ep, m in zip(episodes, modes, strict=True):
-            ep["task"] = swap_mode_task(int(m))
-        tasks = [swap_mode_task(m) for m in SWAP_MODES]
-        spec = DatasetSpec(
-            agents=tuple(AgentSpec(f"agent_{k}", XY, XY, XY) for k in range(2)),
-            fps=10,
-            scene=Scene("swap", (Obstacle(10.0, 0.0, 4.0),), xlim=(-1.0, 21.0), ylim=(-7.0, 7.0)),
-        )
-        notes = "task = coordination mode by the official rule (mimicd.modes.swap_modes)"
+        names, episodes, tasks, spec, notes = _read_swap(src)
     elif env in ("road", "road100"):
-        suffix = "400_traj_06_noise" if env == "road" else "100_traj"
-        names = [f"expert_data{k}_{suffix}.npy" for k in (1, 2, 3)]
-        trajs = [_load(src, n, (100, 2)) for n in names]
-        episodes = _positions(trajs)
-        for ep in episodes:
-            ep["task"] = "road crossing"
-        spec = DatasetSpec(
-            agents=tuple(AgentSpec(f"agent_{k}", XY, XY, XY) for k in range(3)),
-            fps=10,
-            scene=Scene("road"),
-        )
-        notes = (
-            "start/goal noise U(-0.6,0.6)^2" if env == "road" else "start/goal noise U(-0.3,0.3)^2"
-        )
+        names, episodes, tasks, spec, notes = _read_road(src, env)
     elif env == "lift":
-        names = ["expert_actions_20.npy", "pot_states1_20.npy", "pot_states2_20.npy"]
-        actions = _load(src, names[0], (700, 14))
-        handles = [_load(src, n, (700, 3)) for n in names[1:]]
-        tasks = ["lift mode 2", "lift mode 3"]  # rows 0-9, rows 10-19
-        episodes = _arm_episodes(actions, ("agent_0", "agent_1"), tasks)
-        for i, ep in enumerate(episodes):
-            ep["environment_state"] = np.concatenate([handles[0][i], handles[1][i]], 1).astype(
-                np.float32
-            )
-        spec = DatasetSpec(
-            agents=tuple(AgentSpec(f"agent_{k}", POSE7, POSE7) for k in range(2)),
-            fps=20,
-            environment_state_names=tuple(f"handle{h}_{c}" for h in (0, 1) for c in "xyz"),
-            scene=Scene("lift"),
-        )
-        notes = "rows 0-9 mode 2, rows 10-19 mode 3; end-padded to 700 steps by the release"
-    else:  # lift_hardware
-        names = ["expert_actions_rotmat_sparse_1100.npy"]
-        actions = _load(src, names[0], (1100, 20))
-        agents = ("kinova", "xarm")
-        tasks = ["close to xArm", "close to Kinova"]  # rows 0-7, rows 8-15
-        episodes = _arm_episodes(actions, agents, tasks)
-        spec = DatasetSpec(
-            agents=tuple(AgentSpec(a, POSE10, POSE10) for a in agents),
-            fps=20,
-            scene=Scene("lift_hardware"),
-        )
-        notes = (
-            "teleoperated; downsampled x5 (about 20 Hz) and end-padded to 1100 steps by the release"
-        )
-
+        names, episodes, tasks, spec, notes = _read_lift(src)
+    else:
+        names, episodes, tasks, spec, notes = _read_lift_hardware(src)
     provenance = {
         **SOURCE,
         "environment": env,
@@ -211,6 +157,71 @@ def import_official(env: str, src: str | Path, dst: str | Path) -> Path:
                 environment_state=ep.get("environment_state"),
             )
     return dst
+
+
+def _read_swap(src: Path):
+    names = ["expert_data1_100_traj.npy", "expert_data2_100_traj.npy"]
+    trajs = [_load(src, n, (100, 2)) for n in names]
+    episodes = _positions(trajs)
+    for ep, m in zip(episodes, swap_modes(trajs[0], trajs[1]), strict=True):
+        ep["task"] = swap_mode_task(int(m))
+    spec = DatasetSpec(
+        agents=tuple(AgentSpec(f"agent_{k}", XY, XY, XY) for k in range(2)),
+        fps=10,
+        scene=Scene("swap", (Obstacle(10.0, 0.0, 4.0),), xlim=(-1.0, 21.0), ylim=(-7.0, 7.0)),
+    )
+    notes = "task = coordination mode by the official rule (mimicd.modes.swap_modes)"
+    return names, episodes, [swap_mode_task(m) for m in SWAP_MODES], spec, notes
+
+
+def _read_road(src: Path, env: str):
+    suffix = "400_traj_06_noise" if env == "road" else "100_traj"
+    names = [f"expert_data{k}_{suffix}.npy" for k in (1, 2, 3)]
+    episodes = _positions([_load(src, n, (100, 2)) for n in names])
+    for ep in episodes:
+        ep["task"] = "road crossing"
+    spec = DatasetSpec(
+        agents=tuple(AgentSpec(f"agent_{k}", XY, XY, XY) for k in range(3)),
+        fps=10,
+        scene=Scene("road"),
+    )
+    noise = "U(-0.6,0.6)^2" if env == "road" else "U(-0.3,0.3)^2"
+    return names, episodes, [], spec, f"start/goal noise {noise}"
+
+
+def _read_lift(src: Path):
+    names = ["expert_actions_20.npy", "pot_states1_20.npy", "pot_states2_20.npy"]
+    actions = _load(src, names[0], (700, 14))
+    handles = [_load(src, n, (700, 3)) for n in names[1:]]
+    tasks = ["lift mode 2", "lift mode 3"]  # rows 0-9, rows 10-19
+    episodes = _arm_episodes(actions, ("agent_0", "agent_1"), tasks)
+    for i, ep in enumerate(episodes):
+        ep["environment_state"] = np.concatenate([handles[0][i], handles[1][i]], 1).astype(
+            np.float32
+        )
+    spec = DatasetSpec(
+        agents=tuple(AgentSpec(f"agent_{k}", POSE7, POSE7) for k in range(2)),
+        fps=20,
+        environment_state_names=tuple(f"handle{h}_{c}" for h in (0, 1) for c in "xyz"),
+        scene=Scene("lift"),
+    )
+    notes = "rows 0-9 mode 2, rows 10-19 mode 3; end-padded to 700 steps by the release"
+    return names, episodes, tasks, spec, notes
+
+
+def _read_lift_hardware(src: Path):
+    names = ["expert_actions_rotmat_sparse_1100.npy"]
+    actions = _load(src, names[0], (1100, 20))
+    agents = ("kinova", "xarm")
+    tasks = ["close to xArm", "close to Kinova"]  # rows 0-7, rows 8-15
+    episodes = _arm_episodes(actions, agents, tasks)
+    spec = DatasetSpec(
+        agents=tuple(AgentSpec(a, POSE10, POSE10) for a in agents),
+        fps=20,
+        scene=Scene("lift_hardware"),
+    )
+    notes = "teleoperated; downsampled x5 (about 20 Hz) and end-padded to 1100 steps by the release"
+    return names, episodes, tasks, spec, notes
 
 
 OFFICIAL_PREFIX = "official:"

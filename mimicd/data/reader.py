@@ -72,7 +72,7 @@ def _read_table(path: Path, what: str) -> pa.Table:
 
 
 def _check_complete(root: Path) -> None:
-    from mimicd.data.writer import recover
+    from mimicd.data.lerobot_io import recover
 
     if journal.is_interrupted(root):
         recover(root)  # an interrupted writer: finish writing its completed episodes

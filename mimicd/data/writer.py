@@ -16,10 +16,8 @@ recoverable (see :mod:`mimicd.data.journal`); :meth:`MultiAgentDatasetWriter.res
 
 from __future__ import annotations
 
-import contextlib
 import json
 import logging
-import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -27,80 +25,18 @@ import numpy as np
 
 from mimicd import keys
 from mimicd.data import journal
+from mimicd.data.lerobot_io import (
+    CARD_META_PATH,
+    lerobot_dataset,
+    recover,
+    write_card,
+    write_episode,
+)
 from mimicd.data.schema import DatasetError, DatasetSpec
 from mimicd.data.validate import check_array, check_per_agent, where
 
+__all__ = ["CARD_META_PATH", "MultiAgentDatasetWriter", "recover"]
 log = logging.getLogger(__name__)
-CARD_META_PATH = "meta/mimicd_card.json"
-
-
-def _lerobot():
-    os.environ.setdefault("HF_HUB_OFFLINE", "1")  # local folders never need the Hub
-    import datasets
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
-    datasets.disable_progress_bars()
-    return LeRobotDataset
-
-
-@contextlib.contextmanager
-def _no_image_embedding():
-    """Skip LeRobot's per-row image embedding pass, the identity for image-free datasets.
-
-    ``DatasetWriter._save_episode_data`` maps ``embed_table_storage`` over the episode row by row
-    (2.5 ms a frame, 85 % of ``save_episode``); mimicd datasets hold only float features, for
-    which that pass returns its input unchanged. Measured: 0.17 s -> 0.03 s per 100-frame episode.
-    """
-    from lerobot.datasets import dataset_writer
-
-    original = dataset_writer.embed_images
-    dataset_writer.embed_images = lambda dataset: dataset
-    try:
-        yield
-    finally:
-        dataset_writer.embed_images = original
-
-
-def _write_episode(ds, arrays: Mapping[str, np.ndarray], task: str) -> None:
-    """Hand one validated episode ``{feature: (T, D) float32}`` to an open LeRobotDataset."""
-    n = len(next(iter(arrays.values())))
-    for t in range(n):
-        frame = {k: v[t] for k, v in arrays.items()}
-        frame["task"] = task
-        ds.add_frame(frame)
-    with _no_image_embedding():
-        ds.save_episode()
-
-
-def recover(root: str | Path, repo_id: str | None = None) -> int:
-    """Complete an interrupted writing session at ``root``; return the episodes replayed.
-
-    Does nothing (returns 0) when the dataset was closed cleanly.
-    """
-    root = Path(root)
-    if not journal.is_interrupted(root):
-        return 0
-    pid = journal.writer_pid(root)
-    if pid is not None:
-        raise DatasetError(
-            f"{root} is being written by process {pid}; open it once that writer has closed"
-        )
-    LeRobotDataset = _lerobot()
-    journal.restore_snapshot(root)
-    episodes = journal.journaled(root)
-    ds = LeRobotDataset.resume(repo_id or f"local/{root.name}", root=root)
-    for index, arrays, task in episodes:
-        if index != ds.meta.total_episodes:
-            raise DatasetError(
-                f"{journal.session_dir(root)}: journal holds episode {index} but the dataset has "
-                f"{ds.meta.total_episodes} complete episodes; the journal is inconsistent"
-            )
-        _write_episode(ds, arrays, task)
-    ds.finalize()
-    _write_card(root)
-    journal.end(root)
-    log.warning("recovered %s: replayed %d journaled episode(s)", root, len(episodes))
-    return len(episodes)
 
 
 class MultiAgentDatasetWriter:
@@ -146,7 +82,7 @@ class MultiAgentDatasetWriter:
             )
         if len(set(tasks)) != len(tasks):
             raise DatasetError(f"tasks must be unique, got {list(tasks)}")
-        LeRobotDataset = _lerobot()
+        LeRobotDataset = lerobot_dataset()
         ds = LeRobotDataset.create(
             repo_id or f"local/{root.name}",
             fps=spec.fps,
@@ -174,7 +110,7 @@ class MultiAgentDatasetWriter:
             raise DatasetError(f"{root} is not a dataset folder (no meta/info.json) to resume")
         recover(root, repo_id)
         spec = DatasetSpec.read(root)
-        ds = _lerobot().resume(repo_id or f"local/{root.name}", root=root)
+        ds = lerobot_dataset().resume(repo_id or f"local/{root.name}", root=root)
         journal.begin(root)
         return cls(root, spec, ds)
 
@@ -282,7 +218,7 @@ class MultiAgentDatasetWriter:
             raise DatasetError(f"{at}: an episode needs at least 2 frames, got {n}")
         if self._closed:
             raise DatasetError(f"{self.root}: the writer is closed")
-        _write_episode(self._ds, arrays, task)
+        write_episode(self._ds, arrays, task)
         journal.record(self.root, index, arrays, task)
         return index
 
@@ -304,7 +240,7 @@ class MultiAgentDatasetWriter:
             log.warning("%s: discarding %d unsaved frame(s)", self.root, len(self._frames))
             self._frames = []
         self._ds.finalize()
-        _write_card(self.root)
+        write_card(self.root)
         journal.end(self.root)
         self._closed = True
 
@@ -313,36 +249,3 @@ class MultiAgentDatasetWriter:
 
     def __exit__(self, *exc) -> None:
         self.close()
-
-
-def _write_card(root: Path) -> None:
-    """Write ``<root>/README.md``: LeRobot's card plus agents, tasks and provenance."""
-    from lerobot.datasets.io_utils import load_info
-    from lerobot.datasets.utils import create_lerobot_dataset_card
-
-    card_meta = (
-        json.loads((root / CARD_META_PATH).read_text()) if (root / CARD_META_PATH).exists() else {}
-    )
-    spec = DatasetSpec.read(root)
-    lines = [card_meta.get("description", "A multi-agent dataset written by mimicd."), ""]
-    lines.append("Agents (one frame = all agents at one time step):")
-    for a in spec.agents:
-        feats = ", ".join(
-            f"`{keys.agent_feature(k, a.name)}` {list(v)}" for k, v in a.feature_names().items()
-        )
-        lines.append(f"- **{a.name}**: {feats}")
-    if spec.environment_state_names:
-        lines.append(
-            f"- shared: `{keys.FEATURE_ENVIRONMENT_STATE}` {list(spec.environment_state_names)}"
-        )
-    provenance = card_meta.get("provenance")
-    if provenance:
-        lines += ["", "### Provenance", "", "```json", json.dumps(provenance, indent=2), "```"]
-    card = create_lerobot_dataset_card(
-        tags=["mimicd", "multi-agent", *card_meta.get("tags", [])],
-        dataset_info=load_info(root),
-        dataset_description="\n".join(lines),
-        license=card_meta.get("license"),
-        paper=card_meta.get("paper"),
-    )
-    card.save(root / "README.md")

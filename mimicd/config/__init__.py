@@ -1,0 +1,72 @@
+"""Configuration dataclasses: one source of truth for policies, training, rollouts and recipes.
+
+By concern: :mod:`mimicd.config.policy` (methods, observation, the diffusion groups),
+:mod:`mimicd.config.train` (the loop and the train run), :mod:`mimicd.config.evaluation`
+(rollouts and the evaluation recipes), :mod:`mimicd.config.checks` (validation, JSON). Every
+name is importable from ``mimicd.config``.
+
+Defaults are the paper's / the official implementation's values (DESIGN.md §1); where one is
+not, its comment says so and why. Every config validates itself in ``__post_init__`` with a
+message naming the field and the value. Recipes parse these with draccus
+(``--policy.diffusion.network.width=128``, ``--config_path=preset.yaml``); the library never
+imports the parser: :func:`to_dict` / :func:`from_dict` convert to and from the JSON saved next to
+every checkpoint.
+"""
+
+from mimicd.config.checks import from_dict, json_ready, to_dict
+from mimicd.config.evaluation import (
+    DIAGNOSTICS,
+    ENVS,
+    DiagnoseConfig,
+    EvaluateConfig,
+    ReproduceConfig,
+    RolloutConfig,
+    parse_seeds,
+)
+from mimicd.config.policy import (
+    EXECUTION_SETTINGS,
+    LABELS,
+    METHODS,
+    PLAN_FRAMES,
+    SAMPLERS,
+    BCConfig,
+    DiffusionConfig,
+    DiffusionLossConfig,
+    DiTConfig,
+    EDMConfig,
+    ExecutionConfig,
+    GAILConfig,
+    ObservationConfig,
+    PolicyConfig,
+)
+from mimicd.config.train import TrainConfig, TrainRunConfig, WandbConfig
+
+__all__ = [
+    "DIAGNOSTICS",
+    "ENVS",
+    "EXECUTION_SETTINGS",
+    "LABELS",
+    "METHODS",
+    "PLAN_FRAMES",
+    "SAMPLERS",
+    "BCConfig",
+    "DiTConfig",
+    "DiagnoseConfig",
+    "DiffusionConfig",
+    "DiffusionLossConfig",
+    "EDMConfig",
+    "EvaluateConfig",
+    "ExecutionConfig",
+    "GAILConfig",
+    "ObservationConfig",
+    "PolicyConfig",
+    "ReproduceConfig",
+    "RolloutConfig",
+    "TrainConfig",
+    "TrainRunConfig",
+    "WandbConfig",
+    "from_dict",
+    "json_ready",
+    "parse_seeds",
+    "to_dict",
+]

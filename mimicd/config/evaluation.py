@@ -1,0 +1,140 @@
+"""Executing and evaluating policies: rollouts, and the evaluate / reproduce / diagnose recipes."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from mimicd.config.checks import choice as _choice
+from mimicd.config.checks import positive as _positive
+from mimicd.config.policy import LABELS, ExecutionConfig
+
+ENVS = ("swap", "road")
+
+
+@dataclass
+class RolloutConfig:
+    """How to execute a policy in an environment (which environment and seed are arguments)."""
+
+    convention: str = "paper"  # start convention: "paper" (evaluation) or "data" (demos)
+    n_episodes: int = 100  # E, run at once
+    tracking: str = "perfect"  # "perfect" (the official evaluation: no simulator) or "env"
+    amp: str = "none"  # "none" or "bf16" (autocast while planning)
+    compile: bool = False  # plan through torch.compile-d denoisers (compiles once, seconds)
+    progress: bool = True  # tqdm bar per rollout
+
+    def __post_init__(self):
+        _choice(self, "convention", ("paper", "data"))
+        _choice(self, "tracking", ("perfect", "env"))
+        _choice(self, "amp", ("none", "bf16"))
+        _positive(self, "n_episodes")
+
+
+def parse_seeds(seeds: str) -> list[int]:
+    """``"0,10,20"`` -> ``[0, 10, 20]``, with an error naming a bad entry."""
+    try:
+        return [int(s) for s in seeds.split(",")]
+    except ValueError:
+        raise ValueError(f"seeds must be comma-separated integers, got {seeds!r}") from None
+
+
+@dataclass
+class EvaluateConfig:
+    """``recipes/evaluate.py``: roll a trained run out, or score stored trajectories."""
+
+    checkpoint: str | None = None  # a run folder or checkpoint file to roll out
+    trajectories: str | None = None  # or a .npz of (episodes, agents, T, 2) arrays to score
+    env: str | None = None  # swap | road (default: the checkpoint's dataset scene)
+    methods: str | None = None  # comma-separated method prefixes of --trajectories arrays
+    seeds: str = "0"  # comma-separated seeds: of the rollouts, or of the arrays to keep
+    ema: bool = True  # evaluate the EMA weights
+    threads: int | None = None  # torch CPU threads (default: torch's, one per core)
+    reference: str = "official"  # expert set for EMD: official | a dataset folder | none
+    out: str | None = None  # output folder (default outputs/eval/<name>)
+    rollout: RolloutConfig = field(default_factory=RolloutConfig)
+    # Diffusion execution settings. Each one given on the command line replaces the run's;
+    # the others stay as the run was trained.
+    execution: ExecutionConfig = field(default_factory=ExecutionConfig)
+
+    def __post_init__(self):
+        if (self.checkpoint is None) == (self.trajectories is None):
+            raise ValueError("give exactly one of --checkpoint and --trajectories")
+        if self.threads is not None and self.threads < 1:
+            raise ValueError(f"--threads must be >= 1, got {self.threads}")
+        if self.trajectories is not None and self.env not in ENVS:
+            raise ValueError("--trajectories needs --env swap or --env road")
+        parse_seeds(self.seeds)
+
+
+@dataclass
+class ReproduceConfig:
+    """``recipes/reproduce.py``: train every method on the CPU preset, evaluate, tabulate."""
+
+    env: str = "swap"  # swap | road
+    datasets: str | None = None  # comma-separated; default official:<env>
+    methods: str = ",".join(LABELS)
+    steps: int = 8000  # training steps per method
+    width: int = 128  # DiT width of the diffusion methods (paper: 256)
+    batch_size: int = 32
+    amp: str = "bf16"  # training and planning precision: bf16 | none
+    # diffusion plans: offsets from the current state, normalised per step (official: absolute)
+    plan_frame: str = "relative"
+    # training noise on the observed states, in state units (official: 0); default about a
+    # fifth of the scene's mean demonstrated step: swap 0.05 (step 0.23), road 0.007 (0.034)
+    state_noise: float | None = None
+    condition_dropout: float = 0.0  # (official: 0.2, although it samples without guidance)
+    seeds: str = "0,10,20,30,40,50,60,70,80,90"  # evaluation seeds (the paper's stored seeds)
+    n_episodes: int = 100
+    out: Path = Path("outputs/reproduce")  # runs, rollouts and plots: out/<env>/<dataset>-<method>
+    results: Path | None = None  # the results page (default: out/<env>/results.md)
+    threads: int = 2
+    progress: bool = True  # progress bars while training and rolling out
+    # expert set for EMD: auto (official when $MIMICD_REFERENCE is found, else the first
+    # dataset), official, or a dataset folder
+    reference: str = "auto"
+
+    def __post_init__(self):
+        _choice(self, "env", ENVS)
+        if self.state_noise is None:
+            self.state_noise = {"swap": 0.05, "road": 0.007}[self.env]
+        if self.state_noise < 0:
+            raise ValueError(f"--state_noise must be >= 0, got {self.state_noise}")
+        bad = set(self.methods.split(",")) - set(LABELS)
+        if bad:
+            raise ValueError(f"--methods: unknown {sorted(bad)}; choose from {LABELS}")
+        parse_seeds(self.seeds)
+
+
+DIAGNOSTICS = ("meetings", "closed_loop", "next_waypoint", "emd_by_mode")
+
+
+@dataclass
+class DiagnoseConfig:
+    """``recipes/diagnose.py``: swap diagnostics beyond the paper's metrics."""
+
+    # meetings: same-side approaches in stored rollouts and who gave way (--trajectories);
+    # closed_loop: same-side demos restarted at --start_t and rolled out (--checkpoint);
+    # next_waypoint: teacher-forced first-waypoint error (--checkpoint);
+    # emd_by_mode: each agent's Fréchet-EMD split by swap mode (--trajectories)
+    diagnostic: str = "meetings"
+    trajectories: str | None = None  # a .npz of <method>_seed<s> arrays (episodes, 2, T, 2)
+    methods: str | None = None  # comma-separated methods of --trajectories (default: all)
+    seeds: str | None = None  # comma-separated seeds of --trajectories (default: all)
+    checkpoint: str | None = None  # a run folder or checkpoint file
+    dataset: str | None = None  # demonstrations to start from (default: the run's dataset)
+    start_t: str = "30,38,42"  # closed_loop: comma-separated start times
+    steps: int = 30  # closed_loop: steps rolled out from each start
+    repeats: int = 4  # closed_loop: rollouts per start state
+    samples: int = 20  # closed_loop: plans per start state, teacher-forced
+    side_t: int = 35  # meetings: the time at which "same side" is read
+    threshold: float = 2.7  # agent-agent collision distance
+    n: int = 200  # next_waypoint: frames drawn
+    phases: str = ""  # next_waypoint: time steps of the along-track bias (e.g. 0,10,40)
+    seed: int = 0
+    threads: int = 2
+
+    def __post_init__(self):
+        _choice(self, "diagnostic", DIAGNOSTICS)
+        needs = "trajectories" if self.diagnostic in ("meetings", "emd_by_mode") else "checkpoint"
+        if getattr(self, needs) is None:
+            raise ValueError(f"--diagnostic {self.diagnostic} needs --{needs}")

@@ -1,0 +1,84 @@
+"""The joint training loop, logging, and the whole train-recipe run."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from mimicd.config.checks import choice as _choice
+from mimicd.config.checks import fraction as _fraction
+from mimicd.config.checks import positive as _positive
+from mimicd.config.policy import PolicyConfig
+
+
+@dataclass
+class TrainConfig:
+    """The joint training loop: one optimizer step over every agent's parameters."""
+
+    steps: int = 50_000  # optimizer steps (official: 50 k swap, 250 k road)
+    batch_size: int = 32  # windows per agent per step
+    # "independent": each agent draws its own windows (official); "paired": one draw of
+    # time-aligned joint windows for all agents (what a centralized, joint plan needs)
+    batching: str = "independent"
+    lr: float = 2e-4  # AdamW
+    weight_decay: float = 1e-4
+    betas: tuple[float, float] = (0.9, 0.999)
+    grad_clip: float = 10.0  # max global grad norm (0 = off)
+    ema_decay: float = 0.999  # EMA of the weights (0 = off)
+    # decay min(ema_decay, (1 + n) / (10 + n)) at update n, so short runs are not dominated by
+    # the initial weights (0.999 alone keeps 37 percent of them after 1,000 steps); beyond ~9,000
+    # updates it is the plain 0.999. False = official.
+    ema_warmup: bool = True
+    lr_schedule: str = "constant"  # "constant" (official) or "cosine" (after warm-up)
+    warmup_steps: int = 0
+    amp: str = "none"  # "none" or "bf16" (autocast; CPU AMX / CUDA)
+    compile: bool = False  # torch.compile each network (one-off compile time of ~1 min on CPU)
+    seed: int = 0
+    device: str = "auto"  # "auto" (CUDA when present), "cpu", "cuda", "cuda:1", …
+    num_threads: int | None = None  # torch CPU threads (None: torch's default)
+    log_every: int = 100  # steps between metric records
+    checkpoint_every: int = 5_000  # steps between checkpoints (the last step always saves)
+    keep_last: int = 3  # checkpoints kept
+    progress: bool = True  # tqdm bar
+
+    def __post_init__(self):
+        _positive(self, "steps", "batch_size", "log_every", "checkpoint_every", "keep_last")
+        _choice(self, "batching", ("paired", "independent"))
+        _choice(self, "lr_schedule", ("constant", "cosine"))
+        _choice(self, "amp", ("none", "bf16"))
+        if self.lr <= 0:
+            raise ValueError(f"TrainConfig.lr must be > 0, got {self.lr}")
+        _fraction(self, "ema_decay")
+        if self.warmup_steps < 0 or self.grad_clip < 0 or self.weight_decay < 0:
+            raise ValueError(
+                "TrainConfig.warmup_steps, grad_clip and weight_decay must be >= 0, got "
+                f"{self.warmup_steps}, {self.grad_clip}, {self.weight_decay}"
+            )
+
+
+@dataclass
+class WandbConfig:
+    """Weights & Biases logging; never needs the network unless mode is "online"."""
+
+    mode: str = "disabled"  # "online", "offline" or "disabled"
+    project: str = "mimicd"
+    entity: str | None = None
+    name: str | None = None  # run name (default: the output folder's name)
+
+    def __post_init__(self):
+        _choice(self, "mode", ("online", "offline", "disabled"))
+
+
+@dataclass
+class TrainRunConfig:
+    """Everything ``recipes/train.py`` needs: data, method, loop, logging, where to write."""
+
+    dataset: str = "datasets/swap_expert"  # a mimicd dataset folder, or official:<env>
+    output_dir: str | None = None  # default: outputs/train/<dataset name>-<method>
+    resume: bool = False  # continue from the latest good checkpoint in output_dir
+    # Fine-tune: start from the weights (and EMA) of a trained run, a run folder or checkpoint
+    # file with the same network and dataset layout; the optimizer, lr schedule and step count
+    # start fresh. Ignored on --resume (the run's own checkpoint holds everything).
+    init_from: str | None = None
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    wandb: WandbConfig = field(default_factory=WandbConfig)

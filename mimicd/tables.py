@@ -1,0 +1,111 @@
+"""The paper's tables, in markdown, from per-seed scores (:func:`mimicd.evaluation.score`).
+
+``table(results, env)``: ``results[method]`` holds one score per seed; every cell is the mean ±
+population std over the seeds. Tables: collisions (agent / obstacle / total on the swap),
+agent-agent collisions per threshold, Fréchet-EMD per agent (and over the episodes that stayed in
+the scene, where some did not), episodes that left the scene, and the swap mode histogram.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+Results = Mapping[str, Sequence[dict]]
+
+
+def _ms(values: Sequence[float], digits: int) -> str:
+    v = np.asarray(values, dtype=np.float64)
+    if len(v) == 1:
+        return f"{v[0]:.{digits}f}"
+    return f"{v.mean():.{digits}f} ± {v.std():.{digits}f}"
+
+
+def _per_agent(title: str, values: Mapping[str, Sequence[Sequence[float]]]) -> list[str]:
+    """A markdown table of one value per agent: ``values[method]`` = one list per seed."""
+    n = len(next(iter(values.values()))[0])
+    lines = ["", title, "", "| method | " + " | ".join(f"agent_{k}" for k in range(n)) + " |"]
+    lines.append("|---|" + "---|" * n)
+    for m, vs in values.items():
+        lines.append(f"| {m} | " + " | ".join(_ms([v[k] for v in vs], 4) for k in range(n)) + " |")
+    return lines
+
+
+def _collisions(results: Results, env: str) -> list[str]:
+    from mimicd.evaluation import PAPER
+
+    p = PAPER[env]
+    head = (
+        "| method | seeds | agent | obstacle | total |"
+        if env == "swap"
+        else "| method | seeds | collisions |"
+    )
+    episodes = next(iter(results.values()))[0]["episodes"]
+    caption = (
+        f"Collisions (episodes of {episodes}; mean ± std over seeds), threshold {p['threshold']}"
+    )
+    if p["obstacles"]:
+        caption += f", obstacle radius {p['obstacles'][0][2]}"
+    lines = [caption, "", head, "|" + "---|" * (head.count("|") - 1)]
+    for m, rs in results.items():
+        c = [r["collisions"] for r in rs]
+        cells = [_ms([x["agent"] for x in c], 1)]
+        if env == "swap":
+            cells += [_ms([x["obstacle"] for x in c], 1), _ms([x["total"] for x in c], 1)]
+        lines.append(f"| {m} | {len(rs)} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def _sweep(results: Results) -> list[str]:
+    sweep = list(next(iter(results.values()))[0]["sweep"])
+    lines = ["", "Agent-agent collisions per threshold", ""]
+    lines += ["| method | " + " | ".join(sweep) + " |", "|---|" + "---|" * len(sweep)]
+    for m, rs in results.items():
+        lines.append(
+            f"| {m} | " + " | ".join(_ms([r["sweep"][t] for r in rs], 1) for t in sweep) + " |"
+        )
+    return lines
+
+
+def _emd(results: Results) -> list[str]:
+    if not all("emd" in r for rs in results.values() for r in rs):
+        return []
+    title = "Fréchet-EMD to the expert set, per agent (lower is better)"
+    lines = _per_agent(title, {m: [r["emd"] for r in rs] for m, rs in results.items()})
+    if any("emd_in_scene" in r for rs in results.values() for r in rs):
+        title = "Fréchet-EMD over the episodes that stayed in the scene, per agent"
+        stayed = {m: [r.get("emd_in_scene", r["emd"]) for r in rs] for m, rs in results.items()}
+        lines += _per_agent(title, stayed)
+    return lines
+
+
+def _left_scene(results: Results) -> list[str]:
+    if not all("left_scene" in r for rs in results.values() for r in rs):
+        return []
+    lines = [
+        "",
+        "Episodes in which an agent left the scene (its window widened by its size each side)",
+    ]
+    lines += ["", "| method | episodes |", "|---|---|"]
+    for m, rs in results.items():
+        lines.append(f"| {m} | {_ms([r['left_scene'] for r in rs], 1)} |")
+    return lines
+
+
+def _modes(results: Results) -> list[str]:
+    lines = ["", "Swap coordination modes (% of episodes, mean over seeds)", ""]
+    lines += ["| method | m1 | m2 | m3 | m4 | m5 | m6 | TV to expert |", "|---|" + "---|" * 7]
+    for m, rs in results.items():
+        h = np.mean([r["modes"] for r in rs], axis=0) * 100
+        tv = _ms([r["mode_tv"] for r in rs], 3) if "mode_tv" in rs[0] else "—"
+        lines.append(f"| {m} | " + " | ".join(f"{x:.1f}" for x in h) + f" | {tv} |")
+    return lines
+
+
+def table(results: Results, env: str) -> str:
+    """Markdown tables in the paper's form: ``results[method]`` = one score per seed."""
+    lines = _collisions(results, env) + _sweep(results) + _emd(results) + _left_scene(results)
+    if env == "swap":
+        lines += _modes(results)
+    return "\n".join(lines) + "\n"
