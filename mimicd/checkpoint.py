@@ -160,9 +160,8 @@ def read_run(path: str | Path) -> tuple[dict, dict, dict]:
     )
     try:
         load_checkpoint(ckpt, path, components=["format_version"])
-    except CheckpointError as e:
-        if not Path(path).is_file() or "format_version" not in str(e):
-            raise
+    except CheckpointError:  # no version: written before versions existed, or corrupt
+        load_checkpoint(ckpt, path, components=["config"])  # raises if it is corrupt
     if version.get("version") != FORMAT_VERSION:
         raise CheckpointError(
             f"checkpoint {path} has format version {version.get('version', 1)}; this mimicd "

@@ -115,11 +115,8 @@ def test_killed_collection_resumes_to_exactly_the_requested_episodes(tmp_path):
     proc.wait()
     partial = read_info(out).num_episodes  # recovers the completed episodes
     assert 2 <= partial < 10
-    done = subprocess.run(
-        [*args, "--resume", "true"], cwd=REPO, capture_output=True, text=True, timeout=300
-    )
-    assert done.returncode == 0, done.stderr
-    assert "10 episodes" in done.stdout
+    done = collect("swap", 10, out, resume=True, progress=False)  # resumed in process
+    assert (done.episodes, done.written) == (10, 10 - partial)
     ref = collect("swap", 10, tmp_path / "ref", progress=False)
     assert ref.episodes == 10
     got, want = load(out), load(tmp_path / "ref")

@@ -117,7 +117,7 @@ def test_presets_parse_to_their_documented_values(preset):
         assert getattr(cfg.policy, method).horizon == 1
 
 
-def test_convert_and_inspect(reference, tmp_path):
+def test_convert_and_inspect(reference, tmp_path, capsys):
     ds, h5, back, png = (
         tmp_path / "swap",
         tmp_path / "swap.hdf5",
@@ -132,7 +132,9 @@ def test_convert_and_inspect(reference, tmp_path):
     convert["main"](convert["ConvertConfig"](src=ds, dst=h5))
     convert["main"](convert["ConvertConfig"](src=h5, dst=back))
     assert (load(ds) == load(back)).all()
-    out = run("recipes/inspect_dataset.py", "--dataset", str(ds), "--plot", str(png)).stdout
+    inspect = recipe("recipes/inspect_dataset.py")  # in process (its CLI: the next test)
+    inspect["main"](inspect["InspectConfig"](dataset=ds, plot=png))
+    out = capsys.readouterr().out
     assert "episodes  100   frames 10000" in out
     assert "[3]     7 (  7.0 %)  swap mode 4" in out
     assert "agents/action" in out and png.stat().st_size > 10_000
