@@ -90,7 +90,7 @@ class DiTBlock(nn.Module):
         hidden = int(width * mlp_ratio)
         self.mlp = nn.Sequential(
             nn.Linear(width, hidden),
-            nn.GELU(),  # exact (erf) GELU: 3x faster than the tanh form on this CPU
+            nn.GELU(),  # exact (erf) GELU: faster on the CPU than the tanh form
             Dropout(dropout),
             nn.Linear(hidden, width),
         )
