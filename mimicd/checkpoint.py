@@ -5,7 +5,8 @@ each component's ``state_dict`` as TensorDict tensors plus a JSON schema, stages
 the destination and publishes it with one ``os.replace`` (a crash mid-write never replaces the
 previous checkpoint); :class:`~torchrl.checkpoint.CheckpointRotation` keeps the newest k;
 :class:`~torchrl.checkpoint.GlobalRNGState` captures Python / NumPy / torch RNGs. Nothing is
-pickled, so loading never runs code.
+pickled, and :func:`check_archive` refuses any file that holds anything but JSON and raw
+tensors before it is read, so loading never runs code.
 
 What mimicd adds by hand:
 
@@ -28,7 +29,7 @@ from __future__ import annotations
 import logging
 import zipfile
 from collections.abc import Callable
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 
 import torch
 from tensordict import TensorDict
@@ -38,6 +39,7 @@ from torchrl.checkpoint import CheckpointError as TorchRLCheckpointError
 log = logging.getLogger(__name__)
 
 PREFIX = "checkpoint"
+SAFE_SUFFIXES = (".json", ".memmap")  # the only entries a mimicd checkpoint holds
 # Version of what a checkpoint holds (its components and the config layout). A file of another
 # version is refused with a message, never half-read.
 FORMAT_VERSION = 2
@@ -93,45 +95,81 @@ def save_checkpoint(ckpt: Checkpoint, directory: str | Path, step: int, keep_las
         ) from e
 
 
+def _corrupt(path: Path, why) -> CheckpointError:
+    return CheckpointError(
+        f"checkpoint {path} is truncated or corrupt and cannot be loaded ({why}). Other "
+        "checkpoints next to it are untouched: load one of them, or resume (which uses the "
+        "newest checkpoint that loads)"
+    )
+
+
+def check_archive(path: Path) -> None:
+    """Refuse a checkpoint that holds anything but JSON and raw tensor files, before anything in
+    it is deserialised. mimicd writes only those; any other entry (e.g. a tensordict
+    ``other.pickle``, or a ``torch.save`` file) could run code when loaded."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            names = archive.namelist()
+    except FileNotFoundError as e:
+        raise CheckpointError(f"checkpoint {path} does not exist") from e
+    except (zipfile.BadZipFile, OSError) as e:
+        raise _corrupt(path, e) from e
+    for name in names:
+        parts = PurePosixPath(name).parts
+        if name.startswith("/") or ".." in parts or not name.endswith(SAFE_SUFFIXES):
+            raise CheckpointError(
+                f"checkpoint {path} holds the entry {name!r}, which is neither JSON nor a raw "
+                "tensor file. mimicd never writes such entries and refuses to load a file that "
+                "could run code: do not use this checkpoint"
+            )
+
+
 def load_checkpoint(ckpt: Checkpoint, path: str | Path, components=None) -> dict:
     """Load ``path`` into the registered components; returns the JSON components' values.
 
-    Raises :class:`CheckpointError` when the file is missing, truncated, corrupt (CRC mismatch)
-    or does not match the registered components.
+    Raises :class:`CheckpointError` when the file is missing, truncated, corrupt (CRC mismatch),
+    does not match the registered components, or holds an entry that is not JSON or a raw tensor
+    (:func:`check_archive`, run first).
     """
     path = Path(path)
+    check_archive(path)
     try:
         result = ckpt.load(path, components=components)
     except FileNotFoundError as e:
         raise CheckpointError(f"checkpoint {path} does not exist") from e
     except (TorchRLCheckpointError, zipfile.BadZipFile, OSError, KeyError, ValueError) as e:
-        raise CheckpointError(
-            f"checkpoint {path} is truncated or corrupt and cannot be loaded ({e}). Other "
-            "checkpoints next to it are untouched: load one of them, or resume (which uses the "
-            "newest checkpoint that loads)"
-        ) from e
+        raise _corrupt(path, e) from e
     return dict(result.values)
 
 
 def checkpoints(directory: str | Path) -> list[Path]:
-    """Every checkpoint in ``directory`` whose manifest is readable, oldest first."""
+    """Every checkpoint in ``directory`` whose manifest is readable, oldest first; each file
+    named like a checkpoint whose manifest cannot be read is logged and left out."""
     directory = Path(directory)
     if not directory.is_dir():
         return []
-    return list(rotation(directory, 1).checkpoints())
+    good = list(rotation(directory, 1).checkpoints())
+    for path in sorted(set(directory.glob(f"{PREFIX}-*.torchrl")) - set(good)):
+        log.warning("skipping %s: its manifest cannot be read (truncated or corrupt)", path)
+    return good
 
 
 def load_latest_good(ckpt: Checkpoint, directory: str | Path) -> tuple[Path, dict]:
     """Load the newest checkpoint in ``directory`` that loads; warn about each one skipped."""
     found = checkpoints(directory)
     if not found:
+        files = sorted(p.name for p in Path(directory).glob(f"{PREFIX}-*.torchrl"))
+        if files:
+            raise CheckpointError(f"every checkpoint in {directory} is corrupt: {files}")
         raise CheckpointError(f"no checkpoint found in {directory}: nothing to resume")
+    reasons = []
     for path in reversed(found):
         try:
             return path, load_checkpoint(ckpt, path)
         except CheckpointError as e:
             log.warning("skipping %s: %s", path.name, e)
-    raise CheckpointError(f"every checkpoint in {directory} is corrupt: {[p.name for p in found]}")
+            reasons.append(f"{path.name}: {e}")
+    raise CheckpointError(f"every checkpoint in {directory} is corrupt: " + "; ".join(reasons))
 
 
 def resolve_checkpoint(path: str | Path) -> Path:
@@ -143,6 +181,9 @@ def resolve_checkpoint(path: str | Path) -> Path:
         found = checkpoints(d)
         if found:
             return found[-1]
+        files = sorted(p.name for p in d.glob(f"{PREFIX}-*.torchrl")) if d.is_dir() else []
+        if files:
+            raise CheckpointError(f"every checkpoint in {d} is corrupt: {files}")
     raise CheckpointError(f"{path} is neither a checkpoint file nor a folder holding checkpoints")
 
 

@@ -1,0 +1,142 @@
+"""Hostile input: checkpoints that try to run code, and corrupt checkpoints named as such."""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import pickle
+import zipfile
+from pathlib import Path
+
+import pytest
+import torch
+from conftest import make_spec, recipe, write_dataset
+
+from mimicd import checkpoint as ckpt_io
+from mimicd import run
+from mimicd.checkpoint import CheckpointError, checkpoints
+from mimicd.config import DiffusionConfig, DiTConfig, PolicyConfig, TrainConfig, TrainRunConfig
+
+TINY = DiTConfig(width=16, depth=1, heads=2, obs_token_width=8)
+
+
+class Payload:
+    """Unpickling it runs a shell command that creates ``marker``."""
+
+    def __init__(self, marker: Path):
+        self.marker = marker
+
+    def __reduce__(self):
+        return (os.system, (f"touch {self.marker}",))
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory) -> TrainRunConfig:
+    root = tmp_path_factory.mktemp("hostile")
+    write_dataset(root / "ds", make_spec(2), [20, 25])
+    cfg = TrainRunConfig(
+        dataset=str(root / "ds"),
+        output_dir=str(root / "run"),
+        policy=PolicyConfig(diffusion=DiffusionConfig(horizon=6, network=TINY)),
+        train=TrainConfig(steps=4, batch_size=4, checkpoint_every=2, log_every=2, progress=False),
+    )
+    out = run.prepare_output(cfg)
+    data = run.make_dataset(cfg)
+    policy = run.make_policy(cfg.policy, data.spec, data.stats, data.frames, seed=0)
+    run.make_trainer(cfg, policy, data, out, echo=lambda _: None).train()
+    return cfg
+
+
+def arm(src: Path, dst: Path, marker: Path) -> Path:
+    """A copy of checkpoint ``src`` with a pickled payload registered in its policy weights, as
+    ``TensorDict({"evil": NonTensorData(obj)}).memmap()`` writes one."""
+    with zipfile.ZipFile(src) as z:
+        entries = {n: z.read(n) for n in z.namelist()}
+    meta_name = next(n for n in entries if n.endswith("-policy/state/meta.json"))
+    meta = json.loads(entries[meta_name])
+    meta["evil"] = {"type": "NonTensorData"}
+    entries[meta_name] = json.dumps(meta).encode()
+    evil = meta_name.removesuffix("meta.json") + "evil/"
+    entries[evil + "meta.json"] = json.dumps(
+        {
+            "_type": "<class 'tensordict.tensorclass.NonTensorData'>",
+            "_is_non_tensor": True,
+            "_metadata": None,
+        }
+    ).encode()
+    entries[evil + "other.pickle"] = pickle.dumps(Payload(marker))
+    manifest = json.loads(entries["manifest.json"])
+    files = manifest["components"]["policy"]["files"]
+    files += ["state/evil/meta.json", "state/evil/other.pickle"]
+    entries["manifest.json"] = json.dumps(manifest).encode()
+    with zipfile.ZipFile(dst, "w") as z:
+        for name, data in entries.items():
+            z.writestr(name, data)
+    return dst
+
+
+def test_a_checkpoint_with_a_pickled_payload_never_runs_it(trained, tmp_path):
+    out = Path(trained.output_dir)
+    newest = checkpoints(out / "checkpoints")[-1]
+    marker = tmp_path / "payload_ran"
+    evil_run = tmp_path / "evil_run"
+    (evil_run / "checkpoints").mkdir(parents=True)
+    (evil_run / "config.json").write_text((out / "config.json").read_text())
+    evil = arm(newest, evil_run / "checkpoints" / newest.name, marker)
+    refused = r"holds the entry '.*evil/other\.pickle'"
+
+    paths = {
+        "load_policy": lambda: run.load_policy(evil),
+        "load_policy of the run folder": lambda: run.load_policy(evil_run),
+        "--init_from": lambda: run.make_dataset(
+            TrainRunConfig(dataset=trained.dataset, init_from=str(evil_run))
+        ),
+        "--resume": lambda: resume(trained, evil_run),
+        "evaluate.py --checkpoint": lambda: evaluate(evil_run, tmp_path),
+    }
+    for name, load in paths.items():
+        with pytest.raises(CheckpointError, match=refused):
+            load()
+        assert not marker.exists(), f"{name} ran the payload"
+    # the payload is live: without the check, loading the weights unpickles it
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(ckpt_io, "check_archive", lambda path: None)
+        try:
+            run.load_policy(evil, ema=False)
+        except Exception:
+            pass
+    assert marker.exists()
+
+
+def resume(cfg: TrainRunConfig, folder: Path) -> None:
+    cfg = TrainRunConfig(**{**cfg.__dict__, "output_dir": str(folder), "resume": True})
+    data = run.make_dataset(cfg)
+    policy = run.make_policy(cfg.policy, data.spec, data.stats, data.frames, seed=0)
+    run.make_trainer(cfg, policy, data, folder, echo=lambda _: None)
+
+
+def evaluate(folder: Path, tmp: Path) -> None:
+    from mimicd.config import EvaluateConfig
+
+    cfg = EvaluateConfig(checkpoint=str(folder), env="swap", reference="none", out=str(tmp / "e"))
+    recipe("recipes/evaluate.py")["main"](cfg)
+
+
+def test_unreadable_checkpoints_are_logged_and_all_corrupt_is_said(trained, tmp_path, caplog):
+    import shutil
+
+    folder = tmp_path / "ckpts"
+    shutil.copytree(Path(trained.output_dir) / "checkpoints", folder)
+    files = sorted(folder.glob("checkpoint-*.torchrl"))
+    assert len(files) == 2
+    files[-1].write_bytes(files[-1].read_bytes()[:100])  # truncated: no readable manifest
+    with caplog.at_level(logging.WARNING):
+        assert checkpoints(folder) == files[:1]
+    assert f"skipping {files[-1]}: its manifest cannot be read" in caplog.text
+    files[0].write_bytes(b"not a zip")
+    with pytest.raises(CheckpointError, match=r"every checkpoint in .* is corrupt"):
+        ckpt_io.resolve_checkpoint(folder)
+    cp = ckpt_io.make_checkpoint(policy=torch.nn.Linear(1, 1))
+    with pytest.raises(CheckpointError, match=r"is corrupt: \['checkpoint-"):
+        ckpt_io.load_latest_good(cp, folder)
