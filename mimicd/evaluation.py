@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from mimicd.config import RolloutConfig
+from mimicd.envs.tasks import task_config
 from mimicd.metrics import (
     collision_sweep,
     count_collisions,
@@ -47,10 +48,13 @@ PAPER = {
 }
 
 
-def load_arrays(path: str | Path, methods: str | None = None, seeds: str | None = None) -> dict:
+def load_arrays(
+    path: str | Path, methods: str | None = None, seeds: str | None = None, env: str | None = None
+) -> dict:
     """``{method: [(seed, (E, N, T, 2)), ...]}`` from a ``.npz`` of ``<method>_seed<s>`` arrays
     (an array without ``_seed<s>`` is its own method at seed 0), sorted by seed. ``methods`` and
-    ``seeds`` are comma-separated lists to keep; ``None`` keeps all."""
+    ``seeds`` are comma-separated lists to keep; ``None`` keeps all. With ``env`` every kept
+    array must be trajectories of that scene's agents, ``(episodes, N, T >= 2, 2)``."""
     data = np.load(path)
     wanted = methods.split(",") if methods else None
     keep = {int(x) for x in seeds.split(",")} if seeds else None
@@ -59,10 +63,25 @@ def load_arrays(path: str | Path, methods: str | None = None, seeds: str | None 
         m = re.fullmatch(r"(.+)_seed(\d+)", name)
         method, seed = (m.group(1), int(m.group(2))) if m else (name, 0)
         if (wanted is None or method in wanted) and (keep is None or seed in keep):
-            out.setdefault(method, []).append((seed, data[name]))
+            trajs = data[name]
+            if env is not None:
+                check_trajectories(trajs, env, f"{path}: array {name!r}")
+            out.setdefault(method, []).append((seed, trajs))
     if not out:
         raise ValueError(f"{path} has no arrays for methods {wanted} (it has {data.files[:6]} ...)")
     return {m: sorted(v, key=lambda x: x[0]) for m, v in out.items()}
+
+
+def check_trajectories(trajs: np.ndarray, env: str, where: str) -> None:
+    """Refuse anything but finite-shaped trajectories ``(episodes, N, T >= 2, 2)`` of the
+    ``N`` agents of ``env``, naming ``where`` they came from."""
+    n = len(task_config(env).starts)
+    shape = tuple(trajs.shape)
+    if trajs.ndim != 4 or shape[1] != n or shape[2] < 2 or shape[3] != 2:
+        raise ValueError(
+            f"{where} has shape {shape}; {env} trajectories are (episodes, {n} agents, T >= 2, "
+            "2): check the axis order"
+        )
 
 
 def official_reference(env: str, reference_root: Path) -> np.ndarray:
@@ -172,7 +191,6 @@ def save_evaluation(out: Path, ev: Evaluation, title: str, trajectories: bool = 
     """Write ``metrics.json``, ``table.md``, ``trajectories.png`` (the first method's first
     seed) and, with ``trajectories``, ``trajectories.npz`` into ``out``; returns the table."""
     from mimicd.envs.render import render_overlay
-    from mimicd.envs.tasks import task_config
 
     out.mkdir(parents=True, exist_ok=True)
     record = {"env": ev.env, "results": ev.results, "rollout_seconds": ev.seconds, **ev.info}
@@ -197,8 +215,6 @@ def score(trajs: np.ndarray, env: str, reference: np.ndarray | None = None) -> d
     out["collisions"] = count_collisions(trajs, p["threshold"], p["obstacles"])
     sweep = collision_sweep(trajs, p["sweep"], p["obstacles"])
     out["sweep"] = {str(t): c["agent"] for t, c in sweep.items()}
-    from mimicd.envs.tasks import task_config
-
     scene = task_config(env)
     away = left_scene(trajs, scene.xlim, scene.ylim)  # [E]
     out["left_scene"] = int(away.sum())

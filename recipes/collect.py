@@ -19,10 +19,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-import draccus
-
 from mimicd.collect import collect
-from mimicd.data import DatasetError
 
 
 @dataclass
@@ -61,7 +58,6 @@ def main(cfg: CollectConfig):
 
 
 if __name__ == "__main__":
-    try:
-        main(draccus.parse(CollectConfig))
-    except (DatasetError, FileExistsError, ValueError, RuntimeError) as e:
-        sys.exit(f"error: {e}")
+    from _cli import run  # recipes/_cli.py: one error line, exit status 2
+
+    run(main, CollectConfig, also=(RuntimeError,))  # an expert that finds no valid demo

@@ -12,14 +12,11 @@ The direction follows from the arguments:
 
 from __future__ import annotations
 
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import draccus
-
-from mimicd.data import DatasetError, from_hdf5, import_official, read_info, to_hdf5
+from mimicd.data import from_hdf5, import_official, read_info, to_hdf5
 from mimicd.data.official import ENVS
 from mimicd.reference import ENV_FOLDERS, require_reference_dir
 
@@ -67,7 +64,6 @@ def main(cfg: ConvertConfig) -> Path:
 
 
 if __name__ == "__main__":
-    try:
-        main(draccus.parse(ConvertConfig))
-    except (DatasetError, FileNotFoundError, FileExistsError) as e:
-        sys.exit(f"error: {e}")
+    from _cli import run  # recipes/_cli.py: one error line, exit status 2
+
+    run(main, ConvertConfig)

@@ -19,16 +19,12 @@ official expert set (``$MIMICD_REFERENCE``).
 
 from __future__ import annotations
 
-import sys
-
-import draccus
 import numpy as np
 import torch
 
 from mimicd import diagnostics as diag
-from mimicd.checkpoint import CheckpointError
 from mimicd.config import DiagnoseConfig, parse_seeds
-from mimicd.data import DatasetError, load, resolve_dataset
+from mimicd.data import load, resolve_dataset
 from mimicd.evaluation import load_arrays, official_reference
 from mimicd.reference import require_reference_dir
 from mimicd.run import load_policy
@@ -121,7 +117,6 @@ def main(cfg: DiagnoseConfig) -> None:
 
 
 if __name__ == "__main__":
-    try:
-        main(draccus.parse(DiagnoseConfig))
-    except (DatasetError, CheckpointError, FileNotFoundError, ValueError) as e:
-        sys.exit(f"error: {e}")
+    from _cli import run  # recipes/_cli.py: one error line, exit status 2
+
+    run(main, DiagnoseConfig)

@@ -26,12 +26,10 @@ import sys
 import time
 from pathlib import Path
 
-import draccus
 import torch
 
-from mimicd.checkpoint import CheckpointError
 from mimicd.config import EXECUTION_SETTINGS, EvaluateConfig, parse_seeds
-from mimicd.data import DatasetError, read_info, resolve_dataset
+from mimicd.data import read_info, resolve_dataset
 from mimicd.evaluation import (
     evaluate_policy,
     expert_set,
@@ -60,7 +58,7 @@ def main(cfg: EvaluateConfig, given: set[str] = frozenset()) -> Path:
     else:
         env, name = cfg.env, Path(cfg.trajectories).stem
         reference, _ = expert_set(cfg.reference, env)
-        ev = score_runs(env, load_arrays(cfg.trajectories, cfg.methods, cfg.seeds), reference)
+        ev = score_runs(env, load_arrays(cfg.trajectories, cfg.methods, cfg.seeds, env), reference)
     out = Path(cfg.out or f"outputs/eval/{name}")
     print(save_evaluation(out, ev, name, trajectories=cfg.checkpoint is not None))
     for line in ev.warnings():
@@ -85,7 +83,6 @@ def given_execution(argv: list[str]) -> set[str]:
 
 
 if __name__ == "__main__":
-    try:
-        main(draccus.parse(EvaluateConfig), given_execution(sys.argv[1:]))
-    except (DatasetError, CheckpointError, FileNotFoundError, ValueError) as e:
-        sys.exit(f"error: {e}")
+    from _cli import run  # recipes/_cli.py: one error line, exit status 2
+
+    run(lambda cfg: main(cfg, given_execution(sys.argv[1:])), EvaluateConfig)

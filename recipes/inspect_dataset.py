@@ -8,15 +8,12 @@ per-agent statistics (mean, std, min, max per dim) stored with the dataset.
 
 from __future__ import annotations
 
-import sys
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
-import draccus
-
 from mimicd import keys
-from mimicd.data import DatasetError, load_stats, read_info
+from mimicd.data import load_stats, read_info
 from mimicd.data.plot import plot_demos
 
 
@@ -78,7 +75,6 @@ def main(cfg: InspectConfig) -> None:
 
 
 if __name__ == "__main__":
-    try:
-        main(draccus.parse(InspectConfig))
-    except DatasetError as e:
-        sys.exit(f"error: {e}")
+    from _cli import run  # recipes/_cli.py: one error line, exit status 2
+
+    run(main, InspectConfig)

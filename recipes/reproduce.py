@@ -32,7 +32,6 @@ import sys
 import time
 from pathlib import Path
 
-import draccus
 import torch
 
 from mimicd.config import (
@@ -47,7 +46,6 @@ from mimicd.config import (
     TrainRunConfig,
     parse_seeds,
 )
-from mimicd.data import DatasetError
 from mimicd.evaluation import evaluate_policy, expert_set, save_evaluation, table
 from mimicd.factory import make_policy
 from mimicd.run import differing_settings, load_policy, make_dataset, make_trainer, prepare_output
@@ -160,7 +158,6 @@ def write_report(path: Path, cfg, results, facts, seeds, wall, reference_name) -
 
 
 if __name__ == "__main__":
-    try:
-        main(draccus.parse(ReproduceConfig))
-    except (DatasetError, FileNotFoundError, ValueError) as e:
-        sys.exit(f"error: {e}")
+    from _cli import run  # recipes/_cli.py: one error line, exit status 2
+
+    run(main, ReproduceConfig)

@@ -20,13 +20,9 @@ Writes ``output_dir``: ``config.yaml`` (reusable as ``--config_path``), ``config
 
 from __future__ import annotations
 
-import sys
-
 import draccus
 
-from mimicd.checkpoint import CheckpointError
 from mimicd.config import TrainRunConfig
-from mimicd.data import DatasetError
 from mimicd.factory import make_policy
 from mimicd.run import make_dataset, make_trainer, prepare_output
 
@@ -43,7 +39,6 @@ def main(cfg: TrainRunConfig):
 
 
 if __name__ == "__main__":
-    try:
-        main(draccus.parse(TrainRunConfig))
-    except (DatasetError, CheckpointError, FileNotFoundError, FileExistsError, ValueError) as e:
-        sys.exit(f"error: {e}")
+    from _cli import run  # recipes/_cli.py: one error line, exit status 2
+
+    run(main, TrainRunConfig)

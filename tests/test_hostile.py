@@ -140,3 +140,55 @@ def test_unreadable_checkpoints_are_logged_and_all_corrupt_is_said(trained, tmp_
     cp = ckpt_io.make_checkpoint(policy=torch.nn.Linear(1, 1))
     with pytest.raises(CheckpointError, match=r"is corrupt: \['checkpoint-"):
         ckpt_io.load_latest_good(cp, folder)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--train.steps=-5"], "error: TrainConfig.steps must be >= 1, got -5"),
+        (["--policy.method=nosuch"], "error: PolicyConfig.method must be one of"),
+        (["--train.batching=sometimes"], "error: TrainConfig.batching must be one of"),
+    ],
+)
+def test_a_bad_cli_value_is_one_error_line_and_exit_status_2(args, message, capsys):
+    cli = recipe("recipes/_cli.py")
+    with pytest.raises(SystemExit) as exit_:
+        cli["run"](lambda cfg: None, TrainRunConfig, argv=args)
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(message)
+    with pytest.raises(Exception) as raised:  # --debug: the exception (and traceback) instead
+        cli["run"](lambda cfg: None, TrainRunConfig, argv=[*args, "--debug"])
+    assert "must be" in cli["reason"](raised.value)
+
+
+def test_errors_raised_while_running_are_one_line_too(capsys):
+    from mimicd.data import DatasetError
+
+    def main(cfg):
+        raise DatasetError("episode 3, frame 7: feature action.agent_0 is not finite")
+
+    with pytest.raises(SystemExit) as exit_:
+        recipe("recipes/_cli.py")["run"](main, TrainRunConfig, argv=[])
+    assert exit_.value.code == 2
+    assert (
+        capsys.readouterr().err
+        == "error: episode 3, frame 7: feature action.agent_0 is not finite\n"
+    )
+
+
+def test_stored_trajectories_of_the_wrong_shape_are_named(tmp_path):
+    import numpy as np
+
+    from mimicd.evaluation import load_arrays
+
+    path = tmp_path / "swapped.npz"
+    np.savez(path, ours_seed0=np.zeros((2, 20, 100, 2), np.float32))  # agents and episodes swapped
+    with pytest.raises(
+        ValueError, match=r"swapped.npz: array 'ours_seed0' has shape \(2, 20, 100, 2\)"
+    ):
+        load_arrays(path, env="swap")
+    np.savez(path, ours_seed0=np.zeros((20, 3, 100, 2), np.float32))
+    assert load_arrays(path, env="road")["ours"][0][1].shape == (20, 3, 100, 2)
+    with pytest.raises(ValueError, match="2 agents"):
+        load_arrays(path, env="swap")

@@ -49,7 +49,7 @@ def test_train_smoke_preset_resume_and_errors(tmp_path):
     policy, cfg = runs.load_policy(out)
     assert not policy.training and cfg.train.steps == 20 and cfg.policy.diffusion.horizon == 8
     again = run(*args, check=False)  # a used folder: one clear line, nothing overwritten
-    assert again.returncode != 0
+    assert again.returncode == 2
     assert again.stderr.strip().splitlines() == [
         f"error: {out} already holds a run: pass --resume=true to continue it, or choose "
         "another --output_dir"
