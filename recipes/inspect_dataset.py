@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mimicd import keys
-from mimicd.data import load_stats, read_info
+from mimicd.data import load_stats, read_info, recover
 from mimicd.data.plot import plot_demos
 
 
@@ -25,9 +25,14 @@ class InspectConfig:
     plot: Path | None = None
     # Plot at most this many episodes (all when unset).
     max_episodes: int | None = None
+    # First complete a folder left by an interrupted writer (replays its journaled episodes;
+    # this rewrites the folder). Reading alone never modifies a dataset.
+    recover: bool = False
 
 
 def main(cfg: InspectConfig) -> None:
+    if cfg.recover:
+        print(f"recovered {recover(cfg.dataset)} journaled episode(s)")
     info = read_info(cfg.dataset)
     spec = info.spec
     lengths = info.episode_lengths

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from mimicd.collect import collect, episode_seed
-from mimicd.data import load, read_info
+from mimicd.data import load, read_info, recover
 from mimicd.envs.experts import ExpertFailure, RoadExpert, SwapExpert
 from mimicd.modes import swap_mode_task, swap_modes
 
@@ -113,7 +113,8 @@ def test_killed_collection_resumes_to_exactly_the_requested_episodes(tmp_path):
         time.sleep(0.05)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    partial = read_info(out).num_episodes  # recovers the completed episodes
+    recover(out)  # the completed episodes; reading alone would refuse the folder
+    partial = read_info(out).num_episodes
     assert 2 <= partial < 10
     done = collect("swap", 10, out, resume=True, progress=False)  # resumed in process
     assert (done.episodes, done.written) == (10, 10 - partial)

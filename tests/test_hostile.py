@@ -192,3 +192,91 @@ def test_stored_trajectories_of_the_wrong_shape_are_named(tmp_path):
     assert load_arrays(path, env="road")["ours"][0][1].shape == (20, 3, 100, 2)
     with pytest.raises(ValueError, match="2 agents"):
         load_arrays(path, env="swap")
+
+
+def _rewrite(root: Path, change) -> Path:
+    """Apply ``change(table) -> table`` to the dataset's (single) frame parquet file."""
+    import pyarrow.parquet as pq
+
+    (path,) = sorted((root / "data").glob("chunk-*/file-*.parquet"))
+    pq.write_table(change(pq.read_table(path)), path)
+    return path
+
+
+@pytest.fixture
+def small(tmp_path) -> Path:
+    write_dataset(tmp_path / "ds", make_spec(2, goal=False), [12, 9])
+    return tmp_path / "ds"
+
+
+def test_a_ragged_list_column_is_refused_naming_feature_episode_and_frame(small):
+    import pyarrow as pa
+
+    from mimicd.data import DatasetError, load
+
+    name = "action.agent_0"
+
+    def ragged(table):
+        rows = table[name].to_pylist()
+        rows[10], rows[11] = rows[10] + [rows[11][0]], rows[11][1:]  # 3 and 1: same total
+        col = pa.array(rows, type=pa.list_(pa.float32()))
+        return table.set_column(table.column_names.index(name), name, col)
+
+    _rewrite(small, ragged)
+    with pytest.raises(DatasetError, match=f"'{name}' holds 3 values at episode 0, frame 10"):
+        load(small)
+
+
+def test_a_float64_column_gets_the_writers_message(small):
+    import pyarrow as pa
+
+    from mimicd.data import DatasetError, load
+
+    name = "observation.state.agent_1"
+
+    def widen(table):
+        col = table[name].cast(pa.list_(pa.float64()))
+        return table.set_column(table.column_names.index(name), name, col)
+
+    _rewrite(small, widen)
+    with pytest.raises(
+        DatasetError, match=f"'{name}' is float64, but mimicd datasets store float32"
+    ):
+        load(small)
+
+
+def test_a_task_index_outside_the_task_list_is_refused(small):
+    import pyarrow as pa
+
+    from mimicd.data import DatasetError, load
+
+    def bad_task(table):
+        tasks = table["task_index"].to_pylist()
+        tasks[15] = 17
+        col = pa.array(tasks, type=table["task_index"].type)
+        return table.set_column(table.column_names.index("task_index"), "task_index", col)
+
+    _rewrite(small, bad_task)
+    with pytest.raises(
+        DatasetError, match=r"task_index 17 at episode 1, frame 3 is not in meta/tasks"
+    ):
+        load(small)
+
+
+def test_inspect_recovers_only_when_asked(tmp_path, capsys):
+    import numpy as np
+
+    from mimicd.data import DatasetError, MultiAgentDatasetWriter, read_info
+
+    spec = make_spec(2, goal=False)
+    write_dataset(tmp_path / "ds", spec, [5])
+    w = MultiAgentDatasetWriter.resume(tmp_path / "ds")
+    x = np.zeros((4, 2), np.float32)
+    w.add_episode({"agent_0": x, "agent_1": x}, {"agent_0": x, "agent_1": x}, task="t0")
+    del w  # killed before close(): the episode is journaled
+    inspect = recipe("recipes/inspect_dataset.py")
+    with pytest.raises(DatasetError, match="interrupted writer"):
+        inspect["main"](inspect["InspectConfig"](dataset=tmp_path / "ds"))
+    inspect["main"](inspect["InspectConfig"](dataset=tmp_path / "ds", recover=True))
+    assert "recovered 1 journaled episode(s)" in capsys.readouterr().out
+    assert read_info(tmp_path / "ds").episode_lengths == (5, 4)

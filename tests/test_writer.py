@@ -17,7 +17,7 @@ import pytest
 import torch
 from conftest import make_spec, random_episode, write_dataset
 
-from mimicd.data import DatasetError, MultiAgentDatasetWriter, load, read_info
+from mimicd.data import DatasetError, MultiAgentDatasetWriter, load, read_info, recover
 
 
 def tree_digest(root: Path) -> dict[str, str]:
@@ -260,7 +260,12 @@ def test_sigkill_mid_episode_keeps_completed_episodes(tmp_path):
     proc.wait()
     assert (root / ".mimicd_session/session.json").exists()  # the writer did not get to close
 
-    td = load(root)  # recovers the interrupted session
+    before = {p: p.stat().st_mtime_ns for p in root.rglob("*") if p.is_file()}
+    with pytest.raises(DatasetError, match=r"interrupted writer.*mimicd.data.recover"):
+        load(root)  # reading never writes: it says what to run
+    assert {p: p.stat().st_mtime_ns for p in root.rglob("*") if p.is_file()} == before
+    assert recover(root) == 3  # the explicit recovery replays the journaled episodes
+    td = load(root)
     assert td["episode"].unique().tolist() == [0, 1, 2]
     for i in range(3):
         np.testing.assert_array_equal(
@@ -299,6 +304,7 @@ def test_recovery_is_idempotent_after_a_torn_save(tmp_path):
     assert len(data_files) == 2
     data_files[-1].write_bytes(data_files[-1].read_bytes()[:40])
     del w  # no close(): the process "died"
+    recover(root)
     td = load(root)
     assert td["episode"].unique().tolist() == [0, 1, 2]
     np.testing.assert_array_equal(

@@ -12,7 +12,9 @@ batch ``[F]`` (all frames, in dataset order)::
     (<agent>, "observation", "state"), (<agent>, "action"), ... [F, D]     heterogeneous agents
 
 Agent order is ``meta/agents.json``'s. Nothing needs the network; corrupt or inconsistent files
-raise :class:`DatasetError` naming the file, episode and feature.
+raise :class:`DatasetError` naming the file, episode and feature. Reading never writes: a folder
+left by an interrupted writer is refused with the command that recovers it
+(:func:`mimicd.data.recover`).
 """
 
 from __future__ import annotations
@@ -72,10 +74,21 @@ def _read_table(path: Path, what: str) -> pa.Table:
 
 
 def _check_complete(root: Path) -> None:
-    from mimicd.data.lerobot_io import recover
-
-    if journal.is_interrupted(root):
-        recover(root)  # an interrupted writer: finish writing its completed episodes
+    """Refuse a folder that a writer is writing, or that an interrupted writer left: reading never
+    modifies a dataset, so recovering one is an explicit step."""
+    if not journal.is_interrupted(root):
+        return
+    pid = journal.writer_pid(root)
+    if pid is not None:
+        raise DatasetError(
+            f"{root} is being written by process {pid}; open it once that writer has closed"
+        )
+    raise DatasetError(
+        f"{root} was left by an interrupted writer; its completed episodes are journaled in "
+        f"{journal.session_dir(root)}. Recover them (this rewrites the folder) with "
+        f"mimicd.data.recover('{root}'), `uv run python recipes/inspect_dataset.py --dataset "
+        f"{root} --recover true`, or MultiAgentDatasetWriter.resume(), then read it"
+    )
 
 
 def read_info(root: str | Path) -> DatasetInfo:
@@ -113,16 +126,39 @@ def read_info(root: str | Path) -> DatasetInfo:
 
 
 def _column(table: pa.Table, name: str, dim: int, path: Path) -> np.ndarray:
+    """Feature ``name`` of a frame table as ``[frames, dim]`` float32, refusing what the writer
+    refuses: another dtype, or a frame that does not hold exactly ``dim`` values."""
     if name not in table.column_names:
         raise DatasetError(f"{path}: feature '{name}' is missing")
     col = table[name].combine_chunks()
-    if pa.types.is_fixed_size_list(col.type) or pa.types.is_list(col.type):
+    if pa.types.is_fixed_size_list(col.type):
+        lengths = np.full(len(col), col.type.list_size)
+        values = col.flatten().to_numpy(zero_copy_only=False)
+    elif pa.types.is_list(col.type) or pa.types.is_large_list(col.type):
+        lengths = col.value_lengths().to_numpy(zero_copy_only=False)
         values = col.flatten().to_numpy(zero_copy_only=False)
     else:
+        lengths = np.ones(len(col), dtype=np.int64)
         values = col.to_numpy(zero_copy_only=False)
-    if values.size != len(table) * dim:
-        raise DatasetError(f"{path}: feature '{name}' does not have {dim} dims in every frame")
-    return values.reshape(len(table), dim).astype(np.float32, copy=False)
+    wrong = lengths != dim
+    if wrong.any():
+        i = int(np.argmax(wrong))
+        raise DatasetError(
+            f"{path}: feature '{name}' holds {lengths[i]} values at episode "
+            f"{_row(table, 'episode_index', i)}, frame {_row(table, 'frame_index', i)}; the "
+            f"dataset declares {dim}"
+        )
+    if values.dtype != np.float32:
+        what = "is float64" if values.dtype == np.float64 else f"has dtype {values.dtype}"
+        raise DatasetError(
+            f"{path}: feature '{name}' {what}, but mimicd datasets store float32; convert it "
+            "explicitly (e.g. x.astype(np.float32)) so the rounding is your choice"
+        )
+    return values.reshape(len(table), dim)
+
+
+def _row(table: pa.Table, column: str, i: int):
+    return table[column][i].as_py() if column in table.column_names else "?"
 
 
 def load(root: str | Path, group: str = "auto") -> TensorDict:
@@ -197,6 +233,14 @@ def _check_frames(data: dict[str, np.ndarray], info: DatasetInfo, dims: dict[str
     expected_frame = np.arange(n) - np.repeat(starts, info.episode_lengths)
     if not np.array_equal(data["frame_index"], expected_frame):
         raise DatasetError(f"{root / 'data'}: frame_index does not count 0..length-1 per episode")
+    tasks = data["task_index"]
+    if len(tasks) and (tasks.min() < 0 or tasks.max() >= len(info.tasks)):
+        i = int(np.argmax((tasks < 0) | (tasks >= len(info.tasks))))
+        raise DatasetError(
+            f"{root / 'data'}: task_index {int(tasks[i])} at episode "
+            f"{int(data['episode_index'][i])}, frame {int(data['frame_index'][i])} is not in "
+            f"meta/tasks.parquet ({len(info.tasks)} tasks)"
+        )
     for name in dims:
         bad = ~np.isfinite(data[name]).all(axis=1)
         if bad.any():

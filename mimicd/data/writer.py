@@ -10,8 +10,9 @@ One frame holds every agent at one time step. Everything is validated before it 
 (float32 only, fixed dims, finite values, every agent present, episodes of at least 2 frames), so a
 bad frame raises a :class:`DatasetError` naming the episode, frame and feature, and leaves the
 episodes already written untouched. A writer killed at any point leaves every completed episode
-recoverable (see :mod:`mimicd.data.journal`); :meth:`MultiAgentDatasetWriter.resume` and
-:func:`mimicd.data.load` recover automatically and episode indices continue without gap.
+recoverable (see :mod:`mimicd.data.journal`): :meth:`MultiAgentDatasetWriter.resume` and
+:func:`mimicd.data.recover` complete it (``load()`` refuses such a folder and says so), and
+episode indices continue without gap.
 """
 
 from __future__ import annotations
