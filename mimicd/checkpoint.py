@@ -142,6 +142,17 @@ def load_checkpoint(ckpt: Checkpoint, path: str | Path, components=None) -> dict
     return dict(result.values)
 
 
+def _named(directory: Path) -> list[Path]:
+    """The files of ``directory`` named like checkpoints, whether or not they are readable."""
+    return sorted(directory.glob(f"{PREFIX}-*.torchrl")) if directory.is_dir() else []
+
+
+def _refuse_unreadable(directory: Path) -> None:
+    """Raise when ``directory`` holds files named like checkpoints but none of them is readable."""
+    if files := [p.name for p in _named(directory)]:
+        raise CheckpointError(f"every checkpoint in {directory} is corrupt: {files}")
+
+
 def checkpoints(directory: str | Path) -> list[Path]:
     """Every checkpoint in ``directory`` whose manifest is readable, oldest first; each file
     named like a checkpoint whose manifest cannot be read is logged and left out."""
@@ -149,7 +160,7 @@ def checkpoints(directory: str | Path) -> list[Path]:
     if not directory.is_dir():
         return []
     good = list(rotation(directory, 1).checkpoints())
-    for path in sorted(set(directory.glob(f"{PREFIX}-*.torchrl")) - set(good)):
+    for path in sorted(set(_named(directory)) - set(good)):
         log.warning("skipping %s: its manifest cannot be read (truncated or corrupt)", path)
     return good
 
@@ -158,9 +169,7 @@ def load_latest_good(ckpt: Checkpoint, directory: str | Path) -> tuple[Path, dic
     """Load the newest checkpoint in ``directory`` that loads; warn about each one skipped."""
     found = checkpoints(directory)
     if not found:
-        files = sorted(p.name for p in Path(directory).glob(f"{PREFIX}-*.torchrl"))
-        if files:
-            raise CheckpointError(f"every checkpoint in {directory} is corrupt: {files}")
+        _refuse_unreadable(Path(directory))
         raise CheckpointError(f"no checkpoint found in {directory}: nothing to resume")
     reasons = []
     for path in reversed(found):
@@ -181,9 +190,7 @@ def resolve_checkpoint(path: str | Path) -> Path:
         found = checkpoints(d)
         if found:
             return found[-1]
-        files = sorted(p.name for p in d.glob(f"{PREFIX}-*.torchrl")) if d.is_dir() else []
-        if files:
-            raise CheckpointError(f"every checkpoint in {d} is corrupt: {files}")
+        _refuse_unreadable(d)
     raise CheckpointError(f"{path} is neither a checkpoint file nor a folder holding checkpoints")
 
 
@@ -199,17 +206,23 @@ def read_run(path: str | Path) -> tuple[dict, dict, dict]:
     ckpt = Checkpoint(
         format="archive", config=config, dataset=dataset, trainer=trainer, format_version=version
     )
+    error = None
     try:
-        load_checkpoint(ckpt, path, components=["format_version"])
-    except CheckpointError:  # no version: written before versions existed, or corrupt
-        load_checkpoint(ckpt, path, components=["config"])  # raises if it is corrupt
+        load_checkpoint(ckpt, path, components=["format_version", "config", "dataset", "trainer"])
+    except CheckpointError as e:  # no version (written before versions existed), or corrupt
+        error = e
+        try:
+            load_checkpoint(ckpt, path, components=["format_version"])
+        except CheckpointError:  # unversioned, unless even its config does not load
+            load_checkpoint(ckpt, path, components=["config"])
     if version.get("version") != FORMAT_VERSION:
         raise CheckpointError(
             f"checkpoint {path} has format version {version.get('version', 1)}; this mimicd "
             f"reads version {FORMAT_VERSION}. Retrain it, or load it with the mimicd release "
             "that wrote it"
         )
-    load_checkpoint(ckpt, path, components=["config", "dataset", "trainer"])
+    if error is not None:  # versioned, but another part does not load
+        raise error
     return config, dataset, trainer
 
 
@@ -224,9 +237,10 @@ def stats_from_json(d: dict) -> TensorDict:
     return td
 
 
-def load_component(path: str | Path, name: str, module) -> None:
-    """Load the stored component ``name`` (e.g. ``"policy"``, ``"ema"``) into ``module``."""
-    load_checkpoint(Checkpoint(format="archive", **{name: module}), path, components=[name])
+def load_components(path: str | Path, **modules) -> None:
+    """Load the stored components named by the keywords (e.g. ``policy=``, ``ema=``) into the
+    given modules; nothing else of the checkpoint is read."""
+    load_checkpoint(Checkpoint(format="archive", **modules), path, components=list(modules))
 
 
 def load_weights(path: str | Path, policy: torch.nn.Module, ema: torch.nn.Module | None = None):
@@ -239,7 +253,7 @@ def load_weights(path: str | Path, policy: torch.nn.Module, ema: torch.nn.Module
     saved_ema = config.get("train", {}).get("ema_decay", 0) > 0
     parts = {"policy": policy} | ({"ema": ema} if ema is not None and saved_ema else {})
     try:
-        load_checkpoint(Checkpoint(format="archive", **parts), path, components=list(parts))
+        load_components(path, **parts)
     except RuntimeError as e:  # load_state_dict: missing keys or shape mismatch
         if isinstance(e, CheckpointError):
             raise

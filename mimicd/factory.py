@@ -107,15 +107,16 @@ class HeadBuilder:
 
     def __call__(self, obs_norm: Normalizer, parts: list[Part]) -> DiffusionHead:
         idx = [p.agent for p in parts]  # whose actions make up the plan (several: centralized)
+        windows = self.windows(idx) if self.data is not None else None
         action_norm = Normalizer(*parts_stats(self.stats, self.agents, parts))
         if self.dc.plan_frame == "relative":
-            action_norm = self.relative_norm(idx, action_norm.mean.shape[-1])
+            action_norm = self.relative_norm(windows, action_norm.mean.shape[-1])
         sigma_data = self.dc.edm.sigma_data
         head = DiffusionHead(
             self.dc, obs_norm, action_norm, 1.0 if sigma_data is None else sigma_data
         )
-        if sigma_data is None and self.data is not None:
-            head.sigma_data.fill_(self.measure_sigma_data(head, idx))
+        if sigma_data is None and windows is not None:
+            head.sigma_data.fill_(self.measure_sigma_data(head, windows))
         return head
 
     def windows(self, idx: list[int]) -> tuple[torch.Tensor, torch.Tensor]:
@@ -128,20 +129,20 @@ class HeadBuilder:
         state = torch.cat([agent_entry(self.data, self.agents, i, STATE_KEY) for i in idx], -1)
         return actions[table], state
 
-    def measure_sigma_data(self, head: DiffusionHead, idx: list[int]) -> float:
-        """σd = std of the head's normalised training plans over every window."""
-        actions, state = self.windows(idx)
+    def measure_sigma_data(self, head: DiffusionHead, windows) -> float:
+        """σd = std of the head's normalised training plans over every window (:meth:`windows`)."""
+        actions, state = windows
         with torch.no_grad():
             plans = head.clean_plan(actions, state)  # [F, H, D]
         return float(plans.double().std())
 
-    def relative_norm(self, idx: list[int], dims: int) -> Normalizer:
-        """Per-step statistics ``[H, D]`` of the plans' offsets from the current state
-        (``plan_frame="relative"``); placeholders without data (a checkpoint holds them)."""
+    def relative_norm(self, windows, dims: int) -> Normalizer:
+        """Per-step statistics ``[H, D]`` of the plans' offsets from the current state over every
+        window (``plan_frame="relative"``); placeholders without data (a checkpoint holds them)."""
         h = self.dc.horizon
-        if self.data is None:
+        if windows is None:
             return Normalizer(torch.zeros(h, dims), torch.ones(h, dims))
-        actions, state = self.windows(idx)
+        actions, state = windows
         plans = actions.double()  # [F, H, D]
         if self.dc.inpaint_state:
             plans = torch.cat([state.double().unsqueeze(1), plans[:, : h - 1]], dim=1)

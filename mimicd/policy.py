@@ -57,11 +57,15 @@ class MultiAgentPolicy(nn.Module):
         super().__init__()
         self.agents = list(agents)
         self.obs_fns = obs_fns
-        self.n_action_steps = n_action_steps
         self.queues = ActionQueues(len(agents), n_action_steps)
         bounds = bounds or [None] * len(agents)
         self.bounds = nn.ModuleList(b if b is not None else nn.Identity() for b in bounds)
         self._generators: list[torch.Generator] | None = None
+
+    @property
+    def n_action_steps(self) -> int:
+        """h, the plan steps each agent executes before it replans."""
+        return self.queues.n_action_steps
 
     @property
     def device(self) -> torch.device:

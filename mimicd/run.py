@@ -29,7 +29,7 @@ from torch.optim.swa_utils import AveragedModel
 from mimicd.checkpoint import (
     Checkpointer,
     CheckpointError,
-    load_component,
+    load_components,
     read_run,
     resolve_checkpoint,
     stats_from_json,
@@ -40,7 +40,6 @@ from mimicd.config import (
     PolicyConfig,
     TrainRunConfig,
     from_dict,
-    json_ready,
     to_dict,
 )
 from mimicd.data import compute_stats, load, read_info, resolve_dataset
@@ -183,7 +182,7 @@ def make_trainer(
         f"{data.frames.batch_size[0]} frames, agents {data.spec.agent_names}; "
         f"{n_params / 1e6:.2f} M parameters"
     )
-    run_config = to_dict(cfg) | {"dataset": str(cfg.dataset), "output_dir": str(out)}
+    run_config = to_dict(cfg) | {"output_dir": str(out)}
     sampler_gen = torch.Generator().manual_seed(cfg.train.seed)
     sampler = WindowSampler(data.frames, cfg.policy.horizon, cfg.train.batch_size, sampler_gen)
     checkpointer = Checkpointer(
@@ -226,10 +225,10 @@ def load_policy(
     policy = make_policy(run.policy, spec, stats_from_json(dataset["stats"]), measure=False)
     if ema and run.train.ema_decay > 0:
         averaged = AveragedModel(policy, use_buffers=True)
-        load_component(path, "ema", averaged)
+        load_components(path, ema=averaged)
         policy = averaged.module
     else:
-        load_component(path, "policy", policy)
+        load_components(path, policy=policy)
     return policy.to(device).eval(), run
 
 
@@ -246,5 +245,5 @@ def with_execution(policy: PolicyConfig, execution, path) -> PolicyConfig:
             f"a {policy.label!r} policy"
         )
     dc = policy.diffusion
-    new = dataclasses.replace(dc.execution, **json_ready(execution))
+    new = dataclasses.replace(dc.execution, **execution)
     return dataclasses.replace(policy, diffusion=dataclasses.replace(dc, execution=new))
