@@ -26,7 +26,9 @@ from it is :mod:`mimicd.run`.
 
 from __future__ import annotations
 
+import json
 import logging
+import math
 import zipfile
 from collections.abc import Callable
 from pathlib import Path, PurePosixPath
@@ -34,7 +36,6 @@ from pathlib import Path, PurePosixPath
 import torch
 from tensordict import TensorDict
 from torchrl.checkpoint import Checkpoint, CheckpointRotation, GlobalRNGState
-from torchrl.checkpoint import CheckpointError as TorchRLCheckpointError
 
 log = logging.getLogger(__name__)
 
@@ -109,18 +110,43 @@ def check_archive(path: Path) -> None:
     ``other.pickle``, or a ``torch.save`` file) could run code when loaded."""
     try:
         with zipfile.ZipFile(path) as archive:
-            names = archive.namelist()
+            sizes = {info.filename: info.file_size for info in archive.infolist()}
+            for name in sizes:
+                parts = PurePosixPath(name).parts
+                if name.startswith("/") or ".." in parts or not name.endswith(SAFE_SUFFIXES):
+                    raise CheckpointError(
+                        f"checkpoint {path} holds the entry {name!r}, which is neither JSON nor a "
+                        "raw tensor file. mimicd never writes such entries and refuses to load a "
+                        "file that could run code: do not use this checkpoint"
+                    )
+            for name in sizes:
+                if name.endswith("/meta.json"):
+                    _check_tensor_sizes(path, name, json.loads(archive.read(name)), sizes)
     except FileNotFoundError as e:
         raise CheckpointError(f"checkpoint {path} does not exist") from e
-    except (zipfile.BadZipFile, OSError) as e:
+    except CheckpointError:
+        raise
+    except Exception as e:  # any failure to parse a damaged file: BadZipFile, a bad header...
         raise _corrupt(path, e) from e
-    for name in names:
-        parts = PurePosixPath(name).parts
-        if name.startswith("/") or ".." in parts or not name.endswith(SAFE_SUFFIXES):
-            raise CheckpointError(
-                f"checkpoint {path} holds the entry {name!r}, which is neither JSON nor a raw "
-                "tensor file. mimicd never writes such entries and refuses to load a file that "
-                "could run code: do not use this checkpoint"
+
+
+def _check_tensor_sizes(path: Path, meta_name: str, meta: dict, sizes: dict[str, int]) -> None:
+    """Every raw tensor must hold exactly the bytes its shape and dtype in ``meta.json`` need: a
+    tensor read with another dtype or shape would load as other numbers without any error."""
+    folder = meta_name.removesuffix("meta.json")
+    for key, entry in meta.items():
+        if not (isinstance(entry, dict) and "dtype" in entry and "shape" in entry):
+            continue  # tensordict's own bookkeeping (class, batch size)
+        name = f"{folder}{key}.memmap"
+        dtype = getattr(torch, str(entry["dtype"]).removeprefix("torch."), None)
+        if not isinstance(dtype, torch.dtype) or name not in sizes:
+            raise _corrupt(path, f"{meta_name} describes {key!r} as {entry}, without its data")
+        need = math.prod(entry["shape"]) * dtype.itemsize
+        if sizes[name] != need:
+            raise _corrupt(
+                path,
+                f"{name} holds {sizes[name]} bytes, but {meta_name} gives it shape "
+                f"{entry['shape']} and {entry['dtype']} ({need} bytes)",
             )
 
 
@@ -137,7 +163,11 @@ def load_checkpoint(ckpt: Checkpoint, path: str | Path, components=None) -> dict
         result = ckpt.load(path, components=components)
     except FileNotFoundError as e:
         raise CheckpointError(f"checkpoint {path} does not exist") from e
-    except (TorchRLCheckpointError, zipfile.BadZipFile, OSError, KeyError, ValueError) as e:
+    except RuntimeError as e:
+        if "state_dict" not in str(e):  # load_state_dict: missing keys or a shape mismatch
+            raise _corrupt(path, e) from e
+        raise CheckpointError(f"the weights in {path} do not fit this policy: {e}") from e
+    except Exception as e:  # any failure to parse a damaged file
         raise _corrupt(path, e) from e
     return dict(result.values)
 
@@ -252,12 +282,7 @@ def load_weights(path: str | Path, policy: torch.nn.Module, ema: torch.nn.Module
     config, _, _ = read_run(path)
     saved_ema = config.get("train", {}).get("ema_decay", 0) > 0
     parts = {"policy": policy} | ({"ema": ema} if ema is not None and saved_ema else {})
-    try:
-        load_components(path, **parts)
-    except RuntimeError as e:  # load_state_dict: missing keys or shape mismatch
-        if isinstance(e, CheckpointError):
-            raise
-        raise CheckpointError(f"the weights in {path} do not fit this policy: {e}") from e
+    load_components(path, **parts)
     if ema is not None and not saved_ema:
         ema.module.load_state_dict(policy.state_dict())
 

@@ -94,6 +94,15 @@ def write_dataset(
     return episodes
 
 
+def unseal(root: Path) -> Path:
+    """Drop the checksums of a written dataset, as if another LeRobot tool had written it: only
+    the reader's structural checks then stand between an edited file and the data."""
+    from mimicd.data.integrity import CHECKSUMS_PATH
+
+    (root / CHECKSUMS_PATH).unlink()
+    return root
+
+
 @pytest.fixture(scope="session")
 def reference() -> Path:
     path = reference_dir()

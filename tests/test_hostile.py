@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from conftest import make_spec, recipe, write_dataset
+from conftest import make_spec, recipe, unseal, write_dataset
 
 from mimicd import checkpoint as ckpt_io
 from mimicd import run
@@ -205,8 +205,9 @@ def _rewrite(root: Path, change) -> Path:
 
 @pytest.fixture
 def small(tmp_path) -> Path:
+    """A dataset without checksums (as another tool writes them): the structural checks alone."""
     write_dataset(tmp_path / "ds", make_spec(2, goal=False), [12, 9])
-    return tmp_path / "ds"
+    return unseal(tmp_path / "ds")
 
 
 def test_a_ragged_list_column_is_refused_naming_feature_episode_and_frame(small):

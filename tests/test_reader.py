@@ -9,7 +9,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 import torch
-from conftest import make_spec, write_dataset
+from conftest import make_spec, unseal, write_dataset
 
 from mimicd.data import DatasetError, load, read_info
 
@@ -70,10 +70,13 @@ def test_missing_and_corrupt_files_are_named(tmp_path):
     data = next((root / "data").rglob("*.parquet"))
     original = data.read_bytes()
     data.write_bytes(original[: len(original) // 2])
+    with pytest.raises(DatasetError, match=rf"{data} has changed since the dataset was written"):
+        load(root)  # sealed: the checksum names it first
+    unseal(root)
     with pytest.raises(DatasetError, match=rf"{data}.*corrupt"):
         load(root)
     data.unlink()
-    with pytest.raises(DatasetError, match="holds no parquet files"):
+    with pytest.raises(DatasetError, match=rf"{data} is missing: meta/episodes places"):
         load(root)
     data.write_bytes(original)
     (root / "meta/agents.json").write_text("{not json")
@@ -89,6 +92,7 @@ def test_missing_and_corrupt_files_are_named(tmp_path):
 def test_nan_in_stored_frames_names_episode_and_feature(tmp_path):
     root = tmp_path / "ds"
     write_dataset(root, make_spec(), [3, 4])
+    unseal(root)
     path = next((root / "data").rglob("*.parquet"))
     table = pq.read_table(path)
     col = table["action.agent_1"].combine_chunks()
@@ -106,6 +110,7 @@ def test_nan_in_stored_frames_names_episode_and_feature(tmp_path):
 def test_metadata_that_disagrees_with_data_is_reported(tmp_path):
     root = tmp_path / "ds"
     write_dataset(root, make_spec(), [3, 4])
+    unseal(root)
     info = json.loads((root / "meta/info.json").read_text())
     info["total_frames"] = 99
     (root / "meta/info.json").write_text(json.dumps(info))

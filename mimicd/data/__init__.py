@@ -7,12 +7,14 @@ Public API (stable names):
 * :func:`import_official` — official MIMIC-D ``.npy`` files -> a new dataset
 * :func:`resolve_dataset` — a folder, or ``official:<env>`` (imported once, then cached)
 * :func:`to_hdf5` / :func:`from_hdf5` — robomimic-layout HDF5 interop
+* :func:`seal` / :func:`verify` — per-file checksums that make a damaged file an error
 * :class:`MultiAgentDatasetWriter` — write joint multi-agent episodes (crash-safe)
 * :class:`WindowSampler` — episode-aware training windows
 * :func:`compute_stats` / :func:`load_stats` — per-agent normalisation statistics
 """
 
 from mimicd.data.hdf5 import from_hdf5, to_hdf5
+from mimicd.data.integrity import seal, verify
 from mimicd.data.lerobot_io import recover
 from mimicd.data.official import import_official, resolve_dataset
 from mimicd.data.reader import DatasetInfo, load, read_info
@@ -38,6 +40,8 @@ __all__ = [
     "read_info",
     "recover",
     "resolve_dataset",
+    "seal",
     "to_hdf5",
+    "verify",
     "window_table",
 ]

@@ -7,8 +7,9 @@ episode would fix that but costs O(episodes) per episode (0.7 s at 50 episodes, 
 
 So a writing session keeps, in ``<root>/.mimicd_session/``:
 
-* ``snapshot/``: copies of ``meta/info.json``, ``meta/stats.json``, ``meta/tasks.parquet`` and the
-  list of data / episode-metadata files as they were when the session started (a valid dataset);
+* ``snapshot/``: copies of ``meta/info.json``, ``meta/stats.json``, ``meta/tasks.parquet``, the
+  checksums of :mod:`mimicd.data.integrity`, and the list of data / episode-metadata files as
+  they were when the session started (a valid dataset);
 * ``journal/episode_<i>.npz``: every episode completed in this session, written atomically
   (temporary file + ``os.replace``) right after it is handed to LeRobot;
 * ``session.json``: present while a session is open.
@@ -31,7 +32,12 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 SESSION_DIR = ".mimicd_session"
-_SNAPSHOT_FILES = ("meta/info.json", "meta/stats.json", "meta/tasks.parquet")
+_SNAPSHOT_FILES = (
+    "meta/info.json",
+    "meta/stats.json",
+    "meta/tasks.parquet",
+    "meta/mimicd_checksums.json",
+)
 _TRACKED_DIRS = ("data", "meta/episodes")
 
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from mimicd import keys
-from mimicd.data import journal
+from mimicd.data import integrity, journal
 from mimicd.data.schema import DatasetError, DatasetSpec
 
 log = logging.getLogger(__name__)
@@ -89,6 +89,7 @@ def recover(root: str | Path, repo_id: str | None = None) -> int:
         write_episode(ds, arrays, task)
     ds.finalize()
     write_card(root)
+    integrity.seal(root)
     journal.end(root)
     log.warning("recovered %s: replayed %d journaled episode(s)", root, len(episodes))
     return len(episodes)

@@ -12,15 +12,16 @@ batch ``[F]`` (all frames, in dataset order)::
     (<agent>, "observation", "state"), (<agent>, "action"), ... [F, D]     heterogeneous agents
 
 Agent order is ``meta/agents.json``'s. Nothing needs the network; corrupt or inconsistent files
-raise :class:`DatasetError` naming the file, episode and feature. Reading never writes: a folder
-left by an interrupted writer is refused with the command that recovers it
-(:func:`mimicd.data.recover`).
+raise :class:`DatasetError` naming the file, episode and feature. A folder mimicd wrote is first
+checked against its per-file checksums (:mod:`mimicd.data.integrity`), so a damaged file is named
+instead of read as other numbers. Reading never writes: a folder left by an interrupted writer is
+refused with the command that recovers it (:func:`mimicd.data.recover`).
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +31,7 @@ import torch
 from tensordict import TensorDict
 
 from mimicd import keys
-from mimicd.data import journal
+from mimicd.data import integrity, journal
 from mimicd.data.schema import DatasetError, DatasetSpec
 
 _ROOT_COLUMNS = {
@@ -51,6 +52,10 @@ class DatasetInfo:
     tasks: tuple[str, ...]  # task text by task_index
     episode_lengths: tuple[int, ...]  # by episode index
     episode_tasks: tuple[str, ...]  # the (first) task of each episode
+    # every task of each episode (LeRobot allows several; mimicd writes one)
+    episode_task_lists: tuple[tuple[str, ...], ...] = field(default=(), repr=False)
+    # the frame file of each episode (relative to root), where meta/episodes records it
+    episode_files: tuple[str, ...] = field(default=(), repr=False)
 
     @property
     def num_episodes(self) -> int:
@@ -97,32 +102,75 @@ def read_info(root: str | Path) -> DatasetInfo:
     if not root.is_dir():
         raise DatasetError(f"{root} is not a folder (expected a mimicd dataset folder)")
     _check_complete(root)
+    integrity.verify(root)
     spec = DatasetSpec.read(root)
-    tasks_table = _read_table(root / "meta/tasks.parquet", "the task list")
-    order = np.argsort(tasks_table["task_index"].to_numpy())
-    tasks = tuple(tasks_table["task"].to_pylist()[i] for i in order)
+    tasks = _tasks(root / "meta/tasks.parquet")
     ep_files = sorted((root / "meta/episodes").glob("chunk-*/file-*.parquet"))
     if not ep_files:
         raise DatasetError(f"{root / 'meta/episodes'} holds no episode metadata files")
-    episodes = pa.concat_tables(
-        [
-            _read_table(p, "episode metadata").select(["episode_index", "length", "tasks"])
-            for p in ep_files
-        ]
-    ).sort_by("episode_index")
+    tables = [_episode_table(p) for p in ep_files]
+    source = np.concatenate([np.full(len(t), k) for k, t in enumerate(tables)])
+    episodes = pa.concat_tables(tables)
+    order = np.argsort(episodes["episode_index"].to_numpy(), kind="stable")
+    episodes, source = episodes.take(order), source[order]
     index = episodes["episode_index"].to_numpy()
-    if not np.array_equal(index, np.arange(len(index))):
-        raise DatasetError(f"{root / 'meta/episodes'}: episode indices are not 0..{len(index) - 1}")
+    wrong = index != np.arange(len(index))
+    if wrong.any():
+        i = int(np.argmax(wrong))
+        raise DatasetError(
+            f"{ep_files[source[i]]}: episode indices are not 0..{len(index) - 1} (episode "
+            f"{int(index[i])} where {i} belongs: duplicated or missing)"
+        )
     info = json.loads((root / "meta/info.json").read_text())
     lengths = tuple(int(x) for x in episodes["length"].to_numpy())
+    task_lists = [tuple(t or ()) for t in episodes["tasks"].to_pylist()]
+    for i, (n, listed) in enumerate(zip(lengths, task_lists, strict=True)):
+        unknown = [t for t in listed if t not in tasks]
+        if n < 1 or not listed or unknown:
+            what = f"length {n}" if n < 1 else f"tasks {list(listed)}, not in meta/tasks.parquet"
+            raise DatasetError(f"{ep_files[source[i]]}: episode {i} has {what}")
     if info.get("total_episodes") != len(lengths) or info.get("total_frames") != sum(lengths):
         raise DatasetError(
             f"{root / 'meta/info.json'} counts {info.get('total_episodes')} episodes / "
             f"{info.get('total_frames')} frames, but meta/episodes holds {len(lengths)} / "
             f"{sum(lengths)}"
         )
-    ep_tasks = tuple(t[0] for t in episodes["tasks"].to_pylist())
-    return DatasetInfo(root, spec, tasks, lengths, ep_tasks)
+    ep_tasks = tuple(t[0] for t in task_lists)
+    files = ()
+    template = info.get("data_path")
+    if template and "data/file_index" in episodes.column_names:
+        chunks, numbers = episodes["data/chunk_index"].to_pylist(), episodes["data/file_index"]
+        files = tuple(
+            template.format(chunk_index=c, file_index=f)
+            for c, f in zip(chunks, numbers.to_pylist(), strict=True)
+        )
+    return DatasetInfo(root, spec, tasks, lengths, ep_tasks, tuple(task_lists), files)
+
+
+def _tasks(path: Path) -> tuple[str, ...]:
+    """The task texts by ``task_index`` (which must count 0..n-1)."""
+    table = _read_table(path, "the task list")
+    if not {"task_index", "task"} <= set(table.column_names):
+        raise DatasetError(f"{path}: the task list needs the columns 'task_index' and 'task'")
+    index = table["task_index"].to_numpy()
+    order = np.argsort(index, kind="stable")
+    if not np.array_equal(index[order], np.arange(len(index))):
+        raise DatasetError(f"{path}: task_index is not 0..{len(index) - 1} (duplicated or missing)")
+    texts = table["task"].to_pylist()
+    return tuple(texts[i] for i in order)
+
+
+def _episode_table(path: Path) -> pa.Table:
+    table = _read_table(path, "episode metadata")
+    missing = {"episode_index", "length", "tasks"} - set(table.column_names)
+    if missing:
+        raise DatasetError(f"{path}: episode metadata lacks the columns {sorted(missing)}")
+    refs = ["data/chunk_index", "data/file_index"]
+    return (
+        table.select(["episode_index", "length", "tasks", *refs])
+        if set(refs) <= set(table.column_names)
+        else table.select(["episode_index", "length", "tasks"])
+    )
 
 
 def _column(table: pa.Table, name: str, dim: int, path: Path) -> np.ndarray:
@@ -172,13 +220,21 @@ def load(root: str | Path, group: str = "auto") -> TensorDict:
         raise ValueError(f"group must be 'auto', 'stack' or 'per_agent', got {group!r}")
     info = read_info(root)
     spec, root = info.spec, info.root
+    for episode, rel in enumerate(info.episode_files):
+        if not (root / rel).is_file():
+            raise DatasetError(
+                f"{root / rel} is missing: meta/episodes places the frames of episode {episode} "
+                "in it"
+            )
     files = sorted((root / "data").glob("chunk-*/file-*.parquet"))
     if not files:
         raise DatasetError(f"{root / 'data'} holds no parquet files")
     dims = spec.feature_dims()
     columns: dict[str, list[np.ndarray]] = {k: [] for k in [*dims, *_ROOT_COLUMNS]}
-    for path in files:
+    source = []  # the file of every frame, to name it in errors
+    for k, path in enumerate(files):
         table = _read_table(path, "frame data")
+        source.append(np.full(len(table), k))
         for name, dim in dims.items():
             columns[name].append(_column(table, name, dim, path))
         for name in _ROOT_COLUMNS:
@@ -188,7 +244,7 @@ def load(root: str | Path, group: str = "auto") -> TensorDict:
     data = {k: np.concatenate(v) for k, v in columns.items()}
     order = np.argsort(data["index"], kind="stable")
     data = {k: v[order] for k, v in data.items()}
-    _check_frames(data, info, dims)
+    _check_frames(data, info, dims, [files[k] for k in np.concatenate(source)[order]])
 
     n = len(data["index"])
     td = TensorDict({}, batch_size=[n])
@@ -218,34 +274,57 @@ def load(root: str | Path, group: str = "auto") -> TensorDict:
     return td
 
 
-def _check_frames(data: dict[str, np.ndarray], info: DatasetInfo, dims: dict[str, int]) -> None:
-    root = info.root
+def _check_frames(
+    data: dict[str, np.ndarray], info: DatasetInfo, dims: dict[str, int], file_of: list[Path]
+) -> None:
+    """The frames must be exactly the episodes meta/episodes describes, in order, with tasks of
+    meta/tasks.parquet and finite values; ``file_of[i]`` is the file frame ``i`` was read from."""
     n = len(data["index"])
-    if n != info.num_frames or not np.array_equal(data["index"], np.arange(n)):
+    if n != info.num_frames:
         raise DatasetError(
-            f"{root / 'data'}: holds {n} frames with indices that are not 0..{info.num_frames - 1} "
-            "as meta/episodes describes"
+            f"{info.root / 'data'}: holds {n} frames, but meta/episodes describes {info.num_frames}"
         )
     starts = np.cumsum((0, *info.episode_lengths))[:-1]
-    expected_episode = np.repeat(np.arange(info.num_episodes), info.episode_lengths)
-    if not np.array_equal(data["episode_index"], expected_episode):
-        raise DatasetError(f"{root / 'data'}: episode_index does not match meta/episodes lengths")
-    expected_frame = np.arange(n) - np.repeat(starts, info.episode_lengths)
-    if not np.array_equal(data["frame_index"], expected_frame):
-        raise DatasetError(f"{root / 'data'}: frame_index does not count 0..length-1 per episode")
+    expected = {
+        "index": np.arange(n),
+        "episode_index": np.repeat(np.arange(info.num_episodes), info.episode_lengths),
+        "frame_index": np.arange(n) - np.repeat(starts, info.episode_lengths),
+    }
+    for name, want in expected.items():
+        wrong = data[name] != want
+        if wrong.any():
+            i = int(np.argmax(wrong))
+            raise DatasetError(
+                f"{file_of[i]}: {name} is {int(data[name][i])} where {int(want[i])} belongs "
+                f"(frame {int(expected['frame_index'][i])} of episode "
+                f"{int(expected['episode_index'][i])} as meta/episodes describes them)"
+            )
     tasks = data["task_index"]
-    if len(tasks) and (tasks.min() < 0 or tasks.max() >= len(info.tasks)):
-        i = int(np.argmax((tasks < 0) | (tasks >= len(info.tasks))))
+    bad = (tasks < 0) | (tasks >= len(info.tasks))
+    if not bad.any():  # every frame's task is one of its episode's tasks in meta/episodes
+        allowed = [{info.tasks.index(t) for t in ts} for ts in info.episode_task_lists]
+        bad = np.fromiter(
+            (t not in allowed[e] for t, e in zip(tasks, data["episode_index"], strict=True)),
+            bool,
+            count=len(tasks),
+        )
+    if bad.any():
+        i = int(np.argmax(bad))
+        where = f"at episode {int(data['episode_index'][i])}, frame {int(data['frame_index'][i])}"
+        if 0 <= tasks[i] < len(info.tasks):
+            raise DatasetError(
+                f"{file_of[i]}: task_index {int(tasks[i])} {where} is task "
+                f"{info.tasks[tasks[i]]!r}, which meta/episodes does not list for that episode"
+            )
         raise DatasetError(
-            f"{root / 'data'}: task_index {int(tasks[i])} at episode "
-            f"{int(data['episode_index'][i])}, frame {int(data['frame_index'][i])} is not in "
-            f"meta/tasks.parquet ({len(info.tasks)} tasks)"
+            f"{file_of[i]}: task_index {int(tasks[i])} {where} is not in meta/tasks.parquet "
+            f"({len(info.tasks)} tasks)"
         )
     for name in dims:
         bad = ~np.isfinite(data[name]).all(axis=1)
         if bad.any():
             i = int(np.argmax(bad))
             raise DatasetError(
-                f"{root}: feature '{name}' holds NaN or inf at episode "
+                f"{file_of[i]}: feature '{name}' holds NaN or inf at episode "
                 f"{int(data['episode_index'][i])}, frame {int(data['frame_index'][i])}"
             )

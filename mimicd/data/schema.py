@@ -201,8 +201,11 @@ class DatasetSpec:
         root = Path(root)
         agents_json = _read_json(root / AGENTS_PATH, "the agent list of a mimicd dataset")
         info = _read_json(root / "meta/info.json", "LeRobot's dataset info")
-        scene_file = root / SCENE_PATH
-        scene = Scene.from_json(_read_json(scene_file, "")) if scene_file.exists() else Scene()
+        scene_json = _read_json(root / SCENE_PATH, "the scene, written with agents.json")
+        try:
+            scene = Scene.from_json(scene_json)
+        except (AttributeError, KeyError, TypeError, ValueError) as e:
+            raise DatasetError(f"{root / SCENE_PATH} is malformed ({e})") from e
         try:
             agents = tuple(
                 AgentSpec(

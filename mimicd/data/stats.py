@@ -55,14 +55,17 @@ def load_stats(root: str | Path) -> TensorDict:
     if not path.exists():
         raise DatasetError(f"{path} is missing (the dataset's statistics)")
     try:
-        raw = json.loads(path.read_text())
-    except json.JSONDecodeError as e:
+        raw = json.loads(path.read_bytes().decode())
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
         raise DatasetError(f"{path} is corrupt (not valid JSON: {e})") from e
 
     def get(feature: str) -> dict[str, torch.Tensor]:
-        if feature not in raw:
+        if not isinstance(raw, dict) or feature not in raw:
             raise DatasetError(f"{path} has no statistics for '{feature}'")
-        return {s: torch.tensor(raw[feature][s], dtype=torch.float32) for s in STATS}
+        try:
+            return {s: torch.tensor(raw[feature][s], dtype=torch.float32) for s in STATS}
+        except (KeyError, TypeError, ValueError) as e:
+            raise DatasetError(f"{path}: the statistics of '{feature}' are malformed ({e})") from e
 
     out = TensorDict({}, batch_size=[])
     kinds = list(spec.agents[0].feature_names())

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from mimicd import keys
-from mimicd.data import journal
+from mimicd.data import integrity, journal
 from mimicd.data.lerobot_io import (
     CARD_META_PATH,
     lerobot_dataset,
@@ -234,7 +234,8 @@ class MultiAgentDatasetWriter:
         tmp.replace(path)
 
     def close(self) -> None:
-        """Finalize LeRobot's files and the dataset card. Unsaved frames are discarded."""
+        """Finalize LeRobot's files and the dataset card, and seal the folder with its checksums
+        (:mod:`mimicd.data.integrity`). Unsaved frames are discarded."""
         if self._closed:
             return
         if self._frames:
@@ -242,6 +243,7 @@ class MultiAgentDatasetWriter:
             self._frames = []
         self._ds.finalize()
         write_card(self.root)
+        integrity.seal(self.root)
         journal.end(self.root)
         self._closed = True
 
