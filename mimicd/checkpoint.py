@@ -30,7 +30,7 @@ import json
 import logging
 import math
 import zipfile
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path, PurePosixPath
 
 import torch
@@ -73,11 +73,50 @@ def generators_state(gens: dict[str, torch.Generator]) -> StateOf:
     return StateOf(lambda: {name: g.get_state() for name, g in gens.items()}, set_)
 
 
+class Strict:
+    """``obj``'s state, restored only where every stored tensor has the dtype and shape of the one
+    it replaces: ``load_state_dict`` would silently cast, say, int32 bits into float weights."""
+
+    def __init__(self, obj):
+        self.obj = obj
+
+    def state_dict(self) -> dict:
+        return self.obj.state_dict()
+
+    def load_state_dict(self, state) -> None:
+        _check_like(state, self.obj.state_dict(), "")
+        self.obj.load_state_dict(state)
+
+
+def _check_like(stored, current, where: str) -> None:
+    if isinstance(stored, torch.Tensor) and isinstance(current, torch.Tensor):
+        if stored.dtype != current.dtype or stored.shape != current.shape:
+            raise ValueError(
+                f"state entry {where.lstrip('.') or '(root)'} is stored as {stored.dtype} "
+                f"{list(stored.shape)}, but the object it loads into holds {current.dtype} "
+                f"{list(current.shape)}"
+            )
+    elif isinstance(stored, Mapping) and isinstance(current, Mapping):
+        for key in stored.keys() & current.keys():
+            _check_like(stored[key], current[key], f"{where}.{key}")
+    elif isinstance(stored, list | tuple) and isinstance(current, list | tuple):
+        for i, (a, b) in enumerate(zip(stored, current, strict=False)):
+            _check_like(a, b, f"{where}[{i}]")
+
+
+def _strict(components: dict) -> dict:
+    return {
+        k: v if isinstance(v, dict) or not hasattr(v, "load_state_dict") else Strict(v)
+        for k, v in components.items()
+    }
+
+
 def make_checkpoint(**components) -> Checkpoint:
     """A single-file (zip) ``torchrl.checkpoint.Checkpoint`` of the given components, plus the
     process-global RNGs under ``"rng"`` and the format version. Dicts are stored as JSON, the
     rest by ``state_dict``."""
     version = {"version": FORMAT_VERSION}
+    components = _strict(components)
     return Checkpoint(format="archive", rng=GlobalRNGState(), format_version=version, **components)
 
 
@@ -270,7 +309,8 @@ def stats_from_json(d: dict) -> TensorDict:
 def load_components(path: str | Path, **modules) -> None:
     """Load the stored components named by the keywords (e.g. ``policy=``, ``ema=``) into the
     given modules; nothing else of the checkpoint is read."""
-    load_checkpoint(Checkpoint(format="archive", **modules), path, components=list(modules))
+    ckpt = Checkpoint(format="archive", **_strict(modules))
+    load_checkpoint(ckpt, path, components=list(modules))
 
 
 def load_weights(path: str | Path, policy: torch.nn.Module, ema: torch.nn.Module | None = None):

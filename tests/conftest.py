@@ -104,6 +104,37 @@ def unseal(root: Path) -> Path:
 
 
 @pytest.fixture(scope="session")
+def trained(tmp_path_factory):
+    """A tiny diffusion run (4 steps, checkpoints at 2 and 4): its TrainRunConfig."""
+    from mimicd import run
+    from mimicd.config import (
+        DiffusionConfig,
+        DiTConfig,
+        PolicyConfig,
+        TrainConfig,
+        TrainRunConfig,
+    )
+
+    root = tmp_path_factory.mktemp("trained")
+    write_dataset(root / "ds", make_spec(2), [20, 25])
+    cfg = TrainRunConfig(
+        dataset=str(root / "ds"),
+        output_dir=str(root / "run"),
+        policy=PolicyConfig(
+            diffusion=DiffusionConfig(
+                horizon=6, network=DiTConfig(width=16, depth=1, heads=2, obs_token_width=8)
+            )
+        ),
+        train=TrainConfig(steps=4, batch_size=4, checkpoint_every=2, log_every=2, progress=False),
+    )
+    out = run.prepare_output(cfg)
+    data = run.make_dataset(cfg)
+    policy = run.make_policy(cfg.policy, data.spec, data.stats, data.frames, seed=0)
+    run.make_trainer(cfg, policy, data, out, echo=lambda _: None).train()
+    return cfg
+
+
+@pytest.fixture(scope="session")
 def reference() -> Path:
     path = reference_dir()
     if path is None:

@@ -16,9 +16,7 @@ from conftest import make_spec, recipe, unseal, write_dataset
 from mimicd import checkpoint as ckpt_io
 from mimicd import run
 from mimicd.checkpoint import CheckpointError, checkpoints
-from mimicd.config import DiffusionConfig, DiTConfig, PolicyConfig, TrainConfig, TrainRunConfig
-
-TINY = DiTConfig(width=16, depth=1, heads=2, obs_token_width=8)
+from mimicd.config import TrainRunConfig
 
 
 class Payload:
@@ -29,23 +27,6 @@ class Payload:
 
     def __reduce__(self):
         return (os.system, (f"touch {self.marker}",))
-
-
-@pytest.fixture(scope="module")
-def trained(tmp_path_factory) -> TrainRunConfig:
-    root = tmp_path_factory.mktemp("hostile")
-    write_dataset(root / "ds", make_spec(2), [20, 25])
-    cfg = TrainRunConfig(
-        dataset=str(root / "ds"),
-        output_dir=str(root / "run"),
-        policy=PolicyConfig(diffusion=DiffusionConfig(horizon=6, network=TINY)),
-        train=TrainConfig(steps=4, batch_size=4, checkpoint_every=2, log_every=2, progress=False),
-    )
-    out = run.prepare_output(cfg)
-    data = run.make_dataset(cfg)
-    policy = run.make_policy(cfg.policy, data.spec, data.stats, data.frames, seed=0)
-    run.make_trainer(cfg, policy, data, out, echo=lambda _: None).train()
-    return cfg
 
 
 def arm(src: Path, dst: Path, marker: Path) -> Path:
@@ -281,3 +262,74 @@ def test_inspect_recovers_only_when_asked(tmp_path, capsys):
     inspect["main"](inspect["InspectConfig"](dataset=tmp_path / "ds", recover=True))
     assert "recovered 1 journaled episode(s)" in capsys.readouterr().out
     assert read_info(tmp_path / "ds").episode_lengths == (5, 4)
+
+
+def test_a_flipped_bit_that_parquet_reads_as_other_numbers_is_refused_by_the_seal(tmp_path):
+    import shutil
+
+    import numpy as np
+
+    from mimicd.data import DatasetError, load, seal
+
+    write_dataset(tmp_path / "ds", make_spec(2, goal=False), [12, 9])
+    original = load(tmp_path / "ds")
+    rel = "data/chunk-000/file-000.parquet"
+
+    def flipped(at: int) -> Path:
+        root = tmp_path / f"flip{at}"
+        shutil.copytree(tmp_path / "ds", root)
+        data = bytearray((root / rel).read_bytes())
+        data[at] ^= 0x10
+        (root / rel).write_bytes(bytes(data))
+        return root
+
+    def silently_other(root: Path) -> bool:  # read without the seal: other numbers, no error
+        sealed = root / "meta/mimicd_checksums.json"
+        kept = sealed.read_bytes()
+        sealed.unlink()
+        try:
+            td = load(root)
+        except DatasetError:
+            return False
+        finally:
+            sealed.write_bytes(kept)
+        return not np.array_equal(td["agents", "action"].numpy(), original["agents", "action"])
+
+    size = (tmp_path / "ds" / rel).stat().st_size
+    root = next(r for r in map(flipped, range(4, size, 7)) if silently_other(r))
+    with pytest.raises(DatasetError, match=f"{root / rel} has changed since the dataset was written"):
+        load(root)
+    seal(root)  # accepting the change on purpose: it then reads, as the edited numbers
+    assert not np.array_equal(load(root)["agents", "action"].numpy(), original["agents", "action"])
+
+
+def test_a_frame_file_added_to_a_sealed_dataset_is_refused(small, tmp_path):
+    import shutil
+
+    from mimicd.data import DatasetError, load, seal
+
+    seal(small)
+    extra = small / "data/chunk-000/file-001.parquet"
+    shutil.copy(small / "data/chunk-000/file-000.parquet", extra)
+    with pytest.raises(DatasetError, match=f"{extra} is not part of the dataset as written"):
+        load(small)
+
+
+@pytest.mark.parametrize("dtype", ["torch.int32", "torch.float16"])
+def test_a_checkpoint_tensor_of_another_dtype_is_refused(trained, tmp_path, dtype):
+    """int32 has float32's size, so only the stored dtype can tell; float16 has half the bytes."""
+    source = checkpoints(Path(trained.output_dir) / "checkpoints")[-1]
+    path = tmp_path / source.name
+    with zipfile.ZipFile(source) as z:
+        entries = {n: z.read(n) for n in z.namelist()}
+    meta_name = next(n for n in entries if n.endswith("-ema/state/meta.json"))
+    meta = json.loads(entries[meta_name])
+    key = next(k for k, v in meta.items() if v.get("dtype") == "torch.float32" and v["shape"])
+    meta[key]["dtype"] = dtype
+    entries[meta_name] = json.dumps(meta).encode()
+    with zipfile.ZipFile(path, "w") as z:
+        for name, data in entries.items():
+            z.writestr(name, data)
+    expected = "is stored as torch.int32" if dtype == "torch.int32" else "bytes, but"
+    with pytest.raises(CheckpointError, match=f"checkpoint {path} .*{expected}"):
+        run.load_policy(path)

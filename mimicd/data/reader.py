@@ -66,11 +66,14 @@ class DatasetInfo:
         return sum(self.episode_lengths)
 
 
-def _read_table(path: Path, what: str) -> pa.Table:
+def _read_table(path: Path, what: str, columns: list[str] | None = None) -> pa.Table:
+    """The parquet file ``path`` (only ``columns`` that it has, when given)."""
     if not path.exists():
         raise DatasetError(f"{path} is missing ({what})")
     try:
-        return pq.read_table(path)
+        if columns is not None:
+            columns = [c for c in columns if c in pq.read_schema(path).names]
+        return pq.read_table(path, columns=columns)
     except (pa.ArrowInvalid, OSError) as e:
         raise DatasetError(
             f"{path} is corrupt ({what} cannot be read: {e}); if a writer was killed, "
@@ -107,7 +110,10 @@ def read_info(root: str | Path) -> DatasetInfo:
     tasks = _tasks(root / "meta/tasks.parquet")
     ep_files = sorted((root / "meta/episodes").glob("chunk-*/file-*.parquet"))
     if not ep_files:
-        raise DatasetError(f"{root / 'meta/episodes'} holds no episode metadata files")
+        first = root / "meta/episodes/chunk-000/file-000.parquet"
+        raise DatasetError(
+            f"{first} is missing: {root / 'meta/episodes'} holds no episode metadata"
+        )
     tables = [_episode_table(p) for p in ep_files]
     source = np.concatenate([np.full(len(t), k) for k, t in enumerate(tables)])
     episodes = pa.concat_tables(tables)
@@ -161,16 +167,12 @@ def _tasks(path: Path) -> tuple[str, ...]:
 
 
 def _episode_table(path: Path) -> pa.Table:
-    table = _read_table(path, "episode metadata")
-    missing = {"episode_index", "length", "tasks"} - set(table.column_names)
+    needed, refs = ["episode_index", "length", "tasks"], ["data/chunk_index", "data/file_index"]
+    table = _read_table(path, "episode metadata", columns=needed + refs)
+    missing = set(needed) - set(table.column_names)
     if missing:
         raise DatasetError(f"{path}: episode metadata lacks the columns {sorted(missing)}")
-    refs = ["data/chunk_index", "data/file_index"]
-    return (
-        table.select(["episode_index", "length", "tasks", *refs])
-        if set(refs) <= set(table.column_names)
-        else table.select(["episode_index", "length", "tasks"])
-    )
+    return table if set(refs) <= set(table.column_names) else table.select(needed)
 
 
 def _column(table: pa.Table, name: str, dim: int, path: Path) -> np.ndarray:
