@@ -25,6 +25,7 @@ from mimicd import keys
 from mimicd.config import RolloutConfig
 from mimicd.envs.navigation import NavigationEnv
 from mimicd.envs.tasks import make_env
+from mimicd.hardware import resolve_amp, resolve_compile
 from mimicd.policy import MultiAgentPolicy
 
 
@@ -44,12 +45,13 @@ def rollout(
     device = policy.device
     env = make_eval_env(env_name, seed, cfg, device)
     policy.eval()
-    policy.compile_planner(cfg.compile)
+    policy.compile_planner(resolve_compile(cfg.compile, device, "plan"))
     policy.reset(seed=seed)
     td = env.reset()
     steps = env.cfg.steps
     states = [td[keys.AGENTS, keys.OBSERVATION, keys.STATE]]
-    amp = torch.autocast(device.type, dtype=torch.bfloat16) if cfg.amp == "bf16" else nullcontext()
+    bf16 = resolve_amp(cfg.amp, device) == "bf16"
+    amp = torch.autocast(device.type, dtype=torch.bfloat16) if bf16 else nullcontext()
     t0 = time.perf_counter()
     for _ in tqdm(
         range(steps - 1), disable=not cfg.progress, desc=f"rollout {env_name} seed {seed}"

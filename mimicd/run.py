@@ -46,8 +46,9 @@ from mimicd.data import compute_stats, load, read_info, resolve_dataset
 from mimicd.data.schema import DatasetSpec
 from mimicd.data.windows import WindowSampler
 from mimicd.factory import make_policy
+from mimicd.hardware import describe, resolve_amp, resolve_compile
 from mimicd.policy import MultiAgentPolicy
-from mimicd.trainer import Trainer
+from mimicd.trainer import Trainer, resolve_device
 
 # What a fine-tune (``init_from``) may change of the policy settings: how the loss is shaped and
 # how the policy plans. Anything else changes the network or what it was trained to predict.
@@ -58,7 +59,8 @@ FINE_TUNE_FREE = (
     "diffusion.edm.P_std",
 )
 # Settings of how a run ran, not of what it learns: a resumed run may change them.
-HOW_IT_RAN = ("progress", "num_threads", "device")
+# amp and compile too: "auto" resolves to what the current machine runs fastest.
+HOW_IT_RAN = ("progress", "num_threads", "device", "amp", "compile")
 
 
 def output_dir(cfg: TrainRunConfig) -> Path:
@@ -182,6 +184,7 @@ def make_trainer(
         f"{data.frames.batch_size[0]} frames, agents {data.spec.agent_names}; "
         f"{n_params / 1e6:.2f} M parameters"
     )
+    cfg = resolved(cfg)  # the run config records the precision and compilation chosen
     run_config = to_dict(cfg) | {"output_dir": str(out)}
     sampler_gen = torch.Generator().manual_seed(cfg.train.seed)
     sampler = WindowSampler(data.frames, cfg.policy.horizon, cfg.train.batch_size, sampler_gen)
@@ -194,8 +197,23 @@ def make_trainer(
     elif data.init_from is not None:
         echo(f"initialised from {trainer.init_weights(data.init_from)} (weights and EMA)")
     t = cfg.train
-    echo(f"device {trainer.device}, {t.steps} steps, batch {t.batch_size}/agent, amp {t.amp}")
+    echo(describe(trainer.device))
+    echo(
+        f"device {trainer.device}, {t.steps} steps, batch {t.batch_size}/agent, amp {t.amp}, "
+        f"compile {t.compile}"
+    )
     return trainer
+
+
+def resolved(cfg: TrainRunConfig) -> TrainRunConfig:
+    """``cfg`` with ``train.amp`` and ``train.compile`` resolved for this machine (``"auto"``
+    becomes what :mod:`mimicd.hardware` chooses for the run's device)."""
+    t = cfg.train
+    device = resolve_device(t.device)
+    amp = resolve_amp(t.amp, device)
+    compiled = resolve_compile(t.compile, device, "train", t.steps)
+    train = dataclasses.replace(t, amp=amp, compile="true" if compiled else "false")
+    return dataclasses.replace(cfg, train=train)
 
 
 def load_policy(

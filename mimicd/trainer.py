@@ -38,6 +38,7 @@ from tqdm.auto import tqdm
 from mimicd.checkpoint import Checkpointer, generators_state, load_weights, resolve_checkpoint
 from mimicd.config import TrainConfig, WandbConfig
 from mimicd.data.windows import WindowSampler
+from mimicd.hardware import available_cores, resolve_amp, resolve_compile
 from mimicd.nn import MLP, DiT
 from mimicd.policy import MultiAgentPolicy
 
@@ -104,11 +105,12 @@ class Trainer:
         self.out = checkpointer.run_dir
         self.wandb_cfg = wandb_cfg or WandbConfig()
         self.device = resolve_device(cfg.device)
-        if cfg.num_threads:
-            torch.set_num_threads(cfg.num_threads)
+        torch.set_num_threads(cfg.num_threads or available_cores())
+        self.amp = resolve_amp(cfg.amp, self.device)  # "auto" -> what this hardware runs fastest
+        self.compiled = resolve_compile(cfg.compile, self.device, "train", cfg.steps)
         torch.manual_seed(cfg.seed)  # dropout and anything else on the global RNG
         self.policy = policy.to(self.device).train()
-        if cfg.compile:
+        if self.compiled:
             compile_networks(policy)
         self.n_agents = len(policy.agents)
         self.sampler = sampler
@@ -151,7 +153,7 @@ class Trainer:
         batch = self.next_batch()
         amp = (
             torch.autocast(self.device.type, dtype=torch.bfloat16)
-            if self.cfg.amp == "bf16"
+            if self.amp == "bf16"
             else nullcontext()
         )
         with amp:

@@ -26,6 +26,7 @@ from mimicd import diagnostics as diag
 from mimicd.config import DiagnoseConfig, parse_seeds
 from mimicd.data import load, resolve_dataset
 from mimicd.evaluation import load_arrays, official_reference
+from mimicd.hardware import available_cores
 from mimicd.reference import require_reference_dir
 from mimicd.run import load_policy
 
@@ -104,7 +105,7 @@ def emd_by_mode(cfg: DiagnoseConfig) -> None:
 
 
 def main(cfg: DiagnoseConfig) -> None:
-    torch.set_num_threads(cfg.threads)
+    torch.set_num_threads(cfg.threads or available_cores())
     if cfg.diagnostic == "meetings":
         return meetings(cfg)
     if cfg.diagnostic == "emd_by_mode":

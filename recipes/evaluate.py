@@ -2,8 +2,9 @@
 
     # a trained run: roll it out decentralized over seeds x episodes, then score
     uv run python recipes/evaluate.py --checkpoint outputs/train/swap_expert-mimicd --seeds 0,10,20
-    # faster planning (bf16 autocast, compiled denoisers), and other execution settings
-    uv run python recipes/evaluate.py --checkpoint RUN --rollout.amp bf16 --rollout.compile true \
+    # precision and compilation are chosen from the hardware (--rollout.amp auto,
+    # --rollout.compile auto); force them, and change how the trained policy plans
+    uv run python recipes/evaluate.py --checkpoint RUN --rollout.amp none --rollout.compile false \
         --execution.n_action_steps 5 --execution.plan_bound 0.1
     # stored rollouts (e.g. the official ones): every <method>_seed<s> array of the file
     uv run python recipes/evaluate.py --env swap \
@@ -37,14 +38,15 @@ from mimicd.evaluation import (
     save_evaluation,
     score_runs,
 )
+from mimicd.hardware import available_cores, describe
 from mimicd.run import load_policy
 
 
 def main(cfg: EvaluateConfig, given: set[str] = frozenset()) -> Path:
     """``given``: the execution settings named on the command line (they replace the run's)."""
     t0 = time.time()
-    if cfg.threads:
-        torch.set_num_threads(cfg.threads)
+    torch.set_num_threads(cfg.threads or available_cores())
+    print(describe())
     if cfg.checkpoint:
         execution = {k: getattr(cfg.execution, k) for k in given}
         policy, run = load_policy(cfg.checkpoint, ema=cfg.ema, execution=execution)

@@ -48,6 +48,7 @@ from mimicd.config import (
 )
 from mimicd.evaluation import evaluate_policy, expert_set, save_evaluation, table
 from mimicd.factory import make_policy
+from mimicd.hardware import available_cores, describe, resolve_amp
 from mimicd.run import differing_settings, load_policy, make_dataset, make_trainer, prepare_output
 from mimicd.trainer import resolve_device
 
@@ -70,6 +71,7 @@ def run_config(cfg: ReproduceConfig, dataset: str, method: str, out: Path) -> Tr
         batch_size=cfg.batch_size,
         batching="independent",
         amp=cfg.amp,
+        compile=cfg.compile,
         ema_decay=0.0 if method in ("bc", "magail") else 0.999,
         checkpoint_every=max(cfg.steps // 4, 1),
         log_every=max(cfg.steps // 40, 1),
@@ -99,11 +101,14 @@ def train_or_reuse(rc: TrainRunConfig, out: Path) -> tuple[float, str]:
 
 def main(cfg: ReproduceConfig) -> Path:
     t_all = time.time()
-    torch.set_num_threads(cfg.threads)
+    torch.set_num_threads(cfg.threads or available_cores())
+    print(describe())
     datasets = (cfg.datasets or f"official:{cfg.env}").split(",")
     seeds = parse_seeds(cfg.seeds)
     reference, reference_name = expert_set(cfg.reference, cfg.env, datasets)
-    rollout_cfg = RolloutConfig(n_episodes=cfg.n_episodes, amp=cfg.amp, progress=cfg.progress)
+    rollout_cfg = RolloutConfig(
+        n_episodes=cfg.n_episodes, amp=cfg.amp, compile=cfg.compile, progress=cfg.progress
+    )
     results, facts = {}, []
     for dataset in datasets:
         tag = dataset.replace("official:", "official_").rstrip("/").split("/")[-1]
@@ -132,7 +137,7 @@ def main(cfg: ReproduceConfig) -> Path:
 
 def write_report(path: Path, cfg, results, facts, seeds, wall, reference_name) -> None:
     command = "uv run python recipes/reproduce.py " + shlex.join(sys.argv[1:])
-    device = "CUDA" if torch.cuda.is_available() else f"CPU ({cfg.threads} threads)"
+    device = describe(resolve_device("auto"))
     lines = [
         f"# Reproduction: {cfg.env}",
         "",
@@ -145,7 +150,7 @@ def write_report(path: Path, cfg, results, facts, seeds, wall, reference_name) -
         f"Diffusion methods: DiT width {cfg.width}, depth 3, 4 heads, H = 25, h = 1, N = 10 Euler "
         f"steps, plan frame {cfg.plan_frame}, state noise {cfg.state_noise}, condition dropout "
         f"{cfg.condition_dropout}, {cfg.steps} steps of batch {cfg.batch_size} per agent, "
-        f"precision {cfg.amp}.",
+        f"precision {resolve_amp(cfg.amp, resolve_device('auto'))} (amp {cfg.amp}).",
         "",
         "| run | parameters | steps | train | evaluate |",
         "|---|---|---|---|---|",

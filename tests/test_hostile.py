@@ -297,7 +297,9 @@ def test_a_flipped_bit_that_parquet_reads_as_other_numbers_is_refused_by_the_sea
 
     size = (tmp_path / "ds" / rel).stat().st_size
     root = next(r for r in map(flipped, range(4, size, 7)) if silently_other(r))
-    with pytest.raises(DatasetError, match=f"{root / rel} has changed since the dataset was written"):
+    with pytest.raises(
+        DatasetError, match=f"{root / rel} has changed since the dataset was written"
+    ):
         load(root)
     seal(root)  # accepting the change on purpose: it then reads, as the edited numbers
     assert not np.array_equal(load(root)["agents", "action"].numpy(), original["agents", "action"])

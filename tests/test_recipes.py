@@ -109,9 +109,7 @@ def test_presets_parse_to_their_documented_values(preset):
         assert d.network.width == (128 if preset.stem.endswith("w128") else 256)
         paper_run = preset.stem.endswith(("paper", "w128"))
         assert d.loss.condition_dropout == (0.0 if paper_run else 0.2)
-        assert (cfg.train.amp, cfg.train.compile) == (
-            ("bf16", True) if paper_run else ("none", False)
-        )
+    assert (cfg.train.amp, cfg.train.compile) == ("auto", "auto")  # chosen from the hardware
     if method in ("bc", "magail"):
         assert cfg.train.ema_decay == 0.0
         assert getattr(cfg.policy, method).horizon == 1

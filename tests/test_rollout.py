@@ -21,7 +21,8 @@ from mimicd.run import load_policy
 REPO = Path(__file__).resolve().parents[1]
 SWAP = REPO / "datasets/swap_expert"
 TINY = DiTConfig(width=32, depth=1, heads=2, obs_token_width=16)
-QUIET = RolloutConfig(n_episodes=6, progress=False)
+# eager planning: compiling the planner costs seconds per shape, and has its own test
+QUIET = RolloutConfig(n_episodes=6, compile="false", progress=False)
 
 
 @pytest.fixture(scope="module")
@@ -51,8 +52,8 @@ def test_perfect_tracking_executes_the_planned_waypoint(swap_data):
     cfg = PolicyConfig(method="bc")
     torch.manual_seed(0)
     policy = make_policy(cfg, spec, stats, data).eval()
-    out = rollout(policy, "swap", 0, RolloutConfig(n_episodes=4, progress=False))
-    t = torch.as_tensor(out["trajs"])  # [E, N, T, 2]
+    fp32 = RolloutConfig(n_episodes=4, amp="none", compile="false", progress=False)
+    t = torch.as_tensor(rollout(policy, "swap", 0, fp32)["trajs"])  # [E, N, T, 2]
     from tensordict import TensorDict
 
     obs = TensorDict(
@@ -63,7 +64,10 @@ def test_perfect_tracking_executes_the_planned_waypoint(swap_data):
     plan = policy.predict_action_chunk(obs)["agents", "action"][:, :, 0]  # BC is deterministic
     assert torch.allclose(plan, t[:, :, 11], atol=1e-5)
     limited = rollout(
-        policy, "swap", 0, RolloutConfig(n_episodes=4, tracking="env", progress=False)
+        policy,
+        "swap",
+        0,
+        RolloutConfig(n_episodes=4, tracking="env", compile="false", progress=False),
     )
     steps = np.linalg.norm(np.diff(limited["trajs"], axis=2), axis=-1)
     assert steps.max() <= 0.51 + 1e-5
@@ -80,6 +84,7 @@ def test_evaluate_recipe_on_a_trained_run(tmp_path):
     out = tmp_path / "eval"
     args = ["--checkpoint", run, "--seeds", "0,1", "--rollout.n_episodes", 5]
     args += ["--reference", SWAP, "--out", out, "--execution.num_inference_steps=4"]
+    args += ["--rollout.compile", "false"]
     run_recipe("recipes/evaluate.py", *args)
     record = json.loads((out / "metrics.json").read_text())
     results = record["results"]["mimicd"]
@@ -94,14 +99,24 @@ def test_evaluate_recipe_on_a_trained_run(tmp_path):
     # in process: the same rollout, and execution settings change how it plans, not its weights
     policy, _ = load_policy(run, execution={"num_inference_steps": 4})
     ev = evaluate_policy(
-        policy, "swap", [0], RolloutConfig(n_episodes=5, progress=False), None, "mimicd"
+        policy,
+        "swap",
+        [0],
+        RolloutConfig(n_episodes=5, compile="false", progress=False),
+        None,
+        "mimicd",
     )
     assert np.array_equal(ev.runs["mimicd"][0][1], trajs["mimicd_seed0"])
     heun, cfg = load_policy(run, execution={"n_action_steps": 2, "sampler": "heun"})
     assert heun.n_action_steps == 2 and heun.cfg.execution.sampler == "heun"
     assert cfg.policy.diffusion.execution.num_inference_steps == 10  # as trained
     other = evaluate_policy(
-        heun, "swap", [0], RolloutConfig(n_episodes=5, progress=False), None, "mimicd"
+        heun,
+        "swap",
+        [0],
+        RolloutConfig(n_episodes=5, compile="false", progress=False),
+        None,
+        "mimicd",
     )
     assert not np.array_equal(other.runs["mimicd"][0][1], trajs["mimicd_seed0"])
     assert load_policy(run)[0].state_dict().keys() == heun.state_dict().keys()
@@ -130,6 +145,8 @@ def test_reproduce_recipe_smoke(tmp_path):
         tmp_path / "runs",
         "--progress",
         "false",
+        "--compile",
+        "false",
     )
     text = (tmp_path / "runs/swap/results.md").read_text()  # under --out unless --results
     assert "mimicd (swap_expert)" in text and "bc (swap_expert)" in text and "Fréchet-EMD" in text
@@ -150,6 +167,7 @@ def test_reproduce_recipe_smoke(tmp_path):
         n_episodes=3,
         out=tmp_path / "runs",
         progress=False,
+        compile="false",
     )
     with pytest.raises(ValueError, match="other policy settings"):
         reproduce["main"](other)

@@ -28,7 +28,7 @@ from mimicd.config import (
 )
 from mimicd.data import compute_stats, load
 from mimicd.factory import make_policy
-from mimicd.run import init_stats, load_policy, prepare_output
+from mimicd.run import init_stats, load_policy, prepare_output, resolved
 from mimicd.trainer import Trainer, ema_update
 
 TINY = DiTConfig(width=32, depth=1, heads=2, obs_token_width=16)
@@ -176,7 +176,9 @@ def test_load_policy_rebuilds_the_trained_policy_without_code(dataset, tmp_path)
     t = make_trainer(dataset, tmp_path, cfg)
     t.train()
     policy, run = load_policy(tmp_path)  # the run folder: its newest checkpoint
-    assert run == dataclasses.replace(cfg, output_dir=str(tmp_path)) and not policy.training
+    # the run config as given, with amp and compile as this machine resolved them
+    expected = dataclasses.replace(resolved(cfg), output_dir=str(tmp_path))
+    assert run == expected and not policy.training
     ema = params(t.ema.module)
     assert all(torch.equal(v, ema[k]) for k, v in params(policy).items())
     raw, _ = load_policy(tmp_path, ema=False)

@@ -8,6 +8,7 @@ from pathlib import Path
 from mimicd.config.checks import choice as _choice
 from mimicd.config.checks import positive as _positive
 from mimicd.config.policy import LABELS, ExecutionConfig
+from mimicd.hardware import AMP_CHOICES, compile_setting
 
 ENVS = ("swap", "road")
 
@@ -19,14 +20,19 @@ class RolloutConfig:
     convention: str = "paper"  # start convention: "paper" (evaluation) or "data" (demos)
     n_episodes: int = 100  # E, run at once
     tracking: str = "perfect"  # "perfect" (the official evaluation: no simulator) or "env"
-    amp: str = "none"  # "none" or "bf16" (autocast while planning)
-    compile: bool = False  # plan through torch.compile-d denoisers (compiles once, seconds)
+    # planning precision: "auto" (bf16 autocast where the hardware multiplies bf16 natively,
+    # else fp32), "none" (fp32) or "bf16"
+    amp: str = "auto"
+    # plan through torch.compile-d denoisers (compiles once, seconds): "auto" (on CPUs), "true"
+    # or "false"
+    compile: str = "auto"
     progress: bool = True  # tqdm bar per rollout
 
     def __post_init__(self):
         _choice(self, "convention", ("paper", "data"))
         _choice(self, "tracking", ("perfect", "env"))
-        _choice(self, "amp", ("none", "bf16"))
+        _choice(self, "amp", AMP_CHOICES)
+        self.compile = compile_setting(self.compile)
         _positive(self, "n_episodes")
 
 
@@ -48,7 +54,7 @@ class EvaluateConfig:
     methods: str | None = None  # comma-separated method prefixes of --trajectories arrays
     seeds: str = "0"  # comma-separated seeds: of the rollouts, or of the arrays to keep
     ema: bool = True  # evaluate the EMA weights
-    threads: int | None = None  # torch CPU threads (default: torch's, one per core)
+    threads: int | None = None  # torch CPU threads (default: the cores this process may use)
     reference: str = "official"  # expert set for EMD: official | a dataset folder | none
     out: str | None = None  # output folder (default outputs/eval/<name>)
     rollout: RolloutConfig = field(default_factory=RolloutConfig)
@@ -76,7 +82,8 @@ class ReproduceConfig:
     steps: int = 8000  # training steps per method
     width: int = 128  # DiT width of the diffusion methods (paper: 256)
     batch_size: int = 32
-    amp: str = "bf16"  # training and planning precision: bf16 | none
+    amp: str = "auto"  # training and planning precision: auto (bf16 where native) | bf16 | none
+    compile: str = "auto"  # torch.compile for training and planning: auto | true | false
     # diffusion plans: offsets from the current state, normalised per step (official: absolute)
     plan_frame: str = "relative"
     # training noise on the observed states, in state units (official: 0); default about a
@@ -87,7 +94,7 @@ class ReproduceConfig:
     n_episodes: int = 100
     out: Path = Path("outputs/reproduce")  # runs, rollouts and plots: out/<env>/<dataset>-<method>
     results: Path | None = None  # the results page (default: out/<env>/results.md)
-    threads: int = 2
+    threads: int | None = None  # torch CPU threads (default: the cores this process may use)
     progress: bool = True  # progress bars while training and rolling out
     # expert set for EMD: auto (official when $MIMICD_REFERENCE is found, else the first
     # dataset), official, or a dataset folder
@@ -99,6 +106,10 @@ class ReproduceConfig:
             self.state_noise = {"swap": 0.05, "road": 0.007}[self.env]
         if self.state_noise < 0:
             raise ValueError(f"--state_noise must be >= 0, got {self.state_noise}")
+        _choice(self, "amp", AMP_CHOICES)
+        self.compile = compile_setting(self.compile)
+        if self.threads is not None and self.threads < 1:
+            raise ValueError(f"--threads must be >= 1, got {self.threads}")
         bad = set(self.methods.split(",")) - set(LABELS)
         if bad:
             raise ValueError(f"--methods: unknown {sorted(bad)}; choose from {LABELS}")
@@ -131,7 +142,7 @@ class DiagnoseConfig:
     n: int = 200  # next_waypoint: frames drawn
     phases: str = ""  # next_waypoint: time steps of the along-track bias (e.g. 0,10,40)
     seed: int = 0
-    threads: int = 2
+    threads: int | None = None  # torch CPU threads (default: the cores this process may use)
 
     def __post_init__(self):
         _choice(self, "diagnostic", DIAGNOSTICS)

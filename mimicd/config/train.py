@@ -8,6 +8,7 @@ from mimicd.config.checks import choice as _choice
 from mimicd.config.checks import fraction as _fraction
 from mimicd.config.checks import positive as _positive
 from mimicd.config.policy import PolicyConfig
+from mimicd.hardware import AMP_CHOICES, compile_setting
 
 
 @dataclass
@@ -30,11 +31,15 @@ class TrainConfig:
     ema_warmup: bool = True
     lr_schedule: str = "constant"  # "constant" (official) or "cosine" (after warm-up)
     warmup_steps: int = 0
-    amp: str = "none"  # "none" or "bf16" (autocast; CPU AMX / CUDA)
-    compile: bool = False  # torch.compile each network (one-off compile time of ~1 min on CPU)
+    # "auto": bf16 autocast where the hardware multiplies bf16 natively (CPU AMX or
+    # AVX-512-BF16, CUDA with bf16), else fp32; "none" (fp32) and "bf16" force one
+    amp: str = "auto"
+    # torch.compile each network: "auto" (on a CPU with native bf16, for runs of at least 10,000
+    # steps: it costs about a minute once), "true" or "false"; see mimicd/hardware.py
+    compile: str = "auto"
     seed: int = 0
     device: str = "auto"  # "auto" (CUDA when present), "cpu", "cuda", "cuda:1", …
-    num_threads: int | None = None  # torch CPU threads (None: torch's default)
+    num_threads: int | None = None  # torch CPU threads (None: the cores this process may use)
     log_every: int = 100  # steps between metric records
     checkpoint_every: int = 5_000  # steps between checkpoints (the last step always saves)
     keep_last: int = 3  # checkpoints kept
@@ -44,7 +49,10 @@ class TrainConfig:
         _positive(self, "steps", "batch_size", "log_every", "checkpoint_every", "keep_last")
         _choice(self, "batching", ("paired", "independent"))
         _choice(self, "lr_schedule", ("constant", "cosine"))
-        _choice(self, "amp", ("none", "bf16"))
+        _choice(self, "amp", AMP_CHOICES)
+        self.compile = compile_setting(self.compile)
+        if self.num_threads is not None and self.num_threads < 1:
+            raise ValueError(f"TrainConfig.num_threads must be >= 1, got {self.num_threads}")
         if self.lr <= 0:
             raise ValueError(f"TrainConfig.lr must be > 0, got {self.lr}")
         _fraction(self, "ema_decay")

@@ -1,0 +1,124 @@
+"""What the machine can do fast, and the precision and compilation chosen from it.
+
+bf16 autocast pays only where the hardware multiplies bf16 natively. On a CPU that means AMX
+(``amx_bf16``) or AVX-512-BF16 (``avx512_bf16``); on CUDA, a device that supports bf16.
+Elsewhere bf16 matmuls are emulated and several times slower than fp32: measured on a 2-core
+Xeon with AVX-512F only, 17 GFLOP/s in bf16 against 68 in fp32, and a training step of 1,122 ms
+against 544 ms. So ``amp: auto``, the default everywhere, resolves to ``bf16`` on such hardware
+and to ``none`` (fp32) otherwise.
+
+``compile: auto`` follows measurements of this project (``benchmarks/README.md``):
+
+* training: ``torch.compile`` costs about a minute once on a CPU and then saves 5–15 % of a
+  step. So it compiles only for runs of at least :data:`COMPILE_TRAIN_MIN_STEPS` steps, and only
+  where bf16 is native, the only CPU kind on which the saving was measured;
+* the planner: the compiled denoiser wins at evaluation batch sizes on both precisions (fp32
+  batch 100: 0.87x eager; bf16: 0.65x), and takes seconds to compile. So it compiles on CPUs,
+  and stays eager on CUDA, where nothing was measured.
+
+The CPU's capabilities come from torch (``torch.cpu.get_capabilities()``, the same query torch's
+own kernels dispatch on), not from parsing ``/proc/cpuinfo``.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import platform
+
+import torch
+
+log = logging.getLogger(__name__)
+
+AMP_CHOICES = ("auto", "none", "bf16")
+COMPILE_CHOICES = ("auto", "true", "false")
+COMPILE_TRAIN_MIN_STEPS = 10_000
+
+
+def cpu_capabilities() -> dict:
+    """The CPU's ISA flags and name, as torch sees them (empty where torch cannot say)."""
+    get = getattr(torch.cpu, "get_capabilities", None)
+    if get is not None:
+        return dict(get())
+    caps = {}
+    for flag in ("amx_tile", "avx512_bf16", "avx512"):
+        query = getattr(torch.cpu, f"_is_{flag}_supported", None)
+        if query is not None:
+            caps[flag if flag != "amx_tile" else "amx_bf16"] = bool(query())
+    return caps
+
+
+def native_bf16(device: torch.device | str = "cpu", caps: dict | None = None) -> bool:
+    """Whether ``device`` multiplies bf16 natively (so bf16 autocast is faster than fp32)."""
+    device = torch.device(device)
+    if device.type == "cuda":
+        return bool(torch.cuda.is_bf16_supported())
+    if device.type != "cpu":
+        return False
+    caps = cpu_capabilities() if caps is None else caps
+    return bool(caps.get("amx_bf16") or caps.get("avx512_bf16"))
+
+
+def resolve_amp(amp: str, device: torch.device | str = "cpu", caps: dict | None = None) -> str:
+    """``"auto"`` -> ``"bf16"`` where :func:`native_bf16`, else ``"none"``; others unchanged."""
+    if amp not in AMP_CHOICES:
+        raise ValueError(f"amp must be one of {AMP_CHOICES}, got {amp!r}")
+    if amp != "auto":
+        return amp
+    return "bf16" if native_bf16(device, caps) else "none"
+
+
+def compile_setting(value) -> str:
+    """A compile setting as ``"auto"``, ``"true"`` or ``"false"`` (booleans and any case
+    accepted, as YAML and the command line give them)."""
+    text = str(value).lower()
+    if text not in COMPILE_CHOICES:
+        raise ValueError(f"compile must be one of {COMPILE_CHOICES}, got {value!r}")
+    return text
+
+
+def resolve_compile(
+    setting,
+    device: torch.device | str = "cpu",
+    use: str = "plan",
+    steps: int = 0,
+    caps: dict | None = None,
+) -> bool:
+    """Whether to ``torch.compile``: ``use`` is ``"train"`` (a run of ``steps`` steps) or
+    ``"plan"`` (the evaluation planner); ``"auto"`` follows the rule of this module."""
+    setting = compile_setting(setting)
+    if setting != "auto":
+        return setting == "true"
+    device = torch.device(device)
+    if device.type != "cpu":
+        return False
+    if use == "train":
+        return steps >= COMPILE_TRAIN_MIN_STEPS and native_bf16(device, caps)
+    if use == "plan":
+        return True
+    raise ValueError(f"use must be 'train' or 'plan', got {use!r}")
+
+
+def available_cores() -> int:
+    """The cores this process may run on (its affinity mask, as taskset or a batch system set
+    it), not the machine's count."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def describe(device: torch.device | str = "cpu") -> str:
+    """One line for logs and benchmark headers: CPU, bf16 support, threads, torch build."""
+    caps = cpu_capabilities()
+    flags = [f for f in ("amx_bf16", "avx512_bf16", "avx512_f", "avx2") if caps.get(f)]
+    name = caps.get("cpu_name") or platform.processor() or platform.machine()
+    line = (
+        f"CPU {name} ({', '.join(flags) or 'no AVX2'}; native bf16: "
+        f"{'yes' if native_bf16('cpu', caps) else 'no'}), {available_cores()} cores available, "
+        f"{torch.get_num_threads()} torch threads, torch {torch.__version__}"
+    )
+    device = torch.device(device)
+    if device.type == "cuda":
+        line += f", {torch.cuda.get_device_name(device)} (bf16: {native_bf16(device)})"
+    return line
