@@ -6,6 +6,7 @@ this is an ordinary package import.
 
 from __future__ import annotations
 
+import dataclasses
 import statistics
 import time
 from pathlib import Path
@@ -15,6 +16,7 @@ import numpy as np
 from mimicd.config import PolicyConfig, TrainConfig, TrainRunConfig
 from mimicd.data import AgentSpec, DatasetSpec, MultiAgentDatasetWriter, load
 from mimicd.factory import make_policy
+from mimicd.hardware import describe
 from mimicd.run import TrainingData, make_trainer
 from mimicd.trainer import Trainer
 
@@ -35,11 +37,24 @@ def make_data(root: Path, n_agents: int = 2):
     return spec, load(root)
 
 
-def paper_trainer(spec, data, stats, out: Path, amp: str, compile: bool) -> Trainer:
-    """A trainer of the paper-size MIMIC-D policy (seed 0) on ``data``: batch 32 per agent,
-    independent draws, on the CPU, writing only under ``out``."""
+def header() -> None:
+    """Print the machine every benchmark's numbers come from (CPU, bf16 support, threads, torch)."""
+    print(describe())
+
+
+def paper_trainer(
+    spec, data, stats, out: Path, amp: str, compile: bool, width: int = 256
+) -> Trainer:
+    """A trainer of the paper-size MIMIC-D policy (seed 0; or another DiT ``width``) on
+    ``data``: batch 32 per agent, independent draws, on the CPU, writing only under ``out``."""
+    policy = PolicyConfig()  # paper size
+    if width != 256:
+        network = dataclasses.replace(
+            policy.diffusion.network, width=width, obs_token_width=width // 2
+        )
+        policy.diffusion = dataclasses.replace(policy.diffusion, network=network)
     cfg = TrainRunConfig(
-        policy=PolicyConfig(),  # paper size
+        policy=policy,
         train=TrainConfig(steps=10**6, amp=amp, compile=compile, device="cpu", progress=False),
     )
     policy = make_policy(cfg.policy, spec, stats, data, seed=0)

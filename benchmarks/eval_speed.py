@@ -5,12 +5,14 @@ changes in the metrics against fp32.
     uv run python -m benchmarks.eval_speed --checkpoint outputs/train/swap_mimicd
     uv run python -m benchmarks.eval_speed            # untrained paper-size model (speed only)
     uv run python -m benchmarks.eval_speed --precisions bf16
+    uv run python -m benchmarks.eval_speed --width 128 --plan_frame relative   # main-job size
 
 Target: <= 60 s per seed on the 2-core CPU (the official loop: 8.2 s per episode, 13.7 min).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from contextlib import nullcontext
 from dataclasses import dataclass
@@ -19,6 +21,7 @@ import draccus
 import numpy as np
 import torch
 
+from benchmarks.common import header
 from mimicd.config import PolicyConfig, RolloutConfig
 from mimicd.data import compute_stats, load, read_info
 from mimicd.evaluation import dataset_reference, score
@@ -36,25 +39,32 @@ class Config:
     # before timing; the compile time is printed apart)
     precisions: str = "none,bf16,bf16+compile"
     repeats: int = 1  # runs per variant (median printed)
+    width: int = 256  # DiT width of the fresh policy (paper: 256)
+    plan_frame: str = "absolute"  # of the fresh policy: absolute (official) | relative
 
 
 def main(cfg: Config):
     torch.set_num_threads(cfg.threads)
+    header()
     if cfg.checkpoint:
         policy, _ = load_policy(cfg.checkpoint)
     else:
         root = "datasets/swap_expert"
         data = load(root)
-        policy = make_policy(PolicyConfig(), read_info(root).spec, compute_stats(data), data)
+        pc = PolicyConfig()
+        network = dataclasses.replace(
+            pc.diffusion.network, width=cfg.width, obs_token_width=cfg.width // 2
+        )
+        pc.diffusion = dataclasses.replace(pc.diffusion, network=network, plan_frame=cfg.plan_frame)
+        policy = make_policy(pc, read_info(root).spec, compute_stats(data), data)
     reference = dataset_reference("datasets/swap_expert")
     scores, seconds = {}, {}
     precisions = cfg.precisions.split(",")
     for _ in range(cfg.repeats):  # variants in turn within each repeat: the machine is noisy
         for variant in precisions:
             amp, _, compiled = variant.partition("+")
-            rc = RolloutConfig(
-                n_episodes=cfg.episodes, amp=amp, compile=bool(compiled), progress=False
-            )
+            compile_ = "true" if compiled else "false"
+            rc = RolloutConfig(n_episodes=cfg.episodes, amp=amp, compile=compile_, progress=False)
             if compiled:
                 print(f"{variant}: compiled in {warm_up(policy, rc):.1f} s")
             out = rollout(policy, "swap", 0, rc)

@@ -2,6 +2,7 @@
 
     uv run python -m benchmarks.policy_speed                 # 2 threads
     uv run python -m benchmarks.policy_speed --threads 4 --repeats 30 --compile false
+    uv run python -m benchmarks.policy_speed --width 128      # the main job's network
 
 Training: one joint step (both heads on 32 windows each, independent draws, backward, grad clip,
 fused AdamW, EMA) through :class:`mimicd.trainer.Trainer`, in fp32, with bf16 autocast, and with
@@ -24,7 +25,7 @@ from pathlib import Path
 import draccus
 import torch
 
-from benchmarks.common import interleaved, make_data, paper_trainer
+from benchmarks.common import header, interleaved, make_data, paper_trainer
 from mimicd.data import compute_stats
 
 
@@ -33,10 +34,12 @@ class Config:
     threads: int = 2
     repeats: int = 20
     compile: bool = True  # also time the torch.compile variant
+    width: int = 256  # DiT width (paper: 256)
 
 
 def main(cfg: Config):
     torch.set_num_threads(cfg.threads)
+    header()
     with tempfile.TemporaryDirectory() as tmp:
         spec, data = make_data(Path(tmp) / "ds")
         stats = compute_stats(data)
@@ -45,7 +48,7 @@ def main(cfg: Config):
             variants["bf16+compile"] = ("bf16", True)
         steps, policies = {}, {}
         for name, (amp, comp) in variants.items():
-            trainer = paper_trainer(spec, data, stats, Path(tmp) / name, amp, comp)
+            trainer = paper_trainer(spec, data, stats, Path(tmp) / name, amp, comp, cfg.width)
             policy = trainer.policy
             t0 = time.perf_counter()
             trainer.train_step()

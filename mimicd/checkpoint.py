@@ -228,9 +228,11 @@ def checkpoints(directory: str | Path) -> list[Path]:
     directory = Path(directory)
     if not directory.is_dir():
         return []
-    good = list(rotation(directory, 1).checkpoints())
-    for path in sorted(set(_named(directory)) - set(good)):
-        log.warning("skipping %s: its manifest cannot be read (truncated or corrupt)", path)
+    good = list(rotation(directory, 1).checkpoints())  # absolute paths
+    readable = {p.resolve() for p in good}
+    for path in _named(directory):
+        if path.resolve() not in readable:
+            log.warning("skipping %s: its manifest cannot be read (truncated or corrupt)", path)
     return good
 
 

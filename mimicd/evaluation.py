@@ -21,6 +21,7 @@ EMD is also given over the other episodes, since one run-away path dominates a F
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 from collections.abc import Sequence
@@ -31,6 +32,7 @@ import numpy as np
 
 from mimicd.config import RolloutConfig
 from mimicd.envs.tasks import task_config
+from mimicd.hardware import resolve_amp, resolve_compile
 from mimicd.metrics import (
     collision_sweep,
     count_collisions,
@@ -175,7 +177,14 @@ def evaluate_policy(
     echo=print,
 ) -> Evaluation:
     """Roll ``policy`` out decentralized in ``env`` for each seed (``rollout_cfg.n_episodes``
-    episodes at once) and score each seed against the expert ``reference``."""
+    episodes at once) and score each seed against the expert ``reference``. Precision and
+    compilation ``"auto"`` are resolved here, for the policy's device and this many rollouts,
+    and recorded in the evaluation's ``info``."""
+    device = policy.device
+    compiled = resolve_compile(rollout_cfg.compile, device, "plan", rollouts=len(seeds))
+    amp = resolve_amp(rollout_cfg.amp, device)
+    rollout_cfg = dataclasses.replace(rollout_cfg, amp=amp, compile="true" if compiled else "false")
+    echo(f"planning: amp {amp}, compiled planner {compiled} ({len(seeds)} seeds on {device})")
     runs, seconds = [], 0.0
     for s in seeds:
         res = rollout(policy, env, s, rollout_cfg)
@@ -184,7 +193,9 @@ def evaluate_policy(
             f"{label} seed {s}: {rollout_cfg.n_episodes} episodes in {float(res['seconds']):.1f} s"
         )
         runs.append((s, res["trajs"]))
-    return score_runs(env, {label: runs}, reference, seconds)
+    ev = score_runs(env, {label: runs}, reference, seconds)
+    ev.info["rollout"] = dataclasses.asdict(rollout_cfg)
+    return ev
 
 
 def save_evaluation(out: Path, ev: Evaluation, title: str, trajectories: bool = True) -> str:

@@ -9,12 +9,14 @@ and to ``none`` (fp32) otherwise.
 
 ``compile: auto`` follows measurements of this project (``benchmarks/README.md``):
 
-* training: ``torch.compile`` costs about a minute once on a CPU and then saves 5–15 % of a
-  step. So it compiles only for runs of at least :data:`COMPILE_TRAIN_MIN_STEPS` steps, and only
-  where bf16 is native, the only CPU kind on which the saving was measured;
-* the planner: the compiled denoiser wins at evaluation batch sizes on both precisions (fp32
-  batch 100: 0.87x eager; bf16: 0.65x), and takes seconds to compile. So it compiles on CPUs,
-  and stays eager on CUDA, where nothing was measured.
+* training: ``torch.compile`` costs about a minute once on a CPU (69 s at width 128) and then
+  saves 0–15 % of a step (none at width 128, 2–15 % at the paper's 256). So it compiles only for
+  runs of at least :data:`COMPILE_TRAIN_MIN_STEPS` steps, and only where bf16 is native, the
+  only CPU kind on which it was measured;
+* the planner: compiling takes about 23 s and saves 4 s (width 128) to about 45 s (width 256)
+  per seed of 100 swap episodes in bf16. So it compiles for evaluations of at least
+  :data:`COMPILE_PLAN_MIN_ROLLOUTS` seeds (the paper's is 10), on CPUs only;
+* on CUDA nothing was measured, and both stay eager.
 
 The CPU's capabilities come from torch (``torch.cpu.get_capabilities()``, the same query torch's
 own kernels dispatch on), not from parsing ``/proc/cpuinfo``.
@@ -33,6 +35,7 @@ log = logging.getLogger(__name__)
 AMP_CHOICES = ("auto", "none", "bf16")
 COMPILE_CHOICES = ("auto", "true", "false")
 COMPILE_TRAIN_MIN_STEPS = 10_000
+COMPILE_PLAN_MIN_ROLLOUTS = 5
 
 
 def cpu_capabilities() -> dict:
@@ -82,10 +85,12 @@ def resolve_compile(
     device: torch.device | str = "cpu",
     use: str = "plan",
     steps: int = 0,
+    rollouts: int = 1,
     caps: dict | None = None,
 ) -> bool:
     """Whether to ``torch.compile``: ``use`` is ``"train"`` (a run of ``steps`` steps) or
-    ``"plan"`` (the evaluation planner); ``"auto"`` follows the rule of this module."""
+    ``"plan"`` (an evaluation of ``rollouts`` seeds); ``"auto"`` follows the rule of this
+    module."""
     setting = compile_setting(setting)
     if setting != "auto":
         return setting == "true"
@@ -95,7 +100,7 @@ def resolve_compile(
     if use == "train":
         return steps >= COMPILE_TRAIN_MIN_STEPS and native_bf16(device, caps)
     if use == "plan":
-        return True
+        return rollouts >= COMPILE_PLAN_MIN_ROLLOUTS
     raise ValueError(f"use must be 'train' or 'plan', got {use!r}")
 
 

@@ -36,7 +36,7 @@ def test_auto_on_cuda_follows_the_devices_bf16_support(bf16, monkeypatch):
     assert resolve_amp("auto", "cuda") == ("bf16" if bf16 else "none")
     assert resolve_amp("none", "cuda") == "none"
     assert not resolve_compile("auto", "cuda", "train", 10**6)
-    assert not resolve_compile("auto", "cuda", "plan")
+    assert not resolve_compile("auto", "cuda", "plan", rollouts=100)
 
 
 @pytest.mark.parametrize("caps", [AMX, AVX512_ONLY])
@@ -45,7 +45,10 @@ def test_compile_auto_trains_compiled_only_for_long_runs_on_native_bf16(caps, mo
     long_run = hardware.COMPILE_TRAIN_MIN_STEPS
     assert resolve_compile("auto", "cpu", "train", long_run) == (caps is AMX)
     assert not resolve_compile("auto", "cpu", "train", long_run - 1)
-    assert resolve_compile("auto", "cpu", "plan")  # the planner compiles on every CPU
+    # the planner compiles on every CPU, for evaluations long enough to repay the compile
+    many = hardware.COMPILE_PLAN_MIN_ROLLOUTS
+    assert resolve_compile("auto", "cpu", "plan", rollouts=many)
+    assert not resolve_compile("auto", "cpu", "plan", rollouts=many - 1)
     assert resolve_compile("true", "cpu", "train", 1) and not resolve_compile(False, "cpu", "plan")
 
 

@@ -335,3 +335,13 @@ def test_a_checkpoint_tensor_of_another_dtype_is_refused(trained, tmp_path, dtyp
     expected = "is stored as torch.int32" if dtype == "torch.int32" else "bytes, but"
     with pytest.raises(CheckpointError, match=f"checkpoint {path} .*{expected}"):
         run.load_policy(path)
+
+
+def test_readable_checkpoints_of_a_relative_folder_are_not_called_corrupt(
+    trained, monkeypatch, caplog
+):
+    out = Path(trained.output_dir)
+    monkeypatch.chdir(out)
+    with caplog.at_level(logging.WARNING):
+        found = checkpoints(Path("checkpoints"))
+    assert len(found) == 2 and "cannot be read" not in caplog.text
