@@ -16,7 +16,7 @@ import numpy as np
 from mimicd.config import PolicyConfig, TrainConfig, TrainRunConfig
 from mimicd.data import AgentSpec, DatasetSpec, MultiAgentDatasetWriter, load
 from mimicd.factory import make_policy
-from mimicd.hardware import describe
+from mimicd.hardware import busy_warning, describe
 from mimicd.run import TrainingData, make_trainer
 from mimicd.trainer import Trainer
 
@@ -40,6 +40,8 @@ def make_data(root: Path, n_agents: int = 2):
 def header() -> None:
     """Print the machine every benchmark's numbers come from (CPU, bf16 support, threads, torch)."""
     print(describe())
+    if warning := busy_warning():
+        print(warning)
 
 
 def paper_trainer(

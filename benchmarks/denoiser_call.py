@@ -28,7 +28,7 @@ import draccus
 import torch
 from torch.func import functional_call, stack_module_state, vmap
 
-from benchmarks.common import interleaved
+from benchmarks.common import header, interleaved
 from mimicd.config import DiTConfig
 from mimicd.nn import DiT
 
@@ -71,6 +71,7 @@ class Config:
 
 def main(cfg: Config):
     torch.set_num_threads(cfg.threads)
+    header()
     torch.manual_seed(0)
     dit = DiTConfig()  # paper size
     nets = [DiT(dit, action_dim=2, obs_dim=4, horizon=HORIZON).eval() for _ in range(2)]

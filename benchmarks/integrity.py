@@ -26,6 +26,7 @@ from unittest import mock
 import draccus
 import torch
 
+from benchmarks.common import header
 from mimicd.data import DatasetError, integrity, load
 
 
@@ -50,6 +51,7 @@ def outcome(root: Path, original, sealed: bool) -> str:
 
 
 def main(cfg: Config) -> None:
+    header()
     original = load(cfg.dataset)
     frames = sorted((cfg.dataset / "data").glob("chunk-*/file-*.parquet"))[0]
     rel = frames.relative_to(cfg.dataset)

@@ -17,6 +17,7 @@ import draccus
 import numba
 import numpy as np
 
+from benchmarks.common import header
 from mimicd.metrics import frechet_emd, frechet_matrix
 from mimicd.reference import reference_dir
 
@@ -29,6 +30,7 @@ class Config:
 
 def main(cfg: Config):
     numba.set_num_threads(cfg.threads)
+    header()
     ref = reference_dir()
     if ref is not None:
         a = np.load(ref / "swap/expert_data1_100_traj.npy")

@@ -25,7 +25,7 @@ from pathlib import Path
 import draccus
 import torch
 
-from benchmarks.common import interleaved, make_data, paper_trainer
+from benchmarks.common import header, interleaved, make_data, paper_trainer
 from mimicd.data import compute_stats
 
 
@@ -40,6 +40,7 @@ class Config:
 
 def main(cfg: Config):
     torch.set_num_threads(cfg.threads)
+    header()
     with tempfile.TemporaryDirectory() as tmp:
         spec, data = make_data(Path(tmp) / "ds", cfg.agents)
         stats = compute_stats(data)

@@ -19,6 +19,8 @@ from pathlib import Path
 import draccus
 import torch
 
+from benchmarks.common import header
+
 
 def rate(fn, n: int, repeats: int) -> float:
     for _ in range(50):
@@ -44,6 +46,7 @@ class Config:
 
 def main(cfg: Config):
     torch.set_num_threads(cfg.threads)
+    header()
 
     from torchrl.data import LazyTensorStorage, ReplayBuffer, SliceSampler
 

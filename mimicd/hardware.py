@@ -13,8 +13,8 @@ and to ``none`` (fp32) otherwise.
   saves 0–15 % of a step (none at width 128, 2–15 % at the paper's 256). So it compiles only for
   runs of at least :data:`COMPILE_TRAIN_MIN_STEPS` steps, and only where bf16 is native, the
   only CPU kind on which it was measured;
-* the planner: compiling takes about 23 s and saves 4 s (width 128) to about 45 s (width 256)
-  per seed of 100 swap episodes in bf16. So it compiles for evaluations of at least
+* the planner: compiling takes 23–35 s and saves 4 s (width 128) to 20 s (width 256) per seed
+  of 100 swap episodes in bf16. So it compiles for evaluations of at least
   :data:`COMPILE_PLAN_MIN_ROLLOUTS` seeds (the paper's is 10), on CPUs only;
 * on CUDA nothing was measured, and both stay eager.
 
@@ -127,3 +127,19 @@ def describe(device: torch.device | str = "cpu") -> str:
     if device.type == "cuda":
         line += f", {torch.cuda.get_device_name(device)} (bf16: {native_bf16(device)})"
     return line
+
+
+def busy_warning() -> str | None:
+    """A warning when the last minute's load average exceeds this process's cores: other work
+    is running, and timings taken now are unreliable."""
+    try:
+        load = os.getloadavg()[0]
+    except (AttributeError, OSError):
+        return None
+    cores = available_cores()
+    if load <= cores + 0.5:
+        return None
+    return (
+        f"warning: load average {load:.1f} over the last minute on {cores} cores: other "
+        "processes are running, and timings taken now are unreliable"
+    )
