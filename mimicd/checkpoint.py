@@ -254,8 +254,10 @@ def load_latest_good(ckpt: Checkpoint, directory: str | Path) -> tuple[Path, dic
 
 def resolve_checkpoint(path: str | Path) -> Path:
     """A checkpoint file, or the newest one in a run folder / its ``checkpoints`` folder."""
+    from mimicd.pretrained import is_pretrained
+
     path = Path(path)
-    if path.is_file():
+    if path.is_file() or is_pretrained(path):
         return path
     for d in (path / "checkpoints", path):
         found = checkpoints(d)
@@ -271,8 +273,12 @@ def read_run(path: str | Path) -> tuple[dict, dict, dict]:
     ``config`` is the resolved run config (:func:`mimicd.config.to_dict` of a
     :class:`~mimicd.config.TrainRunConfig`), ``dataset`` holds ``spec`` and ``stats``,
     ``trainer`` the step reached. Raises :class:`CheckpointError` for a file of another
-    :data:`FORMAT_VERSION`.
+    :data:`FORMAT_VERSION`. A pretrained-policy folder (:mod:`mimicd.pretrained`) is read too.
     """
+    from mimicd.pretrained import is_pretrained, read_pretrained
+
+    if is_pretrained(path):
+        return read_pretrained(path)
     config, dataset, trainer, version = {}, {}, {}, {}
     ckpt = Checkpoint(
         format="archive", config=config, dataset=dataset, trainer=trainer, format_version=version
@@ -310,7 +316,14 @@ def stats_from_json(d: dict) -> TensorDict:
 
 def load_components(path: str | Path, **modules) -> None:
     """Load the stored components named by the keywords (e.g. ``policy=``, ``ema=``) into the
-    given modules; nothing else of the checkpoint is read."""
+    given modules; nothing else of the checkpoint is read. A pretrained-policy folder holds one
+    set of weights (the EMA, where the run kept one), which every module gets."""
+    from mimicd.pretrained import is_pretrained, load_pretrained_weights
+
+    if is_pretrained(path):
+        for module in modules.values():
+            load_pretrained_weights(path, module)
+        return
     ckpt = Checkpoint(format="archive", **_strict(modules))
     load_checkpoint(ckpt, path, components=list(modules))
 

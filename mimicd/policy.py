@@ -23,6 +23,8 @@ by head i, with agent i's own generator; nothing is shared between agents at exe
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import torch
 from tensordict import TensorDict
 from torch import nn
@@ -61,6 +63,24 @@ class MultiAgentPolicy(nn.Module):
         bounds = bounds or [None] * len(agents)
         self.bounds = nn.ModuleList(b if b is not None else nn.Identity() for b in bounds)
         self._generators: list[torch.Generator] | None = None
+
+    @classmethod
+    def from_pretrained(
+        cls,
+        path_or_repo_id: str | Path,
+        ema: bool = True,
+        device: str | torch.device = "cpu",
+        revision: str | None = None,
+    ) -> MultiAgentPolicy:
+        """A trained policy from a pretrained-policy folder (:mod:`mimicd.pretrained`), a run
+        folder or checkpoint, or a Hugging Face Hub repo id (downloaded once, then cached)."""
+        from mimicd.pretrained import fetch
+        from mimicd.run import load_policy
+
+        path = Path(path_or_repo_id)
+        if not path.exists():
+            path = fetch(str(path_or_repo_id), revision)
+        return load_policy(path, ema=ema, device=device)[0]
 
     @property
     def n_action_steps(self) -> int:

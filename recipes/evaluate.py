@@ -29,6 +29,7 @@ from pathlib import Path
 
 import torch
 
+from mimicd.checkpoint import read_run, resolve_checkpoint
 from mimicd.config import EXECUTION_SETTINGS, EvaluateConfig, parse_seeds
 from mimicd.data import read_info, resolve_dataset
 from mimicd.evaluation import (
@@ -50,7 +51,7 @@ def main(cfg: EvaluateConfig, given: set[str] = frozenset()) -> Path:
     if cfg.checkpoint:
         execution = {k: getattr(cfg.execution, k) for k in given}
         policy, run = load_policy(cfg.checkpoint, ema=cfg.ema, execution=execution)
-        env = cfg.env or dataset_env(run.dataset)
+        env = cfg.env or policy_env(cfg.checkpoint, run.dataset)
         name = Path(cfg.checkpoint).name
         reference, _ = expert_set(cfg.reference, env)
         seeds = parse_seeds(cfg.seeds)
@@ -67,6 +68,12 @@ def main(cfg: EvaluateConfig, given: set[str] = frozenset()) -> Path:
         print(line, file=sys.stderr)
     print(f"wrote {out} in {time.time() - t0:.1f} s")
     return out
+
+
+def policy_env(checkpoint: str, dataset: str) -> str:
+    """The environment a policy was trained for: the scene stored with it, else its dataset's."""
+    scene = read_run(resolve_checkpoint(checkpoint))[1]["spec"].get("scene", {})
+    return scene["env"] if scene.get("env") in ("swap", "road") else dataset_env(dataset)
 
 
 def dataset_env(dataset: str) -> str:

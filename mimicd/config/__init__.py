@@ -39,7 +39,7 @@ from mimicd.config.policy import (
     ObservationConfig,
     PolicyConfig,
 )
-from mimicd.config.train import TrainConfig, TrainRunConfig, WandbConfig
+from mimicd.config.train import ExportConfig, TrainConfig, TrainRunConfig, WandbConfig
 
 __all__ = [
     "DIAGNOSTICS",
@@ -57,6 +57,7 @@ __all__ = [
     "EDMConfig",
     "EvaluateConfig",
     "ExecutionConfig",
+    "ExportConfig",
     "GAILConfig",
     "ObservationConfig",
     "PolicyConfig",

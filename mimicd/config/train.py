@@ -90,3 +90,17 @@ class TrainRunConfig:
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
     wandb: WandbConfig = field(default_factory=WandbConfig)
+
+
+@dataclass
+class ExportConfig:
+    """``recipes/export.py``: a training run -> a pretrained-policy folder (mimicd.pretrained)."""
+
+    run: str = ""  # a run folder (its newest checkpoint) or a checkpoint file
+    out: str = ""  # the folder to write, e.g. models/swap_mimicd
+    ema: bool = True  # export the EMA weights (what the paper evaluates), where the run kept one
+    overwrite: bool = False  # replace the pretrained policy already in --out
+
+    def __post_init__(self):
+        if not self.run or not self.out:
+            raise ValueError("give --run (a training run) and --out (the folder to write)")

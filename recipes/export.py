@@ -1,0 +1,29 @@
+"""Export a training run as a pretrained-policy folder: config.json, model.safetensors,
+dataset.json (agents, scene, normaliser statistics) and a README.md model card.
+
+    uv run python recipes/export.py --run outputs/train/swap_mimicd --out models/swap_mimicd
+    # replace a shipped model by a longer-trained one, in place
+    uv run python recipes/export.py --run RUN --out models/swap_mimicd --overwrite true
+
+The folder is what ``evaluate.py --checkpoint``, ``train.py --init_from`` (weights and EMA, a
+fresh optimizer) and ``MultiAgentPolicy.from_pretrained`` accept; it holds JSON and safetensors
+only. The card lists the run's data, budget and wall time, and its results where the run folder
+holds an evaluation (``table.md``, as ``reproduce.py`` writes one).
+"""
+
+from __future__ import annotations
+
+from mimicd.config import ExportConfig
+from mimicd.pretrained import export
+
+
+def main(cfg: ExportConfig):
+    out = export(cfg.run, cfg.out, ema=cfg.ema, overwrite=cfg.overwrite)
+    print(f"wrote {out}: " + ", ".join(sorted(p.name for p in out.iterdir())))
+    return out
+
+
+if __name__ == "__main__":
+    from _cli import run  # recipes/_cli.py: one error line, exit status 2
+
+    run(main, ExportConfig)
