@@ -321,8 +321,7 @@ def load_components(path: str | Path, **modules) -> None:
     from mimicd.pretrained import is_pretrained, load_pretrained_weights
 
     if is_pretrained(path):
-        for module in modules.values():
-            load_pretrained_weights(path, module)
+        load_pretrained_weights(path, *modules.values())
         return
     ckpt = Checkpoint(format="archive", **_strict(modules))
     load_checkpoint(ckpt, path, components=list(modules))

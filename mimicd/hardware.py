@@ -43,12 +43,12 @@ def cpu_capabilities() -> dict:
     get = getattr(torch.cpu, "get_capabilities", None)
     if get is not None:
         return dict(get())
-    caps = {}
-    for flag in ("amx_tile", "avx512_bf16", "avx512"):
-        query = getattr(torch.cpu, f"_is_{flag}_supported", None)
-        if query is not None:
-            caps[flag if flag != "amx_tile" else "amx_bf16"] = bool(query())
-    return caps
+    queries = {  # older torch: the private queries behind the same flags
+        "amx_bf16": "_is_amx_tile_supported",
+        "avx512_bf16": "_is_avx512_bf16_supported",
+        "avx512_f": "_is_avx512_supported",
+    }
+    return {f: bool(getattr(torch.cpu, q)()) for f, q in queries.items() if hasattr(torch.cpu, q)}
 
 
 def native_bf16(device: torch.device | str = "cpu", caps: dict | None = None) -> bool:

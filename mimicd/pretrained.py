@@ -46,11 +46,11 @@ def save_pretrained(
 
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
-    tensors = {
-        k: v.detach().to("cpu", torch.float32 if v.is_floating_point() else v.dtype)
+    tensors = {  # fp32 on the CPU, each its own storage (safetensors refuses shared ones)
+        k: v.detach().to("cpu", torch.float32 if v.is_floating_point() else v.dtype).clone()
         for k, v in weights.items()
     }
-    save_file({k: v.contiguous().clone() for k, v in tensors.items()}, directory / WEIGHTS)
+    save_file(tensors, directory / WEIGHTS)
     config = {"mimicd_pretrained": VERSION, "run": run_config, "trained_steps": trained_steps}
     (directory / CONFIG).write_text(json.dumps(config, indent=2) + "\n")
     (directory / DATASET).write_text(json.dumps(dataset) + "\n")
@@ -86,9 +86,10 @@ def read_pretrained(path: str | Path) -> tuple[dict, dict, dict]:
     return config["run"], dataset, {"step": config.get("trained_steps", 0)}
 
 
-def load_pretrained_weights(path: str | Path, module: torch.nn.Module) -> None:
-    """Load the folder's weights into ``module`` (an ``AveragedModel``'s inner module for an
-    EMA). Every tensor must have the dtype and shape of the one it replaces."""
+def load_pretrained_weights(path: str | Path, *modules: torch.nn.Module) -> None:
+    """Load the folder's weights (read once) into each of ``modules`` (an ``AveragedModel``'s
+    inner module for an EMA). Every tensor must have the dtype and shape of the one it
+    replaces."""
     from safetensors import SafetensorError
     from safetensors.torch import load_file
 
@@ -97,11 +98,12 @@ def load_pretrained_weights(path: str | Path, module: torch.nn.Module) -> None:
         state = load_file(file)
     except (SafetensorError, OSError, ValueError) as e:
         raise CheckpointError(f"{file} is truncated or corrupt and cannot be loaded ({e})") from e
-    target = getattr(module, "module", module)  # AveragedModel: its averaged copy
-    try:
-        Strict(target).load_state_dict(state)
-    except (RuntimeError, ValueError) as e:
-        raise CheckpointError(f"the weights in {file} do not fit this policy: {e}") from e
+    for module in modules:
+        target = getattr(module, "module", module)  # AveragedModel: its averaged copy
+        try:
+            Strict(target).load_state_dict(state)
+        except (RuntimeError, ValueError) as e:
+            raise CheckpointError(f"the weights in {file} do not fit this policy: {e}") from e
 
 
 def fetch(repo_id: str, revision: str | None = None) -> Path:

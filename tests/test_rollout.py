@@ -98,26 +98,13 @@ def test_evaluate_recipe_on_a_trained_run(tmp_path):
     assert "± " in (out / "table.md").read_text()
     # in process: the same rollout, and execution settings change how it plans, not its weights
     policy, _ = load_policy(run, execution={"num_inference_steps": 4})
-    ev = evaluate_policy(
-        policy,
-        "swap",
-        [0],
-        RolloutConfig(n_episodes=5, compile="false", progress=False),
-        None,
-        "mimicd",
-    )
+    five = RolloutConfig(n_episodes=5, compile="false", progress=False)
+    ev = evaluate_policy(policy, "swap", [0], five, None, "mimicd")
     assert np.array_equal(ev.runs["mimicd"][0][1], trajs["mimicd_seed0"])
     heun, cfg = load_policy(run, execution={"n_action_steps": 2, "sampler": "heun"})
     assert heun.n_action_steps == 2 and heun.cfg.execution.sampler == "heun"
     assert cfg.policy.diffusion.execution.num_inference_steps == 10  # as trained
-    other = evaluate_policy(
-        heun,
-        "swap",
-        [0],
-        RolloutConfig(n_episodes=5, compile="false", progress=False),
-        None,
-        "mimicd",
-    )
+    other = evaluate_policy(heun, "swap", [0], five, None, "mimicd")
     assert not np.array_equal(other.runs["mimicd"][0][1], trajs["mimicd_seed0"])
     assert load_policy(run)[0].state_dict().keys() == heun.state_dict().keys()
     with pytest.raises(ValueError, match="not execution settings: \\['horizon'\\]"):

@@ -304,12 +304,10 @@ def _check_frames(
     tasks = data["task_index"]
     bad = (tasks < 0) | (tasks >= len(info.tasks))
     if not bad.any():  # every frame's task is one of its episode's tasks in meta/episodes
-        allowed = [{info.tasks.index(t) for t in ts} for ts in info.episode_task_lists]
-        bad = np.fromiter(
-            (t not in allowed[e] for t, e in zip(tasks, data["episode_index"], strict=True)),
-            bool,
-            count=len(tasks),
-        )
+        allowed = np.zeros((info.num_episodes, len(info.tasks)), dtype=bool)  # [episode, task]
+        for episode, listed in enumerate(info.episode_task_lists):
+            allowed[episode, [info.tasks.index(t) for t in listed]] = True
+        bad = ~allowed[data["episode_index"], tasks]
     if bad.any():
         i = int(np.argmax(bad))
         where = f"at episode {int(data['episode_index'][i])}, frame {int(data['frame_index'][i])}"
