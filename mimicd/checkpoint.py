@@ -253,9 +253,15 @@ def load_latest_good(ckpt: Checkpoint, directory: str | Path) -> tuple[Path, dic
 
 
 def resolve_checkpoint(path: str | Path) -> Path:
-    """A checkpoint file, or the newest one in a run folder / its ``checkpoints`` folder."""
+    """A checkpoint file, the newest one in a run folder / its ``checkpoints`` folder, a
+    pretrained-policy folder, or ``hf:USER/NAME`` (a pretrained policy on the Hub, pulled into
+    the HF cache)."""
+    from mimicd.hub import hub_repo, pull_policy
     from mimicd.pretrained import is_pretrained
 
+    repo = hub_repo(path)
+    if repo is not None:
+        return pull_policy(repo)
     path = Path(path)
     if path.is_file() or is_pretrained(path):
         return path

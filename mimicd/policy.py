@@ -73,14 +73,39 @@ class MultiAgentPolicy(nn.Module):
         revision: str | None = None,
     ) -> MultiAgentPolicy:
         """A trained policy from a pretrained-policy folder (:mod:`mimicd.pretrained`), a run
-        folder or checkpoint, or a Hugging Face Hub repo id (downloaded once, then cached)."""
-        from mimicd.pretrained import fetch
+        folder or checkpoint, or a Hugging Face Hub repo id (``USER/NAME`` that is not a local
+        path, or ``hf:USER/NAME``; downloaded once into the HF cache, then loaded from it)."""
+        from mimicd.hub import HUB_PREFIX, HubError, pull_policy
         from mimicd.run import load_policy
 
-        path = Path(path_or_repo_id)
-        if not path.exists():
-            path = fetch(str(path_or_repo_id), revision)
+        text = str(path_or_repo_id)
+        path = Path(text)
+        if text.startswith(HUB_PREFIX):
+            path = pull_policy(text.removeprefix(HUB_PREFIX), revision)
+        elif not path.exists():
+            try:
+                path = pull_policy(text, revision)
+            except (HubError, ValueError) as e:
+                raise HubError(f"{text} is not a local folder or file; as a Hub repo: {e}") from e
         return load_policy(path, ema=ema, device=device)[0]
+
+    def save_pretrained(self, directory: str | Path) -> Path:
+        """Write this policy as a pretrained-policy folder (:mod:`mimicd.pretrained`): its
+        weights as they are now, with the run and data it came from and a model card.
+
+        A policy knows where it came from when it was loaded (:func:`mimicd.run.load_policy`,
+        :meth:`from_pretrained`) or is being trained (its trainer's ``policy``, or
+        ``ema.module`` for the averaged weights; the step is the last checkpoint's)."""
+        from mimicd.pretrained import save_pretrained
+
+        origin = getattr(self, "origin", None)
+        if origin is None:
+            raise ValueError(
+                "this policy was built, not loaded or trained, so nothing records its run and "
+                "data: load it with mimicd.run.load_policy, or export its run with "
+                "recipes/export.py"
+            )
+        return save_pretrained(directory, self.state_dict(), origin)
 
     @property
     def n_action_steps(self) -> int:

@@ -10,12 +10,14 @@ A folder holds exactly::
 Nothing in it is code or a pickle: JSON and safetensors only, and only these files are read.
 :func:`mimicd.run.load_policy`, ``--init_from``, ``evaluate.py --checkpoint`` and
 :meth:`mimicd.policy.MultiAgentPolicy.from_pretrained` accept such a folder wherever they accept
-a run; ``recipes/export.py`` makes one from a training run.
+a run, or ``hf:USER/NAME`` for one on the Hugging Face Hub (:mod:`mimicd.hub`);
+``recipes/export.py`` makes one from a training run and ``recipes/push.py`` shares it.
 """
 
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
@@ -27,6 +29,42 @@ CONFIG, WEIGHTS, DATASET, CARD = "config.json", "model.safetensors", "dataset.js
 FILES = (CONFIG, WEIGHTS, DATASET, CARD)
 
 
+@dataclass
+class Origin:
+    """Where a policy module comes from: what :meth:`MultiAgentPolicy.save_pretrained
+    <mimicd.policy.MultiAgentPolicy.save_pretrained>` writes beside its weights. Set by
+    :func:`mimicd.run.load_policy` and by the trainer (``trained_steps`` at each save)."""
+
+    run: dict  # the run config (mimicd.config.to_dict of a TrainRunConfig)
+    dataset: dict  # {"spec": ..., "stats": ...} of the training data
+    trained_steps: int = 0  # in all, over every run of ``history``
+    # the training runs that made these weights, oldest first: {"run", "steps", "seconds",
+    # "init_from", "date"} (a run continued from a pretrained folder adds one)
+    history: list = field(default_factory=list)
+
+    def at_step(self, step: int, seconds: float | None = None) -> None:
+        """The run in progress (the last of ``history``) has reached ``step``."""
+        self.history[-1]["steps"] = step
+        if seconds is not None:
+            self.history[-1]["seconds"] = seconds
+        self.trained_steps = sum(h["steps"] for h in self.history)
+
+
+def run_origin(run: dict, dataset: dict, step: int, run_dir: Path | None) -> Origin:
+    """The origin of a training run's weights at ``step``: the runs of the pretrained folder it
+    was initialised from (``init_from``), if any, then itself."""
+    init = run.get("init_from")
+    history = []
+    if init and is_pretrained(init):
+        history = list(_json(Path(init) / CONFIG).get("history", []))
+    seconds = training_seconds(run_dir) if run_dir is not None else None
+    entry = {"run": run.get("output_dir"), "steps": step, "seconds": seconds, "init_from": init}
+    history.append(entry)
+    origin = Origin(run, dataset, 0, history)
+    origin.at_step(step)
+    return origin
+
+
 def is_pretrained(path: str | Path) -> bool:
     """Whether ``path`` is a pretrained-policy folder (it has ``config.json`` and weights)."""
     path = Path(path)
@@ -34,14 +72,10 @@ def is_pretrained(path: str | Path) -> bool:
 
 
 def save_pretrained(
-    directory: str | Path,
-    weights: dict[str, torch.Tensor],
-    run_config: dict,
-    dataset: dict,
-    trained_steps: int,
-    card: str,
+    directory: str | Path, weights: dict[str, torch.Tensor], origin: Origin
 ) -> Path:
-    """Write a pretrained-policy folder; ``weights`` is the policy's ``state_dict``."""
+    """Write a pretrained-policy folder: ``weights`` (the policy's ``state_dict``), the run
+    and data ``origin``, and a model card made from them (:func:`model_card`)."""
     from safetensors.torch import save_file
 
     directory = Path(directory)
@@ -51,10 +85,15 @@ def save_pretrained(
         for k, v in weights.items()
     }
     save_file(tensors, directory / WEIGHTS)
-    config = {"mimicd_pretrained": VERSION, "run": run_config, "trained_steps": trained_steps}
+    config = {
+        "mimicd_pretrained": VERSION,
+        "run": origin.run,
+        "trained_steps": origin.trained_steps,
+        "history": origin.history,
+    }
     (directory / CONFIG).write_text(json.dumps(config, indent=2) + "\n")
-    (directory / DATASET).write_text(json.dumps(dataset) + "\n")
-    (directory / CARD).write_text(card)
+    (directory / DATASET).write_text(json.dumps(origin.dataset) + "\n")
+    (directory / CARD).write_text(model_card(config, directory))
     return directory
 
 
@@ -83,7 +122,8 @@ def read_pretrained(path: str | Path) -> tuple[dict, dict, dict]:
     dataset = _json(path / DATASET)
     if not {"spec", "stats"} <= set(dataset):
         raise CheckpointError(f"{path / DATASET} lacks the dataset spec or statistics")
-    return config["run"], dataset, {"step": config.get("trained_steps", 0)}
+    trainer = {"step": config.get("trained_steps", 0), "history": config.get("history", [])}
+    return config["run"], dataset, trainer
 
 
 def load_pretrained_weights(path: str | Path, *modules: torch.nn.Module) -> None:
@@ -106,20 +146,6 @@ def load_pretrained_weights(path: str | Path, *modules: torch.nn.Module) -> None
             raise CheckpointError(f"the weights in {file} do not fit this policy: {e}") from e
 
 
-def fetch(repo_id: str, revision: str | None = None) -> Path:
-    """Download a pretrained-policy folder from the Hugging Face Hub (only its four files)."""
-    from huggingface_hub import snapshot_download
-    from huggingface_hub.errors import HfHubHTTPError, LocalEntryNotFoundError
-
-    try:
-        return Path(snapshot_download(repo_id, revision=revision, allow_patterns=list(FILES)))
-    except (LocalEntryNotFoundError, HfHubHTTPError, ValueError, OSError) as e:
-        raise CheckpointError(
-            f"{repo_id!r} is neither a local folder nor a policy this machine can download "
-            f"from the Hugging Face Hub ({type(e).__name__}: {e})"
-        ) from e
-
-
 def training_seconds(run_dir: Path) -> float | None:
     """The training wall time of a run folder, from its ``metrics.jsonl`` rates (None if none)."""
     path = run_dir / "metrics.jsonl"
@@ -134,54 +160,154 @@ def training_seconds(run_dir: Path) -> float | None:
     return seconds or None
 
 
-def model_card(run: dict, steps: int, run_dir: Path, out: Path) -> str:
-    """The README of a pretrained folder: data, budget, wall time, results, how to evaluate."""
+LABELS = {"bc": "MLP BC", "magail": "MA-GAIL", "centralized": "Centralized diffusion"}
+
+
+def label(run: dict) -> str:
+    """The method's name as the paper writes it."""
+    policy = run["policy"]
+    if policy["method"] == "diffusion":
+        return "MIMIC-D" if policy["observation"]["other_states"] else "Vanilla diffusion"
+    return LABELS.get(policy["method"], policy["method"])
+
+
+def model_card(config: dict, out: Path, evaluation: dict | None = None) -> str:
+    """The README of a pretrained folder (``config``: its config.json): training data, budget,
+    wall time and, with ``evaluation`` (:func:`write_evaluation`), the results, both as tables
+    and as Hub ``model-index`` metadata, and the command that reproduces them."""
+    from huggingface_hub import EvalResult, ModelCardData
+
+    run, history = config["run"], config.get("history", [])
     policy, train = run["policy"], run["train"]
-    label = {"diffusion": "MIMIC-D" if policy["observation"]["other_states"] else "Vanilla"}.get(
-        policy["method"], policy["method"]
+    name = label(run)
+    seconds = [h["seconds"] for h in history if h.get("seconds")]
+    wall = f"{sum(seconds) / 3600:.2f} h" if seconds and len(seconds) == len(history) else None
+    extra = {}
+    results = []
+    if evaluation is not None:
+        extra["mimicd_evaluation"] = evaluation
+        seeds = len(evaluation["results"])
+        for metric, value in evaluation_metrics(evaluation).items():
+            results.append(
+                EvalResult(
+                    task_type="robotics",
+                    dataset_type=f"mimicd/{evaluation['env']}",
+                    dataset_name=f"{evaluation['env']} ({seeds} seeds x "
+                    f"{evaluation['results'][0]['episodes']} episodes)",
+                    metric_type=metric,
+                    metric_name=metric,
+                    metric_value=value,
+                )
+            )
+    data = ModelCardData(
+        library_name="mimicd",
+        pipeline_tag="robotics",
+        tags=["mimicd", "multi-agent", "imitation-learning", policy["method"]],
+        model_name=f"{name} ({out.name})",
+        eval_results=results or None,
+        **extra,
     )
-    wall = training_seconds(run_dir)
     lines = [
         "---",
-        "library_name: mimicd",
-        "tags: [mimicd, multi-agent, imitation-learning, diffusion-policy]",
+        data.to_yaml(),
         "---",
         "",
-        f"# {label} policy trained with mimicd",
+        f"# {name}, trained with mimicd",
         "",
-        "One policy per agent, each planning from its own observation only (decentralized).",
+        "One policy per agent, each planning from its own local observation only (decentralized):",
+        "no agent sees another's plan or talks to it.",
         "",
         f"- training data: `{run['dataset']}`",
-        f"- method: `{policy['method']}` (other agents' states observed: "
-        f"{policy['observation']['other_states']})",
-        f"- budget: {steps} optimizer steps of batch {train['batch_size']} per agent, seed "
-        f"{train['seed']}, precision {train['amp']}",
-        f"- training wall time: {f'{wall / 3600:.2f} h' if wall else 'not recorded'}",
+        f"- method: `{policy['method']}`, observing {observed(policy['observation'])}",
+        f"- budget: {config.get('trained_steps', 0):,} optimizer steps of batch "
+        f"{train['batch_size']} per agent, seed {train['seed']}, precision {train['amp']}",
+        f"- training wall time: {wall or 'not recorded for every run'}",
         "- weights: the EMA" if train.get("ema_decay", 0) > 0 else "- weights: the trained ones",
-        "",
-        "## Results",
-        "",
     ]
-    table = run_dir / "table.md"
-    if table.is_file():
-        lines += [f"Evaluated from `{run_dir}`:", "", table.read_text().strip(), ""]
-    else:
-        lines += ["Not evaluated yet: run the command below.", ""]
+    if len(history) > 1:
+        lines += ["", "Trained in runs, each continued from the folder the one before made:", ""]
+        lines += [
+            f"{i}. {h['steps']:,} steps"
+            + (f" in {h['seconds'] / 3600:.2f} h" if h.get("seconds") else "")
+            + (f" from `{h['init_from']}`" if h.get("init_from") else "")
+            for i, h in enumerate(history, 1)
+        ]
+    lines += ["", "## Results", ""]
+    if evaluation is None:
+        lines += [
+            "Not evaluated yet. Evaluate it and write the results into this card:",
+            "",
+            "```bash",
+            f"uv run python recipes/evaluate.py --checkpoint {out} \\",
+            "    --seeds 0,10,20,30,40,50,60,70,80,90 --card true",
+            "```",
+            "",
+        ]
+        return "\n".join(lines)
     lines += [
-        "## Evaluate",
+        f"{evaluation['env']}, seeds {','.join(str(r['seed']) for r in evaluation['results'])}, "
+        f"EMD against {evaluation['reference']}; planning with amp "
+        f"{evaluation['rollout']['amp']}, compiled {evaluation['rollout']['compile']}; "
+        f"{evaluation['seconds']:.0f} s on {evaluation['machine']}.",
+        "",
+        evaluation["table"].strip(),
+        "",
+        "Reproduce these numbers (the same seeds give the same episodes on a machine of the "
+        "same kind):",
         "",
         "```bash",
-        f"uv run python recipes/evaluate.py --checkpoint {out} \\",
-        "    --seeds 0,10,20,30,40,50,60,70,80,90",
+        evaluation["command"],
         "```",
         "",
     ]
     return "\n".join(lines)
 
 
+def observed(observation: dict) -> str:
+    parts = {
+        "own_state": "its own state",
+        "other_states": "the other agents' states",
+        "own_goal": "its goal",
+        "environment_state": "the environment state",
+    }
+    return ", ".join(v for k, v in parts.items() if observation.get(k)) or "nothing"
+
+
+def evaluation_metrics(evaluation: dict) -> dict[str, float]:
+    """The headline numbers of an evaluation, means over its seeds (rounded as the card shows
+    them): total / agent / obstacle collisions and the EMD of each agent."""
+    import numpy as np
+
+    rs = evaluation["results"]
+    out = {
+        f"{k} collisions": round(float(np.mean([r["collisions"][k] for r in rs])), 2)
+        for k in ("total", "agent", "obstacle")
+    }
+    if rs[0].get("emd") is not None:
+        for i, _ in enumerate(rs[0]["emd"]):
+            out[f"EMD agent_{i}"] = round(float(np.mean([r["emd"][i] for r in rs])), 4)
+    return out
+
+
+def write_evaluation(folder: str | Path, evaluation: dict) -> Path:
+    """Put ``evaluation`` (env, seeds' results, rollout settings, reference, table, command,
+    machine, seconds) into the card of the pretrained folder."""
+    folder = Path(folder)
+    config = _json(folder / CONFIG)
+    (folder / CARD).write_text(model_card(config, folder, evaluation))
+    return folder / CARD
+
+
+def card_evaluation(folder: str | Path) -> dict | None:
+    """The evaluation recorded in a folder's card (None if it has none)."""
+    from huggingface_hub import ModelCard
+
+    return ModelCard.load(Path(folder) / CARD).data.to_dict().get("mimicd_evaluation")
+
+
 def export(run: str | Path, out: str | Path, ema: bool = True, overwrite: bool = False) -> Path:
     """Make the pretrained-policy folder ``out`` from a training run (its newest checkpoint)."""
-    from mimicd.checkpoint import read_run, resolve_checkpoint
+    from mimicd.checkpoint import resolve_checkpoint
     from mimicd.run import load_policy
 
     out = Path(out)
@@ -190,10 +316,37 @@ def export(run: str | Path, out: str | Path, ema: bool = True, overwrite: bool =
             f"{out} is not empty: choose a new folder, or pass overwrite to replace the "
             "pretrained policy in it"
         )
-    path = resolve_checkpoint(run)
-    config, dataset, trainer = read_run(path)
-    policy, _ = load_policy(path, ema=ema)
-    run_dir = path.parent.parent if path.is_file() else path
-    steps = int(trainer.get("step", 0))
-    card = model_card(config, steps, run_dir, out)
-    return save_pretrained(out, policy.state_dict(), config, dataset, steps, card)
+    policy, _ = load_policy(resolve_checkpoint(run), ema=ema)
+    return policy.save_pretrained(out)
+
+
+def check_card(folder: str | Path, echo=print) -> list[str]:
+    """Evaluate the pretrained ``folder`` again exactly as its card records (seeds, reference,
+    rollout settings, threads) and compare every per-seed score with the card's. Returns the
+    differences (empty: the card holds)."""
+    import math
+
+    from mimicd.config import RolloutConfig
+    from mimicd.evaluation import evaluate_policy, expert_set
+    from mimicd.run import load_policy
+
+    card = card_evaluation(folder)
+    if card is None:
+        raise ValueError(f"{Path(folder) / CARD} records no evaluation (evaluate.py --card true)")
+    policy, run = load_policy(folder, ema=card["ema"], execution=card.get("execution") or None)
+    reference, _ = expert_set(card["reference"], card["env"])
+    torch.set_num_threads(card["threads"])
+    seeds = [r["seed"] for r in card["results"]]
+    rollout = RolloutConfig(**card["rollout"], progress=False)
+    ev = evaluate_policy(policy, card["env"], seeds, rollout, reference, run.policy.label, echo)
+    diffs = []
+    for want, got in zip(card["results"], ev.results[run.policy.label], strict=True):
+        for key in sorted(set(want) | set(got)):
+            a, b = want.get(key), got.get(key)
+            same = a == b
+            if not same and isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
+                pairs = zip(a, b, strict=True)  # EMD: the float text of the card, 1e-9 apart
+                same = all(math.isclose(x, y, rel_tol=1e-9, abs_tol=1e-12) for x, y in pairs)
+            if not same:
+                diffs.append(f"seed {want['seed']}: {key}: card {a}, now {b}")
+    return diffs

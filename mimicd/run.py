@@ -48,6 +48,7 @@ from mimicd.data.windows import WindowSampler
 from mimicd.factory import make_policy
 from mimicd.hardware import describe, resolve_amp, resolve_compile
 from mimicd.policy import MultiAgentPolicy
+from mimicd.pretrained import Origin, is_pretrained, run_origin
 from mimicd.trainer import Trainer, resolve_device
 
 # What a fine-tune (``init_from``) may change of the policy settings: how the loss is shaped and
@@ -191,6 +192,8 @@ def make_trainer(
     checkpointer = Checkpointer(
         out / "checkpoints", cfg.train.keep_last, run_config, data.spec, data.stats
     )
+    # what save_pretrained writes; the trainer advances it at every checkpoint
+    policy.origin = run_origin(run_config, checkpointer.dataset, 0, None)
     trainer = Trainer(policy, sampler, cfg.train, checkpointer, cfg.wandb)
     if cfg.resume:
         echo(f"resumed from {trainer.resume()} (step {trainer.step})")
@@ -235,7 +238,7 @@ def load_policy(
     :class:`~mimicd.config.TrainRunConfig`.
     """
     path = resolve_checkpoint(path)
-    config, dataset, _ = read_run(path)
+    config, dataset, trainer = read_run(path)
     run = from_dict(TrainRunConfig, config)
     if execution:
         run.policy = with_execution(run.policy, execution, path)
@@ -247,6 +250,12 @@ def load_policy(
         policy = averaged.module
     else:
         load_components(path, policy=policy)
+    run_config = to_dict(run) | {"output_dir": config.get("output_dir")}
+    step = int(trainer.get("step", 0))
+    if is_pretrained(path):
+        policy.origin = Origin(run_config, dataset, step, list(trainer.get("history", [])))
+    else:
+        policy.origin = run_origin(run_config, dataset, step, path.parent.parent)
     return policy.to(device).eval(), run
 
 

@@ -41,6 +41,7 @@ from mimicd.data.windows import WindowSampler
 from mimicd.hardware import available_cores, resolve_amp, resolve_compile
 from mimicd.nn import MLP, DiT
 from mimicd.policy import MultiAgentPolicy
+from mimicd.pretrained import training_seconds
 
 
 def resolve_device(name: str) -> torch.device:
@@ -185,6 +186,11 @@ class Trainer:
 
     def save(self) -> Path:
         self.state["step"] = self.step
+        seconds = None
+        for module in (self.policy, self.ema.module if self.ema is not None else None):
+            if getattr(module, "origin", None) is not None:  # what save_pretrained records
+                seconds = seconds or training_seconds(self.out)
+                module.origin.at_step(self.step, seconds)
         return self.checkpointer.save(self.step)
 
     def train(self, stop_after: int | None = None) -> dict:

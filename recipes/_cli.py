@@ -17,11 +17,13 @@ from draccus.utils import ParsingError
 
 from mimicd.checkpoint import CheckpointError
 from mimicd.data import DatasetError
+from mimicd.hub import HubError
 
 USER_ERRORS = (
     ParsingError,
     DatasetError,
     CheckpointError,
+    HubError,
     FileNotFoundError,
     FileExistsError,
     NotADirectoryError,

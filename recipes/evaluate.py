@@ -17,7 +17,12 @@ any the EMD without them; mean ± std over seeds), ``trajectories.png`` and, for
 ``--checkpoint``, ``trajectories.npz`` in the reference layout ``(episodes, agents, T, 2)``.
 ``--reference`` picks the expert set for EMD: ``official`` (the reference README's deterministic
 sets), a dataset folder, or ``none``. ``--execution.<field>`` given on the command line replaces
-that setting of the run; the others stay as trained.
+that setting of the run; the others stay as trained. ``--card true`` (a pretrained-policy folder
+only) writes the results into the folder's model card, with the settings and the command that
+reproduces them:
+
+    uv run python recipes/evaluate.py --checkpoint models/swap_mimicd \\
+        --seeds 0,10,20,30,40,50,60,70,80,90 --reference datasets/swap_expert --card true
 """
 
 from __future__ import annotations
@@ -30,7 +35,7 @@ from pathlib import Path
 import torch
 
 from mimicd.checkpoint import read_run, resolve_checkpoint
-from mimicd.config import EXECUTION_SETTINGS, EvaluateConfig, parse_seeds
+from mimicd.config import EXECUTION_SETTINGS, EvaluateConfig, RolloutConfig, parse_seeds
 from mimicd.data import read_info, resolve_dataset
 from mimicd.evaluation import (
     evaluate_policy,
@@ -40,7 +45,9 @@ from mimicd.evaluation import (
     score_runs,
 )
 from mimicd.hardware import available_cores, describe
+from mimicd.pretrained import is_pretrained, write_evaluation
 from mimicd.run import load_policy
+from mimicd.tables import table
 
 
 def main(cfg: EvaluateConfig, given: set[str] = frozenset()) -> Path:
@@ -48,6 +55,11 @@ def main(cfg: EvaluateConfig, given: set[str] = frozenset()) -> Path:
     t0 = time.time()
     torch.set_num_threads(cfg.threads or available_cores())
     print(describe())
+    if cfg.card and not is_pretrained(cfg.checkpoint):
+        raise ValueError(
+            f"--card true writes into a pretrained-policy folder, and {cfg.checkpoint} is not "
+            "one (make one with recipes/export.py)"
+        )
     if cfg.checkpoint:
         execution = {k: getattr(cfg.execution, k) for k in given}
         policy, run = load_policy(cfg.checkpoint, ema=cfg.ema, execution=execution)
@@ -66,8 +78,43 @@ def main(cfg: EvaluateConfig, given: set[str] = frozenset()) -> Path:
     print(save_evaluation(out, ev, name, trajectories=cfg.checkpoint is not None))
     for line in ev.warnings():
         print(line, file=sys.stderr)
+    if cfg.card:
+        record = card_record(cfg, ev, execution, table(ev.results, ev.env))
+        print(f"wrote the results into {write_evaluation(cfg.checkpoint, record)}")
     print(f"wrote {out} in {time.time() - t0:.1f} s")
     return out
+
+
+def card_record(cfg: EvaluateConfig, ev, execution: dict, text: str) -> dict:
+    """What a model card records of an evaluation: every per-seed score, the settings as
+    resolved, and the command that gives the same episodes again."""
+    rollout = {k: v for k, v in ev.info["rollout"].items() if k != "progress"}
+    defaults = dataclasses.asdict(RolloutConfig())
+    threads = torch.get_num_threads()
+    flags = [f"--checkpoint {cfg.checkpoint}", f"--env {ev.env}", f"--seeds {cfg.seeds}"]
+    flags += [f"--reference {cfg.reference}", f"--ema {str(cfg.ema).lower()}"]
+    flags += [f"--threads {threads}"]
+    flags += [
+        f"--rollout.{k} {str(v).lower() if isinstance(v, bool) else v}"
+        for k, v in rollout.items()
+        if k in ("amp", "compile") or v != defaults[k]
+    ]
+    flags += [f"--execution.{k} {v}" for k, v in sorted(execution.items())]
+    command = "uv run python recipes/evaluate.py " + " \\\n    ".join(flags)
+    (label,) = ev.results
+    return {
+        "env": ev.env,
+        "reference": cfg.reference,
+        "ema": cfg.ema,
+        "rollout": rollout,
+        "execution": execution,
+        "threads": threads,
+        "results": ev.results[label],
+        "seconds": round(ev.seconds, 1),
+        "machine": describe(),
+        "command": command,
+        "table": text,
+    }
 
 
 def policy_env(checkpoint: str, dataset: str) -> str:

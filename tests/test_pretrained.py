@@ -12,7 +12,18 @@ from conftest import recipe
 
 from mimicd import run
 from mimicd.checkpoint import CheckpointError
-from mimicd.config import EvaluateConfig, ExportConfig, RolloutConfig
+from mimicd.config import (
+    BCConfig,
+    EvaluateConfig,
+    ExportConfig,
+    GAILConfig,
+    ObservationConfig,
+    PolicyConfig,
+    RolloutConfig,
+    TrainConfig,
+    TrainRunConfig,
+)
+from mimicd.hub import HubError
 from mimicd.policy import MultiAgentPolicy
 from mimicd.pretrained import FILES, WEIGHTS
 
@@ -115,5 +126,127 @@ def test_weights_of_another_dtype_are_refused(exported, tmp_path):
 
 
 def test_an_unknown_repo_id_offline_is_one_clear_error():
-    with pytest.raises(CheckpointError, match="neither a local folder nor a policy"):
+    with pytest.raises(HubError, match=r"not a local folder.*not in the Hugging Face cache"):
         MultiAgentPolicy.from_pretrained("nobody/no-such-mimicd-policy")
+
+
+def _train(trained, out: Path, method="diffusion", other_states=True, init_from=None, **train):
+    """A 2-step run of ``method`` on the tiny dataset of ``trained``; returns (cfg, trainer)."""
+    policy = PolicyConfig(
+        method=method,
+        observation=ObservationConfig(other_states=other_states),
+        diffusion=trained.policy.diffusion,
+        bc=BCConfig(hidden=(16, 16)),
+        magail=GAILConfig(generator_hidden=(16,), discriminator_hidden=(16,)),
+    )
+    batching = "paired" if method == "centralized" else "independent"
+    settings = dict(steps=2, batch_size=4, checkpoint_every=2, log_every=1, progress=False)
+    cfg = TrainRunConfig(
+        dataset=trained.dataset,
+        output_dir=str(out),
+        policy=policy,
+        train=TrainConfig(**(settings | train), batching=batching, compile="false"),
+        init_from=init_from,
+    )
+    data = run.make_dataset(cfg)
+    model = run.make_policy(cfg.policy, data.spec, data.stats, data.frames, seed=1)
+    trainer = run.make_trainer(cfg, model, data, run.prepare_output(cfg), echo=lambda _: None)
+    trainer.train()
+    return cfg, trainer
+
+
+def _chunk(policy, obs):
+    policy.reset(seed=3)
+    with torch.no_grad():
+        return policy.predict_action_chunk(obs)["agents", "action"]
+
+
+@pytest.mark.parametrize(
+    "method,other_states",
+    [
+        ("diffusion", True),
+        ("diffusion", False),
+        ("centralized", True),
+        ("bc", True),
+        ("magail", True),
+    ],
+)
+def test_from_pretrained_of_save_pretrained_plans_bit_identically(
+    trained, tmp_path, method, other_states
+):
+    from mimicd.data import load
+
+    cfg, trainer = _train(trained, tmp_path / "run", method, other_states)
+    policy, _ = run.load_policy(cfg.output_dir)
+    folder = policy.save_pretrained(tmp_path / "folder")
+    again = MultiAgentPolicy.from_pretrained(folder)
+    obs = load(trained.dataset)[:5]
+    assert torch.equal(_chunk(policy, obs), _chunk(again, obs))
+    want = policy.state_dict()
+    assert all(torch.equal(v, want[k]) for k, v in again.state_dict().items())
+    config = json.loads((folder / "config.json").read_text())
+    assert config["trained_steps"] == 2 and [h["steps"] for h in config["history"]] == [2]
+    # the trainer's own averaged weights save the same folder as the run's export
+    live = trainer.ema.module.save_pretrained(tmp_path / "live")
+    assert torch.equal(_chunk(MultiAgentPolicy.from_pretrained(live), obs), _chunk(again, obs))
+    with pytest.raises(ValueError, match="built, not loaded or trained"):
+        run.make_policy(cfg.policy, *_spec_stats(folder)).save_pretrained(tmp_path / "x")
+
+
+def _spec_stats(folder: Path):
+    from mimicd.checkpoint import stats_from_json
+    from mimicd.data.schema import DatasetSpec
+
+    dataset = json.loads((folder / "dataset.json").read_text())
+    return DatasetSpec.from_json(dataset["spec"]), stats_from_json(dataset["stats"]), None, False
+
+
+def test_a_continued_folder_counts_every_run_in_its_card(trained, exported, tmp_path):
+    cfg, _ = _train(trained, tmp_path / "more", init_from=str(exported))
+    folder = recipe("recipes/export.py")["main"](
+        ExportConfig(run=cfg.output_dir, out=str(exported.parent / "continued"))
+    )
+    config = json.loads((folder / "config.json").read_text())
+    assert config["trained_steps"] == 4 + 2
+    assert [h["steps"] for h in config["history"]] == [4, 2]
+    assert config["history"][1]["init_from"] == str(exported)
+    card = (folder / "README.md").read_text()
+    assert "6 optimizer steps" in card and "Trained in runs" in card
+
+
+def test_an_evaluation_written_into_the_card_is_reproduced_and_a_changed_one_is_caught(
+    exported, tmp_path
+):
+    import shutil
+
+    from huggingface_hub import ModelCard
+
+    from mimicd.pretrained import card_evaluation, check_card
+
+    folder = shutil.copytree(exported, tmp_path / "carded")
+    cfg = EvaluateConfig(
+        checkpoint=str(folder),
+        env="swap",
+        seeds="0,1",
+        reference="none",
+        card=True,
+        out=str(tmp_path / "eval"),
+        rollout=RolloutConfig(n_episodes=2, compile="false", progress=False),
+    )
+    recipe("recipes/evaluate.py")["main"](cfg)
+    recorded = card_evaluation(folder)
+    scores = json.loads((tmp_path / "eval/metrics.json").read_text())["results"]["mimicd"]
+    assert recorded["results"] == scores and recorded["rollout"]["amp"] in ("none", "bf16")
+    assert f"--checkpoint {folder}" in recorded["command"] and "--seeds 0,1" in recorded["command"]
+    index = ModelCard.load(folder / "README.md").data.eval_results
+    total = sum(r["collisions"]["total"] for r in scores) / 2
+    assert any(e.metric_type == "total collisions" and e.metric_value == total for e in index)
+    assert check_card(folder, echo=lambda _: None) == []
+    text = (folder / "README.md").read_text()
+    wrong = text.replace("total: ", "total: 1", 1)  # seed 0's total collisions, changed
+    (folder / "README.md").write_text(wrong)
+    assert any(d.startswith("seed 0: collisions") for d in check_card(folder, echo=lambda _: None))
+    with pytest.raises(ValueError, match="not one"):
+        recipe("recipes/evaluate.py")["main"](
+            dataclasses.replace(cfg, checkpoint=str(tmp_path / "eval"))
+        )

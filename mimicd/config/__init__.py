@@ -2,7 +2,8 @@
 
 By concern: :mod:`mimicd.config.policy` (methods, observation, the diffusion groups),
 :mod:`mimicd.config.train` (the loop and the train run), :mod:`mimicd.config.evaluation`
-(rollouts and the evaluation recipes), :mod:`mimicd.config.checks` (validation, JSON). Every
+(rollouts and the evaluation recipes), :mod:`mimicd.config.hub` (push and pull),
+:mod:`mimicd.config.checks` (validation, JSON). Every
 name is importable from ``mimicd.config``.
 
 Defaults are the paper's / the official implementation's values (DESIGN.md §1); where one is
@@ -23,6 +24,7 @@ from mimicd.config.evaluation import (
     RolloutConfig,
     parse_seeds,
 )
+from mimicd.config.hub import PullConfig, PushConfig
 from mimicd.config.policy import (
     EXECUTION_SETTINGS,
     LABELS,
@@ -61,6 +63,8 @@ __all__ = [
     "GAILConfig",
     "ObservationConfig",
     "PolicyConfig",
+    "PullConfig",
+    "PushConfig",
     "ReproduceConfig",
     "RolloutConfig",
     "TrainConfig",

@@ -57,6 +57,9 @@ class EvaluateConfig:
     threads: int | None = None  # torch CPU threads (default: the cores this process may use)
     reference: str = "official"  # expert set for EMD: official | a dataset folder | none
     out: str | None = None  # output folder (default outputs/eval/<name>)
+    # write the results, settings and the command into the model card of the pretrained-policy
+    # folder --checkpoint names (its README.md and Hub model-index metadata)
+    card: bool = False
     rollout: RolloutConfig = field(default_factory=RolloutConfig)
     # Diffusion execution settings. Each one given on the command line replaces the run's;
     # the others stay as the run was trained.
@@ -69,6 +72,10 @@ class EvaluateConfig:
             raise ValueError(f"--threads must be >= 1, got {self.threads}")
         if self.trajectories is not None and self.env not in ENVS:
             raise ValueError("--trajectories needs --env swap or --env road")
+        if self.card and self.checkpoint is None:
+            raise ValueError(
+                "--card true writes into a pretrained-policy folder: give --checkpoint"
+            )
         parse_seeds(self.seeds)
 
 

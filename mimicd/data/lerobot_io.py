@@ -95,11 +95,10 @@ def recover(root: str | Path, repo_id: str | None = None) -> int:
     return len(episodes)
 
 
-def write_card(root: Path) -> None:
-    """Write ``<root>/README.md``: LeRobot's card plus agents, tasks and provenance."""
-    from lerobot.datasets.io_utils import load_info
-    from lerobot.datasets.utils import create_lerobot_dataset_card
-
+def card_fields(root: Path) -> dict:
+    """The keyword arguments of LeRobot's ``create_lerobot_dataset_card`` for the dataset at
+    ``root`` (all but ``dataset_info`` and ``repo_id``): tags, license, paper and a description
+    with its agents, tasks and provenance. The local card and a Hub push use the same ones."""
     card_meta = (
         json.loads((root / CARD_META_PATH).read_text()) if (root / CARD_META_PATH).exists() else {}
     )
@@ -118,11 +117,18 @@ def write_card(root: Path) -> None:
     provenance = card_meta.get("provenance")
     if provenance:
         lines += ["", "### Provenance", "", "```json", json.dumps(provenance, indent=2), "```"]
-    card = create_lerobot_dataset_card(
-        tags=["mimicd", "multi-agent", *card_meta.get("tags", [])],
-        dataset_info=load_info(root),
-        dataset_description="\n".join(lines),
-        license=card_meta.get("license"),
-        paper=card_meta.get("paper"),
-    )
+    return {
+        "tags": ["mimicd", "multi-agent", *card_meta.get("tags", [])],
+        "dataset_description": "\n".join(lines),
+        "license": card_meta.get("license"),
+        "paper": card_meta.get("paper"),
+    }
+
+
+def write_card(root: Path) -> None:
+    """Write ``<root>/README.md``: LeRobot's card plus agents, tasks and provenance."""
+    from lerobot.datasets.io_utils import load_info
+    from lerobot.datasets.utils import create_lerobot_dataset_card
+
+    card = create_lerobot_dataset_card(dataset_info=load_info(root), **card_fields(root))
     card.save(root / "README.md")

@@ -229,11 +229,17 @@ OFFICIAL_CACHE = Path("outputs/official")
 
 
 def resolve_dataset(name: str | Path, cache_dir: str | Path = OFFICIAL_CACHE) -> Path:
-    """A dataset folder from a path, or ``official:<env>`` for the official MIMIC-D demos.
+    """A dataset folder from a path, ``hf:USER/NAME`` for one on the Hugging Face Hub (pulled
+    into the HF cache and verified), or ``official:<env>`` for the official MIMIC-D demos.
 
     ``official:swap`` (or ``road``, ``road100``, ``lift``, ``lift_hardware``) imports the files of
     the reference folder (``$MIMICD_REFERENCE``) once into ``cache_dir/<env>`` and reuses it.
     """
+    from mimicd.hub import hub_repo, pull_dataset
+
+    repo = hub_repo(name)
+    if repo is not None:
+        return pull_dataset(repo)
     text = str(name)
     if not text.startswith(OFFICIAL_PREFIX):
         return Path(name)
