@@ -155,8 +155,9 @@ class TrainingData:
 
 
 def make_dataset(cfg: TrainRunConfig) -> TrainingData:
-    """Load ``cfg.dataset`` (a folder or ``official:<env>``) and its statistics: computed from
-    the frames, or, for a fine-tune, the ones the policy it starts from was trained with."""
+    """Load ``cfg.dataset`` (a folder, ``hf:USER/NAME`` or ``official:<env>``) and its
+    statistics: computed from the frames, or, for a fine-tune, the ones the policy it starts
+    from was trained with."""
     root = resolve_dataset(cfg.dataset)
     info = read_info(root)
     frames = load(root)

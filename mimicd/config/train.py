@@ -80,7 +80,7 @@ class WandbConfig:
 class TrainRunConfig:
     """Everything ``recipes/train.py`` needs: data, method, loop, logging, where to write."""
 
-    dataset: str = "datasets/swap_expert"  # a mimicd dataset folder, or official:<env>
+    dataset: str = "datasets/swap_expert"  # a dataset folder, hf:USER/NAME or official:<env>
     output_dir: str | None = None  # default: outputs/train/<dataset name>-<method>
     resume: bool = False  # continue from the latest good checkpoint in output_dir
     # Fine-tune: start from the weights (and EMA) of a trained run, a run folder or checkpoint
