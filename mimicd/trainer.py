@@ -24,6 +24,8 @@ Output folder::
 from __future__ import annotations
 
 import json
+import signal
+import threading
 import time
 import uuid
 from contextlib import nullcontext
@@ -87,6 +89,36 @@ def compile_networks(policy: torch.nn.Module) -> None:
             m.compile()
 
 
+class StopRequest:
+    """While active, SIGINT (Ctrl-C) and SIGTERM (e.g. a scheduler's preemption) ask the loop to
+    stop after the step in progress, so the checkpoint saved then is a whole step; a second
+    signal stops at once. Outside the main thread (where handlers cannot be set) it does
+    nothing."""
+
+    SIGNALS = ("SIGINT", "SIGTERM")
+
+    def __init__(self):
+        self.signal: str | None = None
+        self._saved: dict = {}
+
+    def _handle(self, signum, frame):
+        if self.signal is not None:  # the second one: stop now
+            raise KeyboardInterrupt
+        self.signal = signal.Signals(signum).name
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for name in self.SIGNALS:
+                sig = getattr(signal, name)
+                self._saved[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc):
+        for sig, handler in self._saved.items():
+            signal.signal(sig, handler)
+        self._saved.clear()
+
+
 class Trainer:
     """Train ``policy`` on windows drawn by ``sampler``, saving through ``checkpointer``.
 
@@ -104,6 +136,7 @@ class Trainer:
     ):
         self.cfg, self.checkpointer = cfg, checkpointer
         self.out = checkpointer.run_dir
+        self.stopped_by: str | None = None  # the signal that ended the last train(), if any
         self.wandb_cfg = wandb_cfg or WandbConfig()
         self.device = resolve_device(cfg.device)
         torch.set_num_threads(cfg.num_threads or available_cores())
@@ -208,15 +241,17 @@ class Trainer:
         bar = tqdm(total=cfg.steps, initial=self.step, disable=not cfg.progress, desc="train")
         sums: dict[str, float] = {}
         count, t0, record = 0, time.perf_counter(), {}
-        with open(self.out / "metrics.jsonl", "a") as log:
-            while self.step < end:
+        stop = StopRequest()
+        with stop, open(self.out / "metrics.jsonl", "a") as log:
+            while self.step < end and not stop.signal:
                 out, grad_norm = self.train_step()
                 for k, v in out.items():
                     sums[k] = sums.get(k, 0.0) + float(v)
                 sums["grad_norm"] = sums.get("grad_norm", 0.0) + float(grad_norm)
                 count += 1
                 bar.update(1)
-                if self.step % cfg.log_every == 0 or self.step == end:
+                last = self.step == end or stop.signal is not None
+                if self.step % cfg.log_every == 0 or last:
                     record = {"step": self.step, **{k: v / count for k, v in sums.items()}}
                     record["lr"] = self.optimizer.param_groups[0]["lr"]
                     record["steps_per_s"] = count / (time.perf_counter() - t0)
@@ -226,13 +261,19 @@ class Trainer:
                         run.log(record, step=self.step)
                     bar.set_postfix({k: f"{v:.4g}" for k, v in record.items() if "loss" in k})
                     sums, count, t0 = {}, 0, time.perf_counter()
-                if self.step % cfg.checkpoint_every == 0 or self.step == end:
+                if self.step % cfg.checkpoint_every == 0 or last:
                     self.save()
         bar.close()
         if run is not None:
             run.finish()
         losses = ", ".join(f"{k} {v:.4f}" for k, v in record.items() if k.startswith("loss"))
         print(f"step {self.step}: {losses}; checkpoints in {self.checkpoint_dir}")
+        self.stopped_by = stop.signal
+        if stop.signal:
+            print(
+                f"stopped by {stop.signal} at step {self.step} of {cfg.steps}, saved; continue "
+                f"with --resume true --output_dir {self.out}"
+            )
         return record
 
     def _truncate_metrics(self) -> None:

@@ -16,9 +16,13 @@
 
 Writes ``output_dir``: ``config.yaml`` (reusable as ``--config_path``), ``config.json``,
 ``metrics.jsonl`` and ``checkpoints/``. Load a result with ``mimicd.run.load_policy(DIR)``.
+Ctrl-C (SIGINT) or SIGTERM stops after the step in progress and saves it, so ``--resume true``
+loses nothing; a second one stops at once.
 """
 
 from __future__ import annotations
+
+import sys
 
 import draccus
 
@@ -35,6 +39,8 @@ def main(cfg: TrainRunConfig):
     policy = make_policy(cfg.policy, data.spec, data.stats, data.frames, seed=cfg.train.seed)
     trainer = make_trainer(cfg, policy, data, out)
     trainer.train()
+    if trainer.stopped_by:  # Ctrl-C or SIGTERM: the step reached is saved
+        sys.exit(130 if trainer.stopped_by == "SIGINT" else 143)
     return out
 
 

@@ -144,3 +144,45 @@ def test_errors_are_one_clear_line(tmp_path):
     convert = recipe("recipes/convert.py")
     with pytest.raises(ValueError, match="cannot tell what to convert"):
         convert["main"](convert["ConvertConfig"](src=tmp_path, dst=tmp_path / "x"))
+
+
+def test_ctrl_c_stops_after_the_step_in_progress_and_saves_it(tmp_path):
+    import json
+    import os
+    import re
+    import signal
+    import subprocess
+    import sys
+
+    from conftest import REPO, make_spec, write_dataset
+
+    from mimicd import run as runs
+    from mimicd.checkpoint import resolve_checkpoint
+    from mimicd.config import TrainRunConfig, from_dict
+
+    write_dataset(tmp_path / "ds", make_spec(2), [30, 40])
+    out = tmp_path / "run"
+    args = [sys.executable, "recipes/train.py", "--config_path=recipes/configs/smoke.yaml"]
+    args += [f"--dataset={tmp_path / 'ds'}", f"--output_dir={out}", "--train.steps=1000000"]
+    args += ["--train.checkpoint_every=1000000", "--train.progress=false", "--train.compile=false"]
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    proc = subprocess.Popen(args, cwd=REPO, env=env, stdout=subprocess.PIPE, text=True)
+    metrics = out / "metrics.jsonl"
+    deadline = time.monotonic() + 120
+    while not (metrics.exists() and metrics.read_text().strip()) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    stdout, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stdout
+    step = int(re.search(r"stopped by SIGINT at step (\d+) of 1000000, saved", stdout)[1])
+    assert step >= 5 and f"--resume true --output_dir {out}" in stdout
+    assert resolve_checkpoint(out).name == f"checkpoint-{step:012d}.torchrl"
+    assert json.loads(metrics.read_text().splitlines()[-1])["step"] == step
+    saved = from_dict(TrainRunConfig, json.loads((out / "config.json").read_text()))
+    saved.resume, saved.train.steps, lines = True, step + 3, []
+    data = runs.make_dataset(saved)
+    policy = runs.make_policy(saved.policy, data.spec, data.stats, data.frames, seed=0)
+    trainer = runs.make_trainer(saved, policy, data, runs.prepare_output(saved), lines.append)
+    assert any(f"(step {step})" in x for x in lines)
+    trainer.train()
+    assert trainer.step == step + 3 and trainer.stopped_by is None
