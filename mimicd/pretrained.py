@@ -217,7 +217,12 @@ def model_card(config: dict, out: Path, evaluation: dict | None = None) -> str:
         "One policy per agent, each planning from its own local observation only (decentralized):",
         "no agent sees another's plan or talks to it.",
         "",
-        f"- training data: `{run['dataset']}`",
+        f"- training data: `{run['dataset']}`"
+        + (
+            " (the official MIMIC-D demonstrations, imported with `recipes/convert.py`)"
+            if str(run["dataset"]).startswith("official:")
+            else ""
+        ),
         f"- method: `{policy['method']}`, observing {observed(policy['observation'])}",
         f"- budget: {config.get('trained_steps', 0):,} optimizer steps of batch "
         f"{train['batch_size']} per agent, seed {train['seed']}, precision {train['amp']}",
@@ -234,12 +239,14 @@ def model_card(config: dict, out: Path, evaluation: dict | None = None) -> str:
         ]
     lines += ["", "## Results", ""]
     if evaluation is None:
+        official = str(run["dataset"]).startswith("official:")
         lines += [
             "Not evaluated yet. Evaluate it and write the results into this card:",
             "",
             "```bash",
             f"uv run python recipes/evaluate.py --checkpoint {out} \\",
-            "    --seeds 0,10,20,30,40,50,60,70,80,90 --card true",
+            "    --seeds 0,10,20,30,40,50,60,70,80,90 --card true \\",
+            f"    --reference {'official' if official else run['dataset']}",
             "```",
             "",
         ]
@@ -253,7 +260,7 @@ def model_card(config: dict, out: Path, evaluation: dict | None = None) -> str:
         evaluation["table"].strip(),
         "",
         "Reproduce these numbers (the same seeds give the same episodes on a machine of the "
-        "same kind):",
+        "same kind; for a copy pulled from the Hub, `--checkpoint hf:USER/NAME`):",
         "",
         "```bash",
         evaluation["command"],
