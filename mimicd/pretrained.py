@@ -57,7 +57,7 @@ def run_origin(run: dict, dataset: dict, step: int, run_dir: Path | None) -> Ori
     history = []
     if init and is_pretrained(init):
         history = list(_json(Path(init) / CONFIG).get("history", []))
-    seconds = training_seconds(run_dir) if run_dir is not None else None
+    seconds = training_seconds(run_dir, step) if run_dir is not None else None
     entry = {"run": run.get("output_dir"), "steps": step, "seconds": seconds, "init_from": init}
     history.append(entry)
     origin = Origin(run, dataset, 0, history)
@@ -146,14 +146,17 @@ def load_pretrained_weights(path: str | Path, *modules: torch.nn.Module) -> None
             raise CheckpointError(f"the weights in {file} do not fit this policy: {e}") from e
 
 
-def training_seconds(run_dir: Path) -> float | None:
-    """The training wall time of a run folder, from its ``metrics.jsonl`` rates (None if none)."""
+def training_seconds(run_dir: Path, up_to: int | None = None) -> float | None:
+    """The training wall time of a run folder to step ``up_to`` (default: all of it), from its
+    ``metrics.jsonl`` rates (None if none)."""
     path = run_dir / "metrics.jsonl"
     if not path.is_file():
         return None
     seconds, last = 0.0, 0
     for line in path.read_text().splitlines():
         record = json.loads(line)
+        if up_to is not None and record.get("step", 0) > up_to:
+            break
         if record.get("steps_per_s"):
             seconds += (record["step"] - last) / record["steps_per_s"]
         last = record.get("step", last)

@@ -222,7 +222,7 @@ class Trainer:
         seconds = None
         for module in (self.policy, self.ema.module if self.ema is not None else None):
             if getattr(module, "origin", None) is not None:  # what save_pretrained records
-                seconds = seconds or training_seconds(self.out)
+                seconds = seconds or training_seconds(self.out, self.step)
                 module.origin.at_step(self.step, seconds)
         return self.checkpointer.save(self.step)
 
