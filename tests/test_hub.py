@@ -189,24 +189,15 @@ def test_the_pull_recipe_reads_the_cache_it_is_given(folder, tmp_path):
     cache = tmp_path / "hub"
     _cache(cache, "model", "user/tiny", folder)
     env = {**os.environ, "HF_HUB_CACHE": str(cache), "HF_HUB_OFFLINE": "1"}
-    proc = subprocess.run(
-        [sys.executable, "recipes/pull.py", "--policy", "user/tiny"],
-        cwd=REPO,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+
+    def pull(*args: str) -> subprocess.CompletedProcess:
+        cmd = [sys.executable, "recipes/pull.py", *args]
+        return subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
+
+    proc = pull("--policy", "user/tiny")
     assert proc.returncode == 0, proc.stderr
     assert "user/tiny: mimicd policy of agents agent_0, agent_1" in proc.stdout
     assert "--checkpoint hf:user/tiny" in proc.stdout
-    missing = subprocess.run(
-        [sys.executable, "recipes/pull.py", "--dataset", "user/none"],
-        cwd=REPO,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    missing = pull("--dataset", "user/none")
     assert missing.returncode == 2 and "HF_HUB_OFFLINE is set" in missing.stderr
     assert json.loads((folder / "config.json").read_text())["mimicd_pretrained"] == 1
