@@ -74,6 +74,11 @@ class Upload:
         return "dataset" if self.kind == "dataset" else "model"
 
     @property
+    def url(self) -> str:
+        prefix = "datasets/" if self.kind == "dataset" else ""
+        return f"https://huggingface.co/{prefix}{self.repo_id}"
+
+    @property
     def nbytes(self) -> int:
         return sum((self.folder / f).stat().st_size for f in self.files)
 
@@ -83,8 +88,7 @@ class Upload:
 
     def describe(self) -> str:
         lines = [
-            f"{self.kind} {self.folder} -> https://huggingface.co/"
-            f"{'datasets/' if self.kind == 'dataset' else ''}{self.repo_id}"
+            f"{self.kind} {self.folder} -> {self.url}"
             f"{' (private)' if self.private else ''}: {len(self.files)} files, "
             f"{self.nbytes / 1e6:.1f} MB",
             "card: " + ", ".join(f"{k}={v}" for k, v in sorted(self.card.items())),
@@ -115,15 +119,14 @@ def plan_dataset(
     from lerobot.datasets.io_utils import load_info
     from lerobot.datasets.utils import create_lerobot_dataset_card
 
-    from mimicd.data import load, read_info
+    from mimicd.data import load
     from mimicd.data.lerobot_io import card_fields
 
     folder = Path(folder)
     check_repo_id(repo_id)
     if not (folder / "meta/info.json").is_file():
         raise ValueError(f"{folder} is not a dataset folder (no meta/info.json)")
-    read_info(folder)  # the seal, episodes and tasks
-    load(folder)  # every frame, as training reads it
+    load(folder)  # the seal, episodes, tasks and every frame, as training reads them
     kwargs = card_fields(folder)
     kwargs["tags"] = list(dict.fromkeys([*kwargs["tags"], *tags]))
     kwargs["license"] = license or kwargs["license"]
@@ -209,8 +212,7 @@ def push(upload: Upload, token: str | None = None) -> str:
             )
     except _network_errors() as e:
         raise HubError(f"pushing {upload.folder} to {upload.repo_id} failed: {e}") from e
-    prefix = "datasets/" if upload.kind == "dataset" else ""
-    return f"https://huggingface.co/{prefix}{upload.repo_id}"
+    return upload.url
 
 
 def _download(repo_id: str, repo_type: str, revision: str | None, patterns=None) -> Path:

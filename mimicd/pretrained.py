@@ -2,7 +2,8 @@
 
 A folder holds exactly::
 
-    config.json         {"mimicd_pretrained": 1, "run": <the run config>, "trained_steps": N}
+    config.json         {"mimicd_pretrained": 1, "run": <the run config>, "trained_steps": N,
+                         "history": <the training runs that made the weights>}
     model.safetensors   the weights (the EMA where the run kept one), fp32
     dataset.json        {"spec": <the dataset's agents and scene>, "stats": <normaliser stats>}
     README.md           the model card: data, budget, results, the command that evaluates it
@@ -56,7 +57,7 @@ def run_origin(run: dict, dataset: dict, step: int, run_dir: Path | None) -> Ori
     init = run.get("init_from")
     history = []
     if init and is_pretrained(init):
-        history = list(_json(Path(init) / CONFIG).get("history", []))
+        history = list(read_pretrained(init)[2]["history"])
     seconds = training_seconds(run_dir, step) if run_dir is not None else None
     entry = {"run": run.get("output_dir"), "steps": step, "seconds": seconds, "init_from": init}
     history.append(entry)

@@ -219,10 +219,9 @@ class Trainer:
 
     def save(self) -> Path:
         self.state["step"] = self.step
-        seconds = None
+        seconds = training_seconds(self.out, self.step)
         for module in (self.policy, self.ema.module if self.ema is not None else None):
             if getattr(module, "origin", None) is not None:  # what save_pretrained records
-                seconds = seconds or training_seconds(self.out, self.step)
                 module.origin.at_step(self.step, seconds)
         return self.checkpointer.save(self.step)
 

@@ -47,7 +47,6 @@ from mimicd.evaluation import (
 from mimicd.hardware import available_cores, describe
 from mimicd.pretrained import is_pretrained, write_evaluation
 from mimicd.run import load_policy
-from mimicd.tables import table
 
 
 def main(cfg: EvaluateConfig, given: set[str] = frozenset()) -> Path:
@@ -75,11 +74,12 @@ def main(cfg: EvaluateConfig, given: set[str] = frozenset()) -> Path:
         reference, _ = expert_set(cfg.reference, env)
         ev = score_runs(env, load_arrays(cfg.trajectories, cfg.methods, cfg.seeds, env), reference)
     out = Path(cfg.out or f"outputs/eval/{name}")
-    print(save_evaluation(out, ev, name, trajectories=cfg.checkpoint is not None))
+    text = save_evaluation(out, ev, name, trajectories=cfg.checkpoint is not None)
+    print(text)
     for line in ev.warnings():
         print(line, file=sys.stderr)
     if cfg.card:
-        record = card_record(cfg, ev, execution, table(ev.results, ev.env))
+        record = card_record(cfg, ev, execution, text)
         print(f"wrote the results into {write_evaluation(cfg.checkpoint, record)}")
     print(f"wrote {out} in {time.time() - t0:.1f} s")
     return out

@@ -8,7 +8,8 @@ and are read from there: a policy is rebuilt from its folder, a dataset is verif
 episodes, every frame). A repo already in the cache loads with ``HF_HUB_OFFLINE=1``. The same
 repos are named ``hf:USER/NAME`` in the other recipes, which pull them the same way:
 
-    uv run python recipes/evaluate.py --checkpoint hf:USER/swap_mimicd --seeds 0
+    uv run python recipes/evaluate.py --checkpoint hf:USER/swap_mimicd --seeds 0 \
+        --reference datasets/swap_expert
     uv run python recipes/train.py --dataset hf:USER/swap_expert --output_dir outputs/train/mine
 """
 
