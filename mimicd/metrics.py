@@ -14,6 +14,7 @@ is closer than ``r`` to its centre at any step; ``total`` counts episodes with e
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numba
 import numpy as np
@@ -177,3 +178,101 @@ def goal_reached(trajs: np.ndarray, goals: np.ndarray, tolerance: float) -> floa
     end = np.asarray(trajs)[:, :, -1]  # [E, N, 2]
     ok = np.linalg.norm(end - np.asarray(goals), axis=-1) <= tolerance  # [E, N]
     return float(ok.all(axis=1).mean())
+
+
+# -- two-arm lift -------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class LiftRules:
+    """Thresholds of the lift success rules (:func:`lift_success`)."""
+
+    lift_height: float = 0.10  # pot bottom above the table (m) for a lift
+    max_tilt: float = 30.0  # pot tilt (degrees) allowed for a lift and for the set-down
+    goal_radius: float = 0.10  # set down within this horizontal distance of the goal (m)
+    resting_height: float = 0.02  # pot bottom at most this high at the end: it is on the table
+    drop_height: float = 0.03  # the pot let go higher than this, away from the goal: a drop
+    box_max_tilt: float = 30.0  # the box tilted more than this (degrees): knocked over
+    fps: float = 20.0
+
+
+def tilt_degrees(quat_xyzw: np.ndarray) -> np.ndarray:
+    """Angle between a body's z axis and the world's z axis, ``[..., 4]`` xyzw -> ``[...]``."""
+    from scipy.spatial.transform import Rotation
+
+    q = np.asarray(quat_xyzw, dtype=np.float64)
+    z = Rotation.from_quat(q.reshape(-1, 4)).as_matrix()[:, 2, 2].reshape(q.shape[:-1])
+    return np.degrees(np.arccos(np.clip(z, -1.0, 1.0)))
+
+
+def _box_gap(points: np.ndarray, half: Sequence[float], box: np.ndarray, box_half) -> np.ndarray:
+    """Gap (m) between axis-aligned boxes of half sizes ``half`` around ``points`` ``[T, ..., 3]``
+    and the box at ``box`` ``[T, 3]``: 0 where they touch or overlap (rotations ignored)."""
+    box = box.reshape(box.shape[0], *([1] * (points.ndim - 2)), 3)
+    excess = np.abs(points - box) - np.asarray(half) - np.asarray(box_half)
+    return np.linalg.norm(np.maximum(excess, 0.0), axis=-1)
+
+
+def lift_success(
+    episode: dict[str, np.ndarray],
+    rules: LiftRules = LiftRules(),
+    box_half_size: Sequence[float] = (0.07, 0.07, 0.175),
+    pot_half_size: Sequence[float] = (0.07, 0.07, 0.07),
+) -> dict:
+    """Score one lift episode from its recorded scene, every array over the T states:
+
+    ``pot_pos`` [T, 3], ``pot_quat`` [T, 4] (xyzw), ``pot_height`` [T], ``box_pos`` [T, 3],
+    ``box_quat`` [T, 4], ``eef_pos`` [T, 2, 3], ``grasping`` [T, 2] (world frame).
+
+    * **lift**: both handles grasped, the pot bottom more than ``lift_height`` above the table
+      and tilted less than ``max_tilt``, at some step.
+    * **overall**: a lift, the pot carried past the box to the far side, and at the end resting
+      upright on the table within ``goal_radius`` of the goal (the start mirrored across the
+      box), never dropped on the way, and the box never knocked over.
+
+    Also returned: ``time_to_lift`` (s, None without a lift), ``drops`` (times the pot was let go
+    higher than ``drop_height`` away from the goal), ``side`` (the agent whose side of the box the
+    pot passed: ``"agent_0"`` is the side of the arm at negative y; None if it never passed),
+    ``box_clearance`` / ``eef_clearance`` (closest approach of the pot's body and of either
+    gripper site to the box, m, as axis-aligned boxes: 0 is contact), ``goal_distance`` and
+    ``box_tilt`` (the largest, degrees).
+    """
+    pot = np.asarray(episode["pot_pos"], dtype=np.float64)
+    height = np.asarray(episode["pot_height"], dtype=np.float64).reshape(-1)
+    grasp = np.asarray(episode["grasping"], dtype=bool).all(axis=-1)
+    tilt = tilt_degrees(episode["pot_quat"])
+    box = np.asarray(episode["box_pos"], dtype=np.float64)
+    box_tilt = tilt_degrees(episode["box_quat"])
+    lifted = grasp & (height > rules.lift_height) & (tilt < rules.max_tilt)
+    first = int(np.argmax(lifted)) if lifted.any() else None
+    goal = np.array([2 * box[0, 0] - pot[0, 0], pot[0, 1]])
+    to_goal = np.linalg.norm(pot[:, :2] - goal, axis=-1)
+    let_go = np.flatnonzero(grasp[:-1] & ~grasp[1:]) + 1  # both grasped at t-1, not at t
+    drops = int(
+        sum(height[t] > rules.drop_height and to_goal[t] > rules.goal_radius for t in let_go)
+    )
+    far = np.flatnonzero(pot[:, 0] < box[:, 0])  # the pot's centre past the box's centre line
+    side = None
+    if len(far) and pot[0, 0] > box[0, 0]:
+        t = far[0]
+        side = "agent_0" if pot[t, 1] < box[t, 1] else "agent_1"
+    rests = height[-1] < rules.resting_height and tilt[-1] < rules.max_tilt
+    box_ok = float(box_tilt.max()) < rules.box_max_tilt
+    overall = bool(
+        first is not None
+        and side is not None
+        and rests
+        and to_goal[-1] <= rules.goal_radius
+        and drops == 0
+        and box_ok
+    )
+    eef = np.asarray(episode["eef_pos"], dtype=np.float64)
+    return {
+        "lift": first is not None,
+        "overall": overall,
+        "time_to_lift": None if first is None else first / rules.fps,
+        "drops": drops,
+        "side": side,
+        "box_clearance": float(_box_gap(pot, pot_half_size, box, box_half_size).min()),
+        "eef_clearance": float(_box_gap(eef, (0.0, 0.0, 0.0), box, box_half_size).min()),
+        "goal_distance": float(to_goal[-1]),
+        "box_tilt": float(box_tilt.max()),
+    }

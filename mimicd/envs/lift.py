@@ -1,0 +1,483 @@
+"""Two-arm pot lift around an obstacle in robosuite, as a TorchRL multi-agent environment.
+
+The scene is robosuite's ``TwoArmLift`` with three changes (:class:`ObstacleTwoArmLift`): a
+longer table (1.2 × 0.6 m), the pot placed at random around a working point at one end of it,
+and a free red box standing at the table centre, between the pot and the far end. Two arms
+face each other across the table (robosuite's ``opposed`` configuration), each under an OSC
+pose controller that takes **absolute** targets in the robot's **base** frame (20 Hz). Carrying
+the pot to the far end means passing the box on one side: both arms must pick the same side,
+and both must lift together.
+
+Each arm is one agent. Entries follow TorchRL's multi-agent layout (agents stacked under
+``"agents"``; one group per agent name when the arms' dims differ)::
+
+    ("agents", "observation", "state")  [N, Ds]  end-effector position (3) in the arm's base
+                                                 frame, its orientation as a continuous 6-D
+                                                 rotation (6, the first two columns of the
+                                                 rotation matrix), gripper opening (1: −1 open,
+                                                 +1 closed)
+    ("agents", "action")                [N, Da]  target position (3) and 6-D rotation (6) in
+                                                 the base frame, gripper command (1: −1 open,
+                                                 +1 close)
+    ("agents", "reward")                [N, 1]   robosuite's TwoArmLift reward
+    ("agents", "grasping")              [N]      the arm grasps its handle
+    ("observation", "environment_state") [6]     both handle positions, world frame
+    ("scene", "pot_pos" | "pot_quat" | "box_pos" | "box_quat")   world frame, quaternions xyzw
+    ("scene", "pot_height") [1]  pot bottom above the table; ("scene", "eef_pos") [N, 3] world
+    "pixels" [H, W, 3] uint8 (with ``LiftConfig.camera``), "step_count", "done", ...
+
+An arm with ``rotation="none"`` is position-controlled: its state and action drop the 6-D
+rotation and its orientation target stays at the grasp orientation, so a pair of one of each is
+heterogeneous (one group per agent). Rotations go through scipy's ``Rotation``.
+
+Offscreen rendering without a GPU needs OSMesa (``apt-get install libosmesa6``): this module
+sets ``MUJOCO_GL=osmesa`` and ``PYOPENGL_PLATFORM=osmesa`` unless they are already set, before
+robosuite is imported (robosuite would otherwise pick EGL, which fails on CPU-only machines).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+os.environ.setdefault("MUJOCO_GL", "osmesa")
+os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
+
+import numpy as np
+import torch
+from scipy.spatial.transform import Rotation
+from tensordict import TensorDict
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from mimicd import keys
+
+ROTATIONS = ("6d", "none")
+# The grasp orientation of both arms in their base frames: the arm's home orientation turned
+# about its own axes by Rx(−π/2), then Rz(π/2) (DESIGN.md §7): the gripper points along the
+# base's x, fingers closing along its y. Position-only arms hold it.
+HOME = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+GRASP_ORIENTATION = (
+    Rotation.from_matrix(HOME)
+    * Rotation.from_euler("x", -np.pi / 2)
+    * Rotation.from_euler("z", np.pi / 2)
+)
+
+
+@dataclass
+class LiftConfig:
+    """Scene, control and observation settings of the two-arm lift."""
+
+    robots: tuple[str, ...] = ("Kinova3", "Kinova3")
+    rotation: tuple[str, ...] = ("6d", "6d")  # per arm: "6d" (pose control) or "none"
+    steps: int = 700  # T, states per episode (at 20 Hz / control_steps)
+    control_steps: int = 1  # controller steps (20 Hz) per environment step: a held target
+    table_full_size: tuple[float, float, float] = (1.2, 0.6, 0.05)
+    pot_offset: tuple[float, float] = (0.3, 0.0)  # the pot's working point from the table centre
+    pot_range: float = 0.05  # pot x, y ~ U(−r, r) around the working point
+    box_half_size: tuple[float, float, float] = (0.07, 0.07, 0.175)
+    kp: float = 300.0  # OSC stiffness
+    damping_ratio: float = 4.0
+    camera: str | None = None  # a robosuite camera ("frontview", "birdview", ...) for "pixels"
+    image_size: int = 128  # square pixels
+    initialization_noise: float = 0.02  # std of the arms' initial joint noise (rad)
+
+    def __post_init__(self):
+        self.robots, self.rotation = tuple(self.robots), tuple(self.rotation)
+        if len(self.robots) != 2:
+            raise ValueError(f"LiftConfig.robots: the lift needs two arms, got {self.robots}")
+        if len(self.rotation) != 2 or any(r not in ROTATIONS for r in self.rotation):
+            raise ValueError(
+                f"LiftConfig.rotation: one of {ROTATIONS} per arm, got {self.rotation}"
+            )
+        if self.steps < 2 or self.control_steps < 1 or self.image_size < 8:
+            raise ValueError("LiftConfig: need steps >= 2, control_steps >= 1, image_size >= 8")
+        if self.pot_range < 0 or min(self.box_half_size) <= 0:
+            raise ValueError("LiftConfig: pot_range must be >= 0 and the box half sizes > 0")
+
+    @property
+    def n_agents(self) -> int:
+        return len(self.robots)
+
+    def state_dim(self, i: int) -> int:
+        return 10 if self.rotation[i] == "6d" else 4
+
+    @property
+    def homogeneous(self) -> bool:
+        return len({self.state_dim(i) for i in range(self.n_agents)}) == 1
+
+
+# -- rotations ------------------------------------------------------------------------------
+def rot6d_from_matrix(mat: np.ndarray) -> np.ndarray:
+    """``[..., 3, 3]`` rotation matrices -> ``[..., 6]``: the first two columns, column-major."""
+    return np.concatenate([mat[..., :, 0], mat[..., :, 1]], axis=-1)
+
+
+def matrix_from_rot6d(v: np.ndarray) -> np.ndarray:
+    """``[..., 6]`` -> the nearest rotation matrix ``[..., 3, 3]`` to ``[a, b, a × b]``
+    (scipy's ``Rotation.from_matrix`` orthonormalises), so any 6 numbers give a rotation."""
+    v = np.asarray(v, dtype=np.float64)
+    a, b = v[..., :3], v[..., 3:6]
+    a = a / np.linalg.norm(a, axis=-1, keepdims=True).clip(1e-9)
+    b = b - (a * b).sum(-1, keepdims=True) * a  # Gram-Schmidt keeps a; then scipy normalises
+    mat = np.stack([a, b, np.cross(a, b)], axis=-1)
+    shape = mat.shape
+    return Rotation.from_matrix(mat.reshape(-1, 3, 3)).as_matrix().reshape(shape)
+
+
+# -- the robosuite scene --------------------------------------------------------------------
+def _scene_class():
+    """:class:`ObstacleTwoArmLift`, built on first use (importing robosuite takes seconds)."""
+    global ObstacleTwoArmLift
+    if "ObstacleTwoArmLift" in globals():
+        return ObstacleTwoArmLift
+    from robosuite.environments.manipulation.two_arm_lift import TwoArmLift
+    from robosuite.models.objects import BoxObject
+    from robosuite.utils.placement_samplers import UniformRandomSampler
+
+    class ObstacleTwoArmLift(TwoArmLift):
+        """robosuite's ``TwoArmLift`` with a free box obstacle at the table centre and the pot
+        placed around a working point (see the module docstring)."""
+
+        def __init__(self, cfg: LiftConfig, **kwargs):
+            self.cfg = cfg
+            table_top = np.array((0.0, 0.0, 0.8))  # TwoArmLift's table offset
+            sampler = UniformRandomSampler(
+                name="PotSampler",
+                x_range=[-cfg.pot_range, cfg.pot_range],
+                y_range=[-cfg.pot_range, cfg.pot_range],
+                rotation=np.pi,
+                ensure_object_boundary_in_range=False,
+                ensure_valid_placement=True,
+                reference_pos=table_top + np.array((*cfg.pot_offset, 0.0)),
+            )
+            super().__init__(
+                table_full_size=cfg.table_full_size, placement_initializer=sampler, **kwargs
+            )
+
+        def _load_model(self):
+            super()._load_model()
+            self.box = BoxObject(
+                name="obstacle", size=list(self.cfg.box_half_size), rgba=[0.85, 0.1, 0.1, 1]
+            )
+            self.model.merge_objects([self.box])
+
+        def _setup_references(self):
+            super()._setup_references()
+            self.box_body_id = self.sim.model.body_name2id(self.box.root_body)
+
+        def _reset_internal(self):
+            super()._reset_internal()
+            if not self.deterministic_reset:  # the box stands upright on the table centre
+                z = self.table_offset[2] + self.cfg.box_half_size[2]
+                qpos = np.array([0.0, 0.0, z, 1.0, 0.0, 0.0, 0.0])
+                self.sim.data.set_joint_qpos(self.box.joints[0], qpos)
+
+        def pot_height(self) -> float:
+            """The pot bottom's height above the table top (TwoArmLift's own measure)."""
+            bottom = self.sim.data.site_xpos[self.pot_center_id][2] - self.pot.top_offset[2]
+            return float(bottom - self.sim.data.site_xpos[self.table_top_id][2])
+
+        def eef_positions(self) -> list[np.ndarray]:
+            """Each arm's controlled end-effector site, world frame."""
+            return [
+                np.array(self.sim.data.site_xpos[r.eef_site_id[r.arms[0]]]) for r in self.robots
+            ]
+
+        def grasping(self) -> np.ndarray:
+            """``[2]`` bool: arm k grasps handle k (robosuite's finger-pad contact test)."""
+            handles = (self.pot.handle0_geoms, self.pot.handle1_geoms)
+            return np.array(
+                [
+                    self._check_grasp(gripper=r.gripper[r.arms[0]], object_geoms=h)
+                    for r, h in zip(self.robots, handles, strict=True)
+                ]
+            )
+
+    return ObstacleTwoArmLift
+
+
+def controller_config(robot: str, kp: float, damping_ratio: float) -> dict:
+    """robosuite's ``BASIC`` composite controller for ``robot`` with its arm switched to
+    absolute OSC pose targets in the base frame (no interpolation)."""
+    from robosuite.controllers import load_composite_controller_config
+
+    cfg = load_composite_controller_config(controller="BASIC", robot=robot)
+    for part in cfg["body_parts"].values():  # the arm(s); the gripper config is nested inside
+        part.update(
+            type="OSC_POSE",
+            input_type="absolute",
+            input_ref_frame="base",
+            kp=kp,
+            damping_ratio=damping_ratio,
+            impedance_mode="fixed",
+            uncouple_pos_ori=True,
+            interpolation=None,
+            ramp_ratio=0.2,
+        )
+    return cfg
+
+
+def _check_renderer():
+    """A clear error, before robosuite builds a renderer, when OSMesa is asked for but absent."""
+    import ctypes.util
+
+    if os.environ.get("MUJOCO_GL") == "osmesa" and ctypes.util.find_library("OSMesa") is None:
+        raise RuntimeError(
+            "LiftConfig.camera needs an offscreen renderer: MUJOCO_GL=osmesa but libOSMesa is "
+            "not installed (apt-get install libosmesa6), or set MUJOCO_GL=egl on a GPU machine"
+        )
+
+
+def _xyzw(quats):
+    """MuJoCo's wxyz quaternion rows -> a function body id -> xyzw (scipy's order)."""
+    return lambda body: np.asarray(quats[body])[[1, 2, 3, 0]]
+
+
+# -- the TorchRL environment ----------------------------------------------------------------
+class LiftEnv(EnvBase):
+    """One episode of the two-arm lift (batch ``[]``); see the module docstring.
+
+    ``reset`` places the pot from the environment's seed (``set_seed``): the same seed gives
+    the same sequence of placements. Run several environments in parallel processes
+    (TorchRL's ``ParallelEnv`` or one process per episode) to evaluate many episodes.
+    """
+
+    batch_locked = True
+
+    def __init__(self, cfg: LiftConfig | None = None, seed: int = 0, device="cpu"):
+        super().__init__(batch_size=torch.Size([]), device=device)
+        self.cfg = cfg = cfg or LiftConfig()
+        self.agent_names = [f"agent_{k}" for k in range(cfg.n_agents)]
+        if cfg.camera is not None:
+            _check_renderer()
+        scene = _scene_class()
+        self.scene = scene(
+            cfg,
+            robots=list(cfg.robots),
+            env_configuration="opposed",
+            controller_configs=[
+                controller_config(r, cfg.kp, cfg.damping_ratio) for r in cfg.robots
+            ],
+            initialization_noise={"magnitude": cfg.initialization_noise, "type": "gaussian"},
+            has_renderer=False,
+            has_offscreen_renderer=cfg.camera is not None,
+            use_camera_obs=cfg.camera is not None,
+            camera_names=cfg.camera or "frontview",
+            camera_heights=cfg.image_size,
+            camera_widths=cfg.image_size,
+            control_freq=20,
+            horizon=cfg.steps * cfg.control_steps + 1,
+            ignore_done=True,
+            hard_reset=False,
+            reward_shaping=True,
+        )
+        self._set_seed(seed)
+        self._make_specs()
+
+    # -- specs ----------------------------------------------------------------------------
+    def _group_specs(self, dims: list[int]) -> dict[str, Composite]:
+        cfg = self.cfg
+
+        def agent_spec(shape):
+            d = shape[-1]
+            return {
+                keys.OBSERVATION: Composite(state=Unbounded(shape=shape), shape=shape[:-1]),
+                keys.ACTION: Bounded(-10.0, 10.0, shape=(*shape[:-1], d)),
+                keys.REWARD: Unbounded(shape=(*shape[:-1], 1)),
+                "grasping": Categorical(2, shape=shape[:-1], dtype=torch.bool),
+            }
+
+        if cfg.homogeneous:
+            return {
+                keys.AGENTS: Composite(agent_spec((cfg.n_agents, dims[0])), shape=(cfg.n_agents,))
+            }
+        return {
+            a: Composite(agent_spec((d,)), shape=())
+            for a, d in zip(self.agent_names, dims, strict=True)
+        }
+
+    def _make_specs(self):
+        cfg = self.cfg
+        dims = [cfg.state_dim(i) for i in range(cfg.n_agents)]
+        groups = self._group_specs(dims)
+        obs, act, rew = {}, {}, {}
+        for name, spec in groups.items():
+            shape = spec.shape
+            obs[name] = Composite(
+                {keys.OBSERVATION: spec[keys.OBSERVATION], "grasping": spec["grasping"]},
+                shape=shape,
+            )
+            act[name] = Composite({keys.ACTION: spec[keys.ACTION]}, shape=shape)
+            rew[name] = Composite({keys.REWARD: spec[keys.REWARD]}, shape=shape)
+        obs[keys.OBSERVATION] = Composite(environment_state=Unbounded(shape=(6,)))
+        obs["scene"] = Composite(
+            pot_pos=Unbounded(shape=(3,)),
+            pot_quat=Unbounded(shape=(4,)),
+            box_pos=Unbounded(shape=(3,)),
+            box_quat=Unbounded(shape=(4,)),
+            pot_height=Unbounded(shape=(1,)),
+            eef_pos=Unbounded(shape=(cfg.n_agents, 3)),
+        )
+        obs["step_count"] = Bounded(0, cfg.steps, shape=(1,), dtype=torch.int64)
+        if cfg.camera is not None:
+            s = cfg.image_size
+            obs["pixels"] = Bounded(0, 255, shape=(s, s, 3), dtype=torch.uint8)
+        self.full_observation_spec = Composite(obs)
+        self.full_action_spec = Composite(act)
+        self.full_reward_spec = Composite(rew)
+        flag = Categorical(2, shape=(1,), dtype=torch.bool)
+        self.full_done_spec = Composite(
+            done=flag.clone(), terminated=flag.clone(), truncated=flag.clone()
+        )
+
+    # -- frames ---------------------------------------------------------------------------
+    def _arm_frames(self):
+        """Per arm: the OSC controller, its base pose (pos, rot) and the site it drives."""
+        for robot in self.scene.robots:
+            arm = robot.arms[0]
+            ctrl = robot.part_controllers[arm]
+            pos, rot = robot.composite_controller.get_controller_base_pose(controller_name=arm)
+            yield robot, ctrl, np.asarray(pos), np.asarray(rot)
+
+    def arm_states(self) -> list[np.ndarray]:
+        """Each arm's state (see the module docstring), in its base frame."""
+        data, model = self.scene.sim.data, self.scene.sim.model
+        out = []
+        for i, (robot, ctrl, base_pos, base_rot) in enumerate(self._arm_frames()):
+            site = model.site_name2id(ctrl.ref_name)
+            pos = base_rot.T @ (data.site_xpos[site] - base_pos)
+            rot = base_rot.T @ data.site_xmat[site].reshape(3, 3)
+            gripper = robot.gripper[robot.arms[0]]
+            joint = model.joint_name2id(gripper.joints[0])
+            lo, hi = model.jnt_range[joint]
+            q = data.qpos[model.jnt_qposadr[joint]]
+            opening = 2.0 * (q - lo) / max(hi - lo, 1e-9) - 1.0
+            parts = [pos, rot6d_from_matrix(rot)] if self.cfg.rotation[i] == "6d" else [pos]
+            out.append(np.concatenate([*parts, [opening]]).astype(np.float32))
+        return out
+
+    def robosuite_action(self, actions: list[np.ndarray]) -> np.ndarray:
+        """Per-arm mimicd actions -> robosuite's action vector (per arm: position, rotation
+        vector, gripper, all in the base frame)."""
+        out = []
+        for i, a in enumerate(actions):
+            a = np.asarray(a, dtype=np.float64)
+            if self.cfg.rotation[i] == "6d":
+                rotvec = Rotation.from_matrix(matrix_from_rot6d(a[3:9])).as_rotvec()
+            else:
+                rotvec = GRASP_ORIENTATION.as_rotvec()
+            out.append(np.concatenate([a[:3], rotvec, [np.clip(a[-1], -1.0, 1.0)]]))
+        return np.concatenate(out)
+
+    def _observe(self, raw: dict, count: int, reward: float | None = None) -> TensorDict:
+        cfg, scene = self.cfg, self.scene
+        states = [torch.from_numpy(s) for s in self.arm_states()]
+        grasping = torch.from_numpy(scene.grasping())
+        groups = {}
+        if cfg.homogeneous:
+            groups[keys.AGENTS] = TensorDict(
+                {
+                    keys.OBSERVATION: TensorDict({keys.STATE: torch.stack(states)}, [cfg.n_agents]),
+                    "grasping": grasping,
+                },
+                batch_size=[cfg.n_agents],
+            )
+        else:
+            for k, name in enumerate(self.agent_names):
+                groups[name] = TensorDict(
+                    {
+                        keys.OBSERVATION: TensorDict({keys.STATE: states[k]}, []),
+                        "grasping": grasping[k],
+                    },
+                    batch_size=[],
+                )
+        if reward is not None:  # a step, not a reset: every arm gets the task's reward
+            for group in groups.values():
+                group[keys.REWARD] = torch.full((*group.batch_size, 1), float(reward))
+        data = scene.sim.data
+        handles = np.concatenate([scene._handle0_xpos, scene._handle1_xpos]).astype(np.float32)
+        quat = _xyzw(data.body_xquat)
+        done = torch.tensor([count >= cfg.steps - 1])
+        out = TensorDict(
+            {
+                **groups,
+                keys.OBSERVATION: TensorDict(
+                    {keys.ENVIRONMENT_STATE: torch.from_numpy(handles)}, []
+                ),
+                "scene": TensorDict(
+                    {
+                        "pot_pos": torch.tensor(
+                            data.body_xpos[scene.pot_body_id], dtype=torch.float32
+                        ),
+                        "pot_quat": torch.tensor(quat(scene.pot_body_id), dtype=torch.float32),
+                        "box_pos": torch.tensor(
+                            data.body_xpos[scene.box_body_id], dtype=torch.float32
+                        ),
+                        "box_quat": torch.tensor(quat(scene.box_body_id), dtype=torch.float32),
+                        "pot_height": torch.tensor([scene.pot_height()], dtype=torch.float32),
+                        "eef_pos": torch.tensor(
+                            np.stack(scene.eef_positions()), dtype=torch.float32
+                        ),
+                    },
+                    [],
+                ),
+                "step_count": torch.tensor([count]),
+                "done": done,
+                "terminated": torch.zeros_like(done),
+                "truncated": done.clone(),
+            },
+            batch_size=[],
+        )
+        if cfg.camera is not None:
+            image = raw[f"{cfg.camera}_image"][::-1].copy()  # MuJoCo renders bottom-up
+            out["pixels"] = torch.from_numpy(image)
+        return out
+
+    # -- episodes -------------------------------------------------------------------------
+    def episode_record(self, rollout: TensorDict) -> dict[str, np.ndarray]:
+        """The scene of a rollout (batch ``[T − 1]``) over its T states, as
+        :func:`mimicd.metrics.lift_success` reads it."""
+
+        def states(key):
+            first = rollout[key][:1]
+            return torch.cat([first, rollout["next", *key]]).numpy()
+
+        record = {k: states(("scene", k)) for k in self.full_observation_spec["scene"].keys()}
+        record["pot_height"] = record["pot_height"].reshape(-1)
+        if self.cfg.homogeneous:
+            record["grasping"] = states((keys.AGENTS, "grasping"))
+        else:
+            record["grasping"] = np.stack([states((a, "grasping")) for a in self.agent_names], 1)
+        return record
+
+    # -- EnvBase --------------------------------------------------------------------------
+    def _set_seed(self, seed: int | None):
+        rng = np.random.default_rng(0 if seed is None else int(seed))
+        self.scene.rng = rng  # the arms' initial joint noise
+        self.scene.placement_initializer.rng = rng  # the pot placement
+
+    def _reset(self, tensordict: TensorDict | None = None, **kwargs) -> TensorDict:
+        raw = self.scene.reset()
+        return self._observe(raw, 0)
+
+    def _actions(self, tensordict: TensorDict) -> list[np.ndarray]:
+        if self.cfg.homogeneous:
+            return list(tensordict[keys.AGENTS, keys.ACTION].detach().cpu().numpy())
+        return [tensordict[name, keys.ACTION].detach().cpu().numpy() for name in self.agent_names]
+
+    def _step(self, tensordict: TensorDict) -> TensorDict:
+        action = self.robosuite_action(self._actions(tensordict))
+        reward = 0.0
+        for _ in range(self.cfg.control_steps):
+            raw, r, _, _ = self.scene.step(action)
+            reward += r
+        count = int(tensordict["step_count"]) + 1
+        return self._observe(raw, count, reward / self.cfg.control_steps)
+
+    def close(self, *, raise_if_closed: bool = True):
+        scene = getattr(self, "scene", None)
+        if scene is not None:
+            scene.close()
+            self.scene = None
+        super().close(raise_if_closed=raise_if_closed)

@@ -1,0 +1,200 @@
+"""The scripted two-arm lift expert: grasp, lift together, pass the box on one side, set down.
+
+Both arms run one waypoint list in lock-step, everything in each arm's base frame (DESIGN.md §7):
+
+1. reach the handle (its site + a small grasp offset) with the gripper open;
+2. close the gripper, holding still;
+3. rise to the pass height;
+4. move along the arm's x (towards or away from its base) to the pass line of the mode: one arm
+   reaches out while the other draws back, so the pot swings to one side of the box;
+5. carry the pot across along the arms' y to the mirror image of its start;
+6. move x back to the handle's line, then lower the pot to the table and let it settle;
+7. open the grippers, draw them back off the handles, then up.
+
+The modes differ only in which arm reaches out (:data:`MODES`). Each control step moves the
+commanded pose a fixed fraction of the way from the measured pose toward the waypoint (position
+linearly, orientation along the geodesic through scipy's ``Rotation``); a waypoint is reached
+when ``√(½‖Δp‖² + tr(I − R_dᵀR)) < tol`` for both arms, and abandoned after ``patience`` steps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from scipy.spatial.transform import Rotation
+from tensordict import TensorDict
+
+from mimicd import keys
+from mimicd.envs.lift import GRASP_ORIENTATION, LiftEnv, rot6d_from_matrix
+
+# mode -> which way each arm moves along its x to swing the pot past the box (+1 reaches out)
+MODES: dict[str, tuple[int, int]] = {
+    "pass near agent_1": (+1, -1),  # agent_0 reaches out: the pot passes on agent_1's side
+    "pass near agent_0": (-1, +1),
+}
+
+
+@dataclass
+class ExpertConfig:
+    grasp_offset: tuple[float, float, float] = (0.015, 0.0, 0.012)  # handle site -> grasp point
+    pass_height: float = 0.40  # base-frame z of the carry
+    pass_shift: float = 0.20  # how far each arm moves along its x to swing the pot aside
+    rise_waypoints: int = 5
+    shift_waypoints: int = 10
+    gripper_steps: int = 30  # steps to hold still while the gripper closes / opens
+    settle_steps: int = 20  # steps at the lowest waypoint before the gripper opens
+    retreat: float = 0.08  # after the release: back along x, then up, by this much (m)
+    gain: float = 0.3  # fraction of the remaining way commanded per step
+    tol: float = 0.05  # waypoint reached (pose distance, see the module docstring)
+    set_down_tol: float = 0.01  # the same for the lowest waypoint of the set-down
+    patience: int = 400  # steps before a waypoint is abandoned
+
+
+@dataclass
+class Waypoint:
+    pos: np.ndarray  # [2, 3] per arm, base frames
+    gripper: float  # −1 open, +1 closed
+    hold: int = 0  # > 0: a gripper phase of this many steps at the current target
+    tol: float | None = None  # reached within this pose distance (None: ExpertConfig.tol)
+
+
+def pose_distance(p, rot, p_d, rot_d) -> float:
+    """``√(½‖Δp‖² + tr(I − R_dᵀR))``: 0 at the target, ≈ ‖Δp‖/√2 for pure translation."""
+    return float(np.sqrt(0.5 * np.sum((p - p_d) ** 2) + np.trace(np.eye(3) - rot_d.T @ rot)))
+
+
+class LiftExpert:
+    """Scripted actions for one episode of ``env`` in ``mode`` (call :meth:`plan` after each
+    reset, then :meth:`act` once per step until :attr:`finished`)."""
+
+    def __init__(self, env: LiftEnv, mode: str, cfg: ExpertConfig | None = None):
+        if mode not in MODES:
+            raise ValueError(f"lift expert: mode must be one of {list(MODES)}, got {mode!r}")
+        self.env, self.mode, self.cfg = env, mode, cfg or ExpertConfig()
+        self.rot = GRASP_ORIENTATION.as_matrix()
+        self.waypoints: list[Waypoint] = []
+        self.abandoned: list[int] = []
+
+    def handle_targets(self) -> np.ndarray:
+        """``[2, 3]``: arm k's grasp point on handle k, in its base frame."""
+        scene = self.env.scene
+        handles = (scene._handle0_xpos, scene._handle1_xpos)
+        frames = list(self.env._arm_frames())
+        out = [
+            base_rot.T @ (h - base_pos)
+            for h, (_, _, base_pos, base_rot) in zip(handles, frames, strict=True)
+        ]
+        return np.stack(out) + np.asarray(self.cfg.grasp_offset)
+
+    def plan(self):
+        """The waypoint list from the current pot placement."""
+        cfg = self.cfg
+        start = self.handle_targets()  # [2, 3]
+        sides = np.array(MODES[self.mode], dtype=np.float64)
+        wps = [Waypoint(start.copy(), -1.0)]  # reach open
+        wps.append(Waypoint(start.copy(), 1.0, hold=cfg.gripper_steps))  # close
+        up = start.copy()
+        for z in np.linspace(start[:, 2], cfg.pass_height, cfg.rise_waypoints + 1)[1:]:
+            up = up.copy()
+            up[:, 2] = z
+            wps.append(Waypoint(up, 1.0))
+        x0 = up[:, 0].copy()
+        for x in np.linspace(x0, x0 + sides * cfg.pass_shift, cfg.shift_waypoints + 1)[1:]:
+            p = wps[-1].pos.copy()
+            p[:, 0] = x
+            wps.append(Waypoint(p, 1.0))
+        across = wps[-1].pos.copy()
+        across[:, 1] = -start[:, 1]  # the mirror image of the start, past the box
+        wps.append(Waypoint(across, 1.0))
+        for x in np.linspace(across[:, 0], x0, cfg.shift_waypoints + 1)[1:]:
+            p = wps[-1].pos.copy()
+            p[:, 0] = x
+            wps.append(Waypoint(p, 1.0))
+        top = wps[-1].pos.copy()
+        for z in np.linspace(cfg.pass_height, start[:, 2], cfg.rise_waypoints + 1)[1:]:
+            p = top.copy()
+            p[:, 2] = z
+            wps.append(Waypoint(p, 1.0))
+        wps[-1].tol = cfg.set_down_tol  # the pot must be on the table before it is let go
+        down = wps[-1].pos.copy()
+        wps.append(Waypoint(down, 1.0, hold=cfg.settle_steps))  # set the pot down fully
+        wps.append(Waypoint(down, -1.0, hold=cfg.gripper_steps))  # release
+        back = down.copy()
+        back[:, 0] -= cfg.retreat  # draw the open fingers off the handle, towards the base
+        wps.append(Waypoint(back, -1.0))
+        off = back.copy()
+        off[:, 2] += cfg.retreat
+        wps.append(Waypoint(off, -1.0))  # and up
+        self.waypoints, self.index, self.count, self.abandoned = wps, 0, 0, []
+
+    @property
+    def finished(self) -> bool:
+        return self.index >= len(self.waypoints)
+
+    def _measured(self):
+        data, model = self.env.scene.sim.data, self.env.scene.sim.model
+        out = []
+        for _, ctrl, base_pos, base_rot in self.env._arm_frames():
+            site = model.site_name2id(ctrl.ref_name)
+            out.append(
+                (
+                    base_rot.T @ (data.site_xpos[site] - base_pos),
+                    base_rot.T @ data.site_xmat[site].reshape(3, 3),
+                )
+            )
+        return out
+
+    def act(self) -> np.ndarray:
+        """``[2, 10]`` actions (target position, 6-D rotation, gripper) for this step."""
+        cfg = self.cfg
+        measured = self._measured()
+        wp = self.waypoints[min(self.index, len(self.waypoints) - 1)]
+        target_rot = Rotation.from_matrix(self.rot)
+        actions = []
+        for k, (p, rot) in enumerate(measured):
+            step_rot = Rotation.from_matrix(rot)
+            delta = (target_rot * step_rot.inv()).as_rotvec()
+            cmd_rot = (Rotation.from_rotvec(cfg.gain * delta) * step_rot).as_matrix()
+            cmd_pos = p + cfg.gain * (wp.pos[k] - p)
+            actions.append(np.concatenate([cmd_pos, rot6d_from_matrix(cmd_rot), [wp.gripper]]))
+        if not self.finished:
+            self.count += 1
+            if wp.hold:
+                done = self.count >= wp.hold
+            else:
+                done = all(
+                    pose_distance(p, rot, wp.pos[k], self.rot) < (wp.tol or cfg.tol)
+                    for k, (p, rot) in enumerate(measured)
+                )
+                if not done and self.count >= cfg.patience:
+                    self.abandoned.append(self.index)
+                    done = True
+            if done:
+                self.index, self.count = self.index + 1, 0
+        return np.stack(actions).astype(np.float32)
+
+
+def expert_episode(
+    env: LiftEnv, mode: str, seed: int, cfg: ExpertConfig | None = None
+) -> tuple[TensorDict, LiftExpert]:
+    """One scripted episode from the placement of ``seed``: the rollout (batch ``[T − 1]``)
+    and the expert (its :attr:`LiftExpert.abandoned` waypoints)."""
+    env.set_seed(seed)
+    td = env.reset()
+    expert = LiftExpert(env, mode, cfg)
+    expert.plan()
+
+    def policy(td: TensorDict) -> TensorDict:
+        action = torch.from_numpy(expert.act())
+        if env.cfg.homogeneous:
+            td[keys.AGENTS, keys.ACTION] = action
+        else:
+            for k, name in enumerate(env.agent_names):  # a position-only arm: (x, y, z, grip)
+                a = action[k] if env.cfg.rotation[k] == "6d" else action[k, [0, 1, 2, -1]]
+                td[name, keys.ACTION] = a
+        return td
+
+    rollout = env.rollout(env.cfg.steps - 1, policy, auto_reset=False, tensordict=td)
+    return rollout, expert

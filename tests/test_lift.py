@@ -1,0 +1,159 @@
+"""Two-arm lift in robosuite: specs, rotations, the scripted expert, and the success rules."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from scipy.spatial.transform import Rotation
+from torchrl.envs.utils import check_env_specs
+
+from mimicd.envs.lift import (
+    GRASP_ORIENTATION,
+    LiftConfig,
+    LiftEnv,
+    matrix_from_rot6d,
+    rot6d_from_matrix,
+)
+from mimicd.envs.lift_expert import MODES, expert_episode
+from mimicd.metrics import LiftRules, lift_success
+
+
+@pytest.fixture(scope="module")
+def env():
+    env = LiftEnv(LiftConfig())
+    yield env
+    env.close()
+
+
+def test_check_env_specs_homogeneous_and_heterogeneous(env):
+    check_env_specs(env)
+    td = env.reset()
+    assert td["agents", "observation", "state"].shape == (2, 10)
+    assert td["observation", "environment_state"].shape == (6,)
+    mixed = LiftEnv(LiftConfig(rotation=("6d", "none"), steps=6))
+    try:
+        check_env_specs(mixed)
+        td = mixed.reset()
+        assert "agents" not in td.keys()
+        assert td["agent_0", "observation", "state"].shape == (10,)
+        assert td["agent_1", "observation", "state"].shape == (4,)
+        assert mixed.full_action_spec["agent_1", "action"].shape == (4,)
+    finally:
+        mixed.close()
+
+
+def test_rot6d_round_trip_and_projection():
+    mats = Rotation.random(50, random_state=0).as_matrix()
+    assert np.allclose(matrix_from_rot6d(rot6d_from_matrix(mats)), mats, atol=1e-9)
+    noisy = rot6d_from_matrix(mats) + np.random.default_rng(0).normal(0, 0.2, (50, 6))
+    out = matrix_from_rot6d(noisy)  # any 6 numbers give a proper rotation
+    assert np.allclose(out @ np.swapaxes(out, -1, -2), np.eye(3), atol=1e-9)
+    assert np.allclose(np.linalg.det(out), 1.0)
+
+
+def test_seed_fixes_the_pot_placement_and_holding_keeps_the_pose(env):
+    env.set_seed(7)
+    a = env.reset()["scene", "pot_pos"]
+    env.set_seed(8)
+    b = env.reset()["scene", "pot_pos"]
+    env.set_seed(7)
+    td = env.reset()
+    assert torch.equal(td["scene", "pot_pos"], a) and not torch.equal(a, b)
+    assert abs(float(a[0]) - 0.3) <= 0.05 + 1e-6 and abs(float(a[1])) <= 0.05 + 1e-6
+    state = td["agents", "observation", "state"].clone()
+    # the arms start in the home orientation [[0,1,0],[1,0,0],[0,0,-1]] (joint noise aside)
+    home = matrix_from_rot6d(state[:, 3:9].numpy())
+    assert np.allclose(home[:, :, :2], [[[0, 1], [1, 0], [0, 0]]] * 2, atol=0.1)
+    for _ in range(10):  # commanding the measured pose holds the arms still
+        td["agents", "action"] = state
+        td = env.step(td)["next"]
+    drift = td["agents", "observation", "state"][:, :3] - state[:, :3]
+    assert float(drift.abs().max()) < 0.01
+
+
+def test_expert_lifts_carries_and_sets_down(env):
+    mode = "pass near agent_0"
+    rollout, expert = expert_episode(env, mode, seed=3)
+    assert expert.finished and not expert.abandoned
+    result = lift_success(env.episode_record(rollout))
+    assert result["lift"] and result["overall"], result
+    assert result["side"] == "agent_0" and result["drops"] == 0
+    assert 5.0 < result["time_to_lift"] < 15.0 and result["goal_distance"] < 0.05
+    # the grasp orientation was held: the commanded rotations stay near it
+    rot = matrix_from_rot6d(rollout["agents", "action"][200:400, :, 3:9].numpy())
+    angle = Rotation.from_matrix(rot.reshape(-1, 3, 3)) * GRASP_ORIENTATION.inv()
+    assert float(np.degrees(angle.magnitude()).max()) < 5.0
+    assert set(MODES) == {"pass near agent_0", "pass near agent_1"}
+
+
+# -- the success rules on constructed episodes ----------------------------------------------
+def _episode(t=120, side=+1.0):
+    """A clean episode: grasp at 10, lift by 30, pass the box at x = 0 on ``side`` (y sign) at
+    60, set down at (−0.3, 0) by 100, let go at 105."""
+    s = np.linspace(0, 1, t)
+    x = np.interp(s, [0, 0.25, 0.75, 1], [0.3, 0.3, -0.3, -0.3])
+    y = np.interp(s, [0, 0.25, 0.5, 0.75, 1], [0, 0, 0.2 * side, 0, 0])
+    h = np.interp(np.arange(t), [0, 10, 30, 80, 100, t], [0, 0, 0.2, 0.2, 0.0, 0.0])
+    upright = np.tile([0.0, 0.0, 0.0, 1.0], (t, 1))
+    grasp = np.zeros((t, 2), bool)
+    grasp[10:105] = True
+    eef = np.stack([np.c_[x, y - 0.2, h + 0.9], np.c_[x, y + 0.2, h + 0.9]], 1)
+    return {
+        "pot_pos": np.c_[x, y, h + 0.87],
+        "pot_quat": upright.copy(),
+        "pot_height": h,
+        "box_pos": np.tile([0.0, 0.0, 0.975], (t, 1)),
+        "box_quat": upright.copy(),
+        "eef_pos": eef,
+        "grasping": grasp,
+    }
+
+
+def test_success_rules_on_a_clean_episode_and_each_failure():
+    ok = lift_success(_episode())
+    assert ok["lift"] and ok["overall"] and ok["side"] == "agent_1" and ok["drops"] == 0
+    assert ok["time_to_lift"] == pytest.approx(np.argmax(np.arange(120) > 20) / 20, abs=0.1)
+    assert lift_success(_episode(side=-1.0))["side"] == "agent_0"  # the other side
+
+    dropped = _episode()
+    dropped["grasping"][50:] = False  # let go at 50, 0.2 m up, far from the goal
+    r = lift_success(dropped)
+    assert r["lift"] and r["drops"] == 1 and not r["overall"]
+
+    tilted = _episode()
+    tilted["pot_quat"][:] = Rotation.from_euler("x", 40, degrees=True).as_quat()
+    r = lift_success(tilted)
+    assert not r["lift"] and not r["overall"]
+
+    knocked = _episode()
+    knocked["box_quat"][70:] = Rotation.from_euler("y", 80, degrees=True).as_quat()
+    r = lift_success(knocked)
+    assert r["lift"] and not r["overall"] and r["box_tilt"] == pytest.approx(80, abs=0.01)
+
+    short = _episode()  # set down before the far side: never passed the box
+    short["pot_pos"][:, 0] = np.maximum(short["pot_pos"][:, 0], 0.1)
+    r = lift_success(short)
+    assert r["lift"] and r["side"] is None and not r["overall"]
+
+    one_hand = _episode()
+    one_hand["grasping"][:, 1] = False  # only one arm holds: never a lift
+    assert not lift_success(one_hand)["lift"]
+
+    low = _episode()
+    low["pot_height"] = np.minimum(low["pot_height"], 0.09)
+    assert not lift_success(low)["lift"]
+    assert lift_success(low, LiftRules(lift_height=0.05))["lift"]
+
+
+def test_offscreen_camera_renders_the_scene():
+    cam = LiftEnv(LiftConfig(camera="frontview", image_size=64, steps=4))
+    try:
+        check_env_specs(cam)
+        pixels = cam.reset()["pixels"]
+        assert pixels.shape == (64, 64, 3) and pixels.dtype == torch.uint8
+        assert float(pixels.float().std()) > 5.0  # a scene, not a blank frame
+        red = (pixels[..., 0].int() - pixels[..., 1:].int().amax(-1)) > 60
+        assert int(red.sum()) > 10  # the red box is in view
+    finally:
+        cam.close()
