@@ -62,10 +62,13 @@ class CollectSummary:
         return "\n".join(lines)
 
 
+_EXPERTS: dict = {}  # per process: experts that hold a simulator are built once
+
+
 def _demonstrate(job: tuple[str, int, int, int]) -> dict:
     """Worker: one episode, retried with new seeds until it succeeds (or ``max_attempts``)."""
     env, episode, seed, max_attempts = job
-    expert = make_expert(env)
+    expert = _EXPERTS.get(env) or _EXPERTS.setdefault(env, make_expert(env))
     failures = []
     for attempt in range(max_attempts):
         s = episode_seed(seed, episode, attempt)
@@ -128,8 +131,8 @@ def collect(
                 line = {k: r[k] for k in ("episode", "seed", "attempts")}
                 log_lines.append(json.dumps(line | {"task": demo.task, "info": demo.info}))
                 _write_log(out, log_lines)  # first: a line past the data is dropped on resume
-                ep = position_episode(demo.paths)
-                writer.add_episode(ep["state"], ep["action"], task=demo.task, goal=ep["goal"])
+                ep = demo.arrays if demo.arrays is not None else position_episode(demo.paths)
+                writer.add_episode(task=demo.task, **ep)
                 bar.update(1)
                 bar.set_postfix(failures=sum(failures.values()))
     finally:

@@ -1,8 +1,11 @@
-"""Collect scripted expert demonstrations (swap or road) into a multi-agent LeRobot dataset.
+"""Collect scripted expert demonstrations (swap, road or the robosuite two-arm lift) into a
+multi-agent LeRobot dataset.
 
     uv run python recipes/collect.py --env swap --n_episodes 300 --out datasets/swap_expert \
         --workers 2
     uv run python recipes/collect.py --env road --n_episodes 400 --out datasets/road_expert \
+        --workers 2
+    uv run python recipes/collect.py --env lift --n_episodes 100 --out datasets/lift_expert \
         --workers 2
     # after an interruption: the same command with --resume true continues where it stopped
     uv run python recipes/collect.py --env swap --n_episodes 300 --out DIR --resume true
@@ -20,11 +23,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mimicd.collect import collect
+from mimicd.envs.experts import EXPERTS
 
 
 @dataclass
 class CollectConfig:
-    env: str = "swap"  # swap | road
+    env: str = "swap"  # swap | road | lift (robosuite; ~12 s per demo and worker)
     n_episodes: int = 300  # episodes the dataset should hold at the end
     out: Path = Path("outputs/swap_expert")  # the dataset folder (new, or existing with --resume)
     workers: int = 1  # expert processes
@@ -34,8 +38,8 @@ class CollectConfig:
     progress: bool = True
 
     def __post_init__(self):
-        if self.env not in ("swap", "road"):
-            raise ValueError(f"--env must be 'swap' or 'road', got {self.env!r}")
+        if self.env not in EXPERTS:
+            raise ValueError(f"--env must be one of {EXPERTS}, got {self.env!r}")
         if self.n_episodes < 1 or self.workers < 1 or self.max_attempts < 1:
             raise ValueError("--n_episodes, --workers and --max_attempts must be >= 1")
 

@@ -45,9 +45,12 @@ class ExpertFailure(RuntimeError):
 
 @dataclass
 class Demo:
-    paths: np.ndarray  # [N, T, 2] positions
+    paths: np.ndarray | None  # [N, T, 2] positions (navigation), or None with ``arrays``
     task: str  # the episode's task text (its mode)
     info: dict = field(default_factory=dict)  # solver statistics, etc.
+    # the episode as MultiAgentDatasetWriter.add_episode takes it (state, action, goal,
+    # environment_state); None: derived from ``paths`` (mimicd.data.official.position_episode)
+    arrays: dict | None = None
 
 
 class Expert(Protocol):
@@ -202,9 +205,16 @@ class RoadExpert:
         return tuple(int(k) for k in np.argsort(t, kind="stable"))
 
 
+EXPERTS = ("swap", "road", "lift")
+
+
 def make_expert(env: str) -> Expert:
     if env == "swap":
         return SwapExpert()
     if env == "road":
         return RoadExpert()
-    raise ValueError(f"env must be 'swap' or 'road', got {env!r}")
+    if env == "lift":
+        from mimicd.envs.lift_expert import LiftDemonstrator  # robosuite: imported on demand
+
+        return LiftDemonstrator()
+    raise ValueError(f"env must be one of {EXPERTS}, got {env!r}")

@@ -27,7 +27,12 @@ from scipy.spatial.transform import Rotation
 from tensordict import TensorDict
 
 from mimicd import keys
-from mimicd.envs.lift import GRASP_ORIENTATION, LiftEnv, rot6d_from_matrix
+from mimicd.data.schema import AgentSpec, DatasetSpec, Scene
+from mimicd.envs.experts import Demo
+from mimicd.envs.lift import GRASP_ORIENTATION, LiftConfig, LiftEnv, rot6d_from_matrix
+
+STATE = (keys.AGENTS, keys.OBSERVATION, keys.STATE)
+ENV_STATE = (keys.OBSERVATION, keys.ENVIRONMENT_STATE)
 
 # mode -> which way each arm moves along its x to swing the pot past the box (+1 reaches out)
 MODES: dict[str, tuple[int, int]] = {
@@ -198,3 +203,67 @@ def expert_episode(
 
     rollout = env.rollout(env.cfg.steps - 1, policy, auto_reset=False, tensordict=td)
     return rollout, expert
+
+
+POSE10 = ("x", "y", "z", "r00", "r10", "r20", "r01", "r11", "r21", "gripper")
+HANDLES = tuple(f"handle{h}_{c}" for h in (0, 1) for c in "xyz")
+
+
+class LiftDemonstrator:
+    """The collector's source of lift demos (:class:`mimicd.envs.experts.Expert`): episode i is
+    scripted in mode ``i mod 2``, scored by :func:`mimicd.metrics.lift_success`, and rejected
+    (:class:`~mimicd.envs.experts.ExpertFailure`) unless it succeeds overall on its mode's side.
+
+    Frames: T = ``LiftConfig.steps`` states at 20 Hz; ``action`` at t is the command sent at t
+    (the last frame repeats the one before). The recorded task is the mode.
+    """
+
+    env = "lift"
+
+    def __init__(self, cfg: LiftConfig | None = None, expert: ExpertConfig | None = None):
+        self.cfg, self.expert_cfg = cfg or LiftConfig(), expert
+        if self.cfg.rotation != ("6d", "6d"):
+            raise ValueError("LiftDemonstrator records pose-controlled arms (rotation='6d')")
+        self.tasks = list(MODES)
+        self.spec = DatasetSpec(
+            agents=tuple(AgentSpec(f"agent_{k}", POSE10, POSE10) for k in range(2)),
+            fps=20 // self.cfg.control_steps,
+            environment_state_names=HANDLES,
+            scene=Scene("lift"),
+        )
+        self._env: LiftEnv | None = None
+
+    @property
+    def sim(self) -> LiftEnv:
+        if self._env is None:  # built on first use, in the worker process
+            self._env = LiftEnv(self.cfg)
+        return self._env
+
+    def demonstrate(self, episode: int, seed: int) -> Demo:
+        from mimicd.envs.experts import ExpertFailure
+        from mimicd.metrics import lift_success
+
+        mode = self.tasks[episode % len(self.tasks)]
+        env = self.sim
+        rollout, expert = expert_episode(env, mode, seed, self.expert_cfg)
+        result = lift_success(env.episode_record(rollout))
+        want = "agent_1" if MODES[mode][0] > 0 else "agent_0"
+        if not result["overall"] or result["side"] != want:
+            failed = [k for k in ("lift", "overall") if not result[k]]
+            raise ExpertFailure(
+                f"lift expert: {'not ' + ' / '.join(failed) if failed else 'wrong side'} "
+                f"(side {result['side']}, drops {result['drops']}, abandoned waypoints "
+                f"{expert.abandoned}, seed {seed})"
+            )
+        state = torch.cat([rollout[STATE][:1], rollout["next", *STATE]]).numpy()  # [T, 2, 10]
+        action = rollout[keys.AGENTS, keys.ACTION].numpy()  # [T - 1, 2, 10]
+        action = np.concatenate([action, action[-1:]])
+        env_state = torch.cat([rollout[ENV_STATE][:1], rollout["next", *ENV_STATE]]).numpy()
+        names = [a.name for a in self.spec.agents]
+        arrays = {
+            "state": {a: state[:, k] for k, a in enumerate(names)},
+            "action": {a: action[:, k] for k, a in enumerate(names)},
+            "environment_state": env_state,
+        }
+        info = {k: v for k, v in result.items() if k not in ("lift", "overall")}
+        return Demo(paths=None, task=mode, info=info, arrays=arrays)
