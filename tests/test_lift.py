@@ -2,12 +2,18 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch
+from conftest import run_recipe
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from scipy.spatial.transform import Rotation
 from torchrl.envs.utils import check_env_specs
 
+from mimicd.collect import collect
+from mimicd.data import load
 from mimicd.envs.lift import (
     GRASP_ORIENTATION,
     LiftConfig,
@@ -15,7 +21,6 @@ from mimicd.envs.lift import (
     matrix_from_rot6d,
     rot6d_from_matrix,
 )
-from mimicd.envs.lift_expert import MODES, expert_episode
 from mimicd.metrics import LiftRules, lift_success
 
 
@@ -70,21 +75,6 @@ def test_seed_fixes_the_pot_placement_and_holding_keeps_the_pose(env):
         td = env.step(td)["next"]
     drift = td["agents", "observation", "state"][:, :3] - state[:, :3]
     assert float(drift.abs().max()) < 0.01
-
-
-def test_expert_lifts_carries_and_sets_down(env):
-    mode = "pass near agent_0"
-    rollout, expert = expert_episode(env, mode, seed=3)
-    assert expert.finished and not expert.abandoned
-    result = lift_success(env.episode_record(rollout))
-    assert result["lift"] and result["overall"], result
-    assert result["side"] == "agent_0" and result["drops"] == 0
-    assert 5.0 < result["time_to_lift"] < 15.0 and result["goal_distance"] < 0.05
-    # the grasp orientation was held: the commanded rotations stay near it
-    rot = matrix_from_rot6d(rollout["agents", "action"][200:400, :, 3:9].numpy())
-    angle = Rotation.from_matrix(rot.reshape(-1, 3, 3)) * GRASP_ORIENTATION.inv()
-    assert float(np.degrees(angle.magnitude()).max()) < 5.0
-    assert set(MODES) == {"pass near agent_0", "pass near agent_1"}
 
 
 # -- the success rules on constructed episodes ----------------------------------------------
@@ -157,3 +147,43 @@ def test_offscreen_camera_renders_the_scene():
         assert int(red.sum()) > 10  # the red box is in view
     finally:
         cam.close()
+
+
+def test_collected_lift_demo_loads_and_replays_bit_identically(tmp_path):
+    out = tmp_path / "lift"
+    summary = collect("lift", 1, out, progress=False)
+    assert summary.episodes == 1 and summary.tasks == {"pass near agent_1": 1}
+    td = load(out)
+    assert td["agents", "observation", "state"].shape == (700, 2, 10)
+    assert td["agents", "action"].shape == (700, 2, 10)
+    assert td["observation", "environment_state"].shape == (700, 6)
+    grip = td["agents", "action"][:, 0, -1]
+    assert set(grip.unique().tolist()) == {-1.0, 1.0}  # open, closed, open
+    log = json.loads((out / "meta/mimicd_collect.jsonl").read_text().splitlines()[0])
+    info = log["info"]  # the expert's episode, as the success rules scored it
+    assert info["side"] == "agent_1" and info["drops"] == 0 and info["goal_distance"] < 0.05
+    assert 5.0 < info["time_to_lift"] < 15.0
+    # the grasp orientation is held (within 10°: the loaded wrists sway) while the pot is carried
+    rot = matrix_from_rot6d(td["agents", "action"][200:400, :, 3:9].numpy())
+    angle = Rotation.from_matrix(rot.reshape(-1, 3, 3)) * GRASP_ORIENTATION.inv()
+    assert float(np.degrees(angle.magnitude()).max()) < 10.0
+    stock = LeRobotDataset("local/lift", root=out)  # the stock reader, offline
+    assert stock.num_episodes == 1 and stock[0]["observation.state.agent_0"].shape == (10,)
+    video = tmp_path / "replay.mp4"
+    proc = run_recipe(
+        "recipes/replay.py",
+        "--dataset",
+        out,
+        "--episode",
+        0,
+        "--out",
+        video,
+        "--size",
+        64,
+        "--fps",
+        1,
+    )
+    assert "largest state difference from the record 0.00e+00" in proc.stdout, proc.stdout
+    assert "overall True" in proc.stdout and video.stat().st_size > 10_000
+    bad = run_recipe("recipes/replay.py", "--dataset", out, "--episode", 5, check=False)
+    assert bad.returncode == 2 and "episodes 0..0" in bad.stderr

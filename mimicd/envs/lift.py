@@ -245,11 +245,14 @@ class LiftEnv(EnvBase):
 
     batch_locked = True
 
-    def __init__(self, cfg: LiftConfig | None = None, seed: int = 0, device="cpu"):
+    def __init__(
+        self, cfg: LiftConfig | None = None, seed: int = 0, device="cpu", offscreen: bool = False
+    ):
         super().__init__(batch_size=torch.Size([]), device=device)
         self.cfg = cfg = cfg or LiftConfig()
         self.agent_names = [f"agent_{k}" for k in range(cfg.n_agents)]
-        if cfg.camera is not None:
+        offscreen = offscreen or cfg.camera is not None  # a renderer, for pixels or render()
+        if offscreen:
             _check_renderer()
         scene = _scene_class()
         self.scene = scene(
@@ -261,7 +264,7 @@ class LiftEnv(EnvBase):
             ],
             initialization_noise={"magnitude": cfg.initialization_noise, "type": "gaussian"},
             has_renderer=False,
-            has_offscreen_renderer=cfg.camera is not None,
+            has_offscreen_renderer=offscreen,
             use_camera_obs=cfg.camera is not None,
             camera_names=cfg.camera or "frontview",
             camera_heights=cfg.image_size,
@@ -450,6 +453,51 @@ class LiftEnv(EnvBase):
         else:
             record["grasping"] = np.stack([states((a, "grasping")) for a in self.agent_names], 1)
         return record
+
+    def render(self, camera: str = "frontview", size: int = 256) -> np.ndarray:
+        """The scene now, from a robosuite camera: ``[size, size, 3]`` uint8 (the environment
+        must have an offscreen renderer: ``offscreen=True`` or a ``LiftConfig.camera``)."""
+        if not self.scene.has_offscreen_renderer:
+            raise RuntimeError("LiftEnv.render needs LiftEnv(..., offscreen=True)")
+        image = self.scene.sim.render(camera_name=camera, height=size, width=size)
+        return np.ascontiguousarray(image[::-1])  # MuJoCo renders bottom-up
+
+    def replay(self, seed: int, actions, film: tuple[str, int, int] | None = None):
+        """Reset with ``seed`` and execute recorded actions (homogeneous arms: ``[T', N, D]``;
+        otherwise one ``[T', D]`` per agent): the rollout, batch ``[T']``. The simulation is
+        deterministic, so a demo's own seed and actions reproduce its states.
+
+        ``film=(camera, size, every)`` also returns the frames of every ``every``-th state
+        (rendering costs ~50 ms a frame with OSMesa, 4× a simulation step): ``(rollout,
+        frames)``."""
+        frames = []
+        self.set_seed(seed)
+        td = self.reset()
+        if self.cfg.homogeneous:
+            actions = torch.as_tensor(np.asarray(actions), dtype=torch.float32)
+            steps = actions.shape[0]
+        else:
+            actions = [torch.as_tensor(np.asarray(a), dtype=torch.float32) for a in actions]
+            steps = actions[0].shape[0]
+        t = iter(range(steps))
+
+        def policy(td: TensorDict) -> TensorDict:
+            i = next(t)
+            if film is not None and i % film[2] == 0:
+                frames.append(self.render(film[0], film[1]))
+            if self.cfg.homogeneous:
+                td[keys.AGENTS, keys.ACTION] = actions[i]
+            else:
+                for name, a in zip(self.agent_names, actions, strict=True):
+                    td[name, keys.ACTION] = a[i]
+            return td
+
+        rollout = self.rollout(steps, policy, auto_reset=False, tensordict=td)
+        if film is None:
+            return rollout
+        if steps % film[2] == 0:
+            frames.append(self.render(film[0], film[1]))  # the last state
+        return rollout, frames
 
     # -- EnvBase --------------------------------------------------------------------------
     def _set_seed(self, seed: int | None):

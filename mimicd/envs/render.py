@@ -6,6 +6,7 @@ environment already has through LeRobot; no ffmpeg binary is needed.
 
 from __future__ import annotations
 
+from fractions import Fraction
 from pathlib import Path
 
 import matplotlib
@@ -52,31 +53,45 @@ def render_png(paths: np.ndarray, scene: Scene, path: str | Path, title: str = "
 
 def render_mp4(paths: np.ndarray, scene: Scene, path: str | Path, fps: int = 10) -> Path:
     """Animate one episode's paths ``[N, T, 2]`` into an H.264 MP4."""
-    import av
-
     paths = np.asarray(paths)
     fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=100)
     _axes(scene, ax)
     trails = [ax.plot([], [], color=COLORS[k % len(COLORS)])[0] for k in range(len(paths))]
     dots = [ax.plot([], [], "o", color=COLORS[k % len(COLORS)])[0] for k in range(len(paths))]
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with av.open(str(path), mode="w") as container:
-        stream = container.add_stream("libx264", rate=fps)
-        stream.pix_fmt = "yuv420p"
+
+    def frames():
         for t in range(paths.shape[1]):
             for k, p in enumerate(paths):
                 trails[k].set_data(p[: t + 1, 0], p[: t + 1, 1])
                 dots[k].set_data([p[t, 0]], [p[t, 1]])
             fig.canvas.draw()
-            frame = np.asarray(fig.canvas.buffer_rgba())[..., :3]
-            h, w = frame.shape[0] // 2 * 2, frame.shape[1] // 2 * 2  # even sizes for yuv420p
-            stream.width, stream.height = w, h
+            yield np.asarray(fig.canvas.buffer_rgba())[..., :3]
+
+    try:
+        return write_mp4(frames(), path, fps)
+    finally:
+        plt.close(fig)
+
+
+def write_mp4(frames, path: str | Path, fps: float) -> Path:
+    """Encode RGB frames (``[H, W, 3]`` uint8 each) into an H.264 MP4 with PyAV (odd sizes are
+    cropped to even ones, as yuv420p needs)."""
+    import av
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with av.open(str(path), mode="w") as container:
+        stream = container.add_stream("libx264", rate=Fraction(fps).limit_denominator(1001))
+        stream.pix_fmt = "yuv420p"
+        for i, frame in enumerate(frames):
+            frame = np.ascontiguousarray(frame)
+            h, w = frame.shape[0] // 2 * 2, frame.shape[1] // 2 * 2
+            if i == 0:
+                stream.width, stream.height = w, h
             for packet in stream.encode(av.VideoFrame.from_ndarray(frame[:h, :w], format="rgb24")):
                 container.mux(packet)
         for packet in stream.encode():
             container.mux(packet)
-    plt.close(fig)
     return path
 
 
