@@ -218,6 +218,7 @@ def _provenance(env, seed, expert, tasks, failures, command, n) -> dict:
             "failed_attempts_last_run": dict(failures),
             "task_histogram": dict(sorted(tasks.items())),
             "command": command,
+            "config": expert.config() if hasattr(expert, "config") else None,
         },
         "expert": (type(expert).__doc__ or "").strip(),
     }

@@ -21,6 +21,7 @@ from mimicd.envs.lift import (
     matrix_from_rot6d,
     rot6d_from_matrix,
 )
+from mimicd.envs.lift_expert import MODES
 from mimicd.metrics import LiftRules, lift_success
 
 
@@ -187,3 +188,57 @@ def test_collected_lift_demo_loads_and_replays_bit_identically(tmp_path):
     assert "overall True" in proc.stdout and video.stat().st_size > 10_000
     bad = run_recipe("recipes/replay.py", "--dataset", out, "--episode", 5, check=False)
     assert bad.returncode == 2 and "episodes 0..0" in bad.stderr
+
+
+@pytest.mark.parametrize("other_states", [True, False])
+def test_lift_heads_plan_only_from_their_observation_function(tmp_path, other_states):
+    """MIMIC-D's arm sees its own pose, the other arm's pose and the handles; Vanilla's sees its
+    own pose and the handles. Each plan is bit-identical when anything else changes."""
+    from conftest import random_episode
+
+    from mimicd.config import DiffusionConfig, DiTConfig, ObservationConfig, PolicyConfig
+    from mimicd.data import MultiAgentDatasetWriter, compute_stats
+    from mimicd.envs.lift_expert import LiftDemonstrator
+    from mimicd.factory import make_policy
+
+    spec = LiftDemonstrator().spec
+    rng = np.random.default_rng(0)
+    with MultiAgentDatasetWriter.create(tmp_path / "ds", spec, tasks=list(MODES)) as w:
+        for i, n in enumerate((30, 26)):
+            ep = random_episode(spec, n, rng)
+            w.add_episode(
+                ep["state"],
+                ep["action"],
+                task=list(MODES)[i % 2],
+                environment_state=ep["environment_state"],
+            )
+    data = load(tmp_path / "ds")
+    cfg = PolicyConfig(
+        method="diffusion",
+        observation=ObservationConfig(other_states=other_states, environment_state=True),
+        diffusion=DiffusionConfig(
+            horizon=6, network=DiTConfig(width=32, depth=1, heads=2, obs_token_width=16)
+        ),
+    )
+    torch.manual_seed(0)
+    policy = make_policy(cfg, spec, compute_stats(data), data)
+    for p in policy.parameters():  # a trained-looking net, not the zero init
+        p.data.add_(0.05 * torch.randn_like(p))
+    policy.eval()
+    obs = data[:4]
+
+    def plan(td, i):
+        with torch.no_grad():
+            return policy.plan(i, td, torch.Generator().manual_seed(7))
+
+    for i in range(2):
+        base = plan(obs, i)
+        moved = obs.clone()
+        moved["agents", "action"] += 1.0  # never observed
+        moved["agents", "observation", "state"][:, 1 - i] += 0.5  # the other arm
+        assert torch.equal(plan(moved, i), base) != other_states
+        moved = obs.clone()
+        moved["agents", "action"] += 1.0
+        assert torch.equal(plan(moved, i), base)
+        moved["observation", "environment_state"] += 0.1  # the handles: seen by both
+        assert not torch.equal(plan(moved, i), base)

@@ -19,7 +19,7 @@ when ``√(½‖Δp‖² + tr(I − R_dᵀR)) < tol`` for both arms, and abandon
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 import torch
@@ -232,6 +232,11 @@ class LiftDemonstrator:
             scene=Scene("lift"),
         )
         self._env: LiftEnv | None = None
+
+    def config(self) -> dict:
+        """The scene and expert settings, recorded in the dataset card (replays rebuild the
+        scene from them)."""
+        return {"lift": asdict(self.cfg), "expert": asdict(self.expert_cfg or ExpertConfig())}
 
     @property
     def sim(self) -> LiftEnv:
