@@ -65,10 +65,11 @@ class CollectSummary:
 _EXPERTS: dict = {}  # per process: experts that hold a simulator are built once
 
 
-def _demonstrate(job: tuple[str, int, int, int]) -> dict:
+def _demonstrate(job: tuple[str, int, int, int, tuple]) -> dict:
     """Worker: one episode, retried with new seeds until it succeeds (or ``max_attempts``)."""
-    env, episode, seed, max_attempts = job
-    expert = _EXPERTS.get(env) or _EXPERTS.setdefault(env, make_expert(env))
+    env, episode, seed, max_attempts, options = job
+    key = (env, options)
+    expert = _EXPERTS.get(key) or _EXPERTS.setdefault(key, make_expert(env, **dict(options)))
     failures = []
     for attempt in range(max_attempts):
         s = episode_seed(seed, episode, attempt)
@@ -101,10 +102,14 @@ def collect(
     max_attempts: int = 50,
     progress: bool = True,
     command: str | None = None,
+    camera: str | None = None,
+    image_size: int = 128,
 ) -> CollectSummary:
-    """Collect ``n_episodes`` expert demos of ``env`` into the dataset folder ``out``."""
+    """Collect ``n_episodes`` expert demos of ``env`` into the dataset folder ``out``
+    (``camera``: lift only, also record that camera as a video feature)."""
     t0, out = time.perf_counter(), Path(out)
-    expert = make_expert(env)
+    options = (("camera", camera), ("image_size", image_size)) if camera else ()
+    expert = make_expert(env, **dict(options))
     if n_episodes < 1 or workers < 1:
         raise ValueError(f"need n_episodes >= 1 and workers >= 1, got {n_episodes}, {workers}")
     if out.exists() and not resume:
@@ -113,7 +118,7 @@ def collect(
     start = writer.num_episodes
     log_lines = _read_log(out, keep_below=start)
     failures: Counter = Counter()
-    todo = [(env, i, seed, max_attempts) for i in range(start, n_episodes)]
+    todo = [(env, i, seed, max_attempts, options) for i in range(start, n_episodes)]
     bar = tqdm(
         total=n_episodes, initial=start, disable=not progress, desc=f"collect {env}", unit="demo"
     )
@@ -167,6 +172,13 @@ def _open_writer(out: Path, env: str, seed: int, expert, resume: bool) -> MultiA
             raise ValueError(
                 f"{out} was collected with env={made_with.get('env')!r}, "
                 f"seed={made_with.get('seed')!r}; resume with the same --env and --seed"
+            )
+        if writer.spec.cameras != expert.spec.cameras:
+            had = [f"{c.name} {c.height}x{c.width}" for c in writer.spec.cameras] or "none"
+            writer.close()
+            raise ValueError(
+                f"{out} was collected with cameras {had}; resume with the same --camera and "
+                "--image_size"
             )
         return writer
     card = {

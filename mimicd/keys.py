@@ -37,6 +37,7 @@ FEATURE_STATE = "observation.state"
 FEATURE_GOAL = "observation.goal"
 FEATURE_ACTION = "action"
 FEATURE_ENVIRONMENT_STATE = "observation.environment_state"
+FEATURE_IMAGES = "observation.images"  # + ".<camera>": LeRobot video features, (H, W, 3) uint8
 
 # Per-agent feature kind -> key inside the agent group of the TensorDict.
 AGENT_FEATURES: dict[str, tuple[str, ...]] = {
@@ -54,3 +55,8 @@ REQUIRED_AGENT_FEATURES = (FEATURE_STATE, FEATURE_ACTION)
 def agent_feature(kind: str, agent: str) -> str:
     """LeRobot feature name of a per-agent feature, e.g. ``observation.state.agent_0``."""
     return f"{kind}.{agent}"
+
+
+def image_feature(camera: str) -> str:
+    """LeRobot feature name of a camera stream, e.g. ``observation.images.front``."""
+    return f"{FEATURE_IMAGES}.{camera}"

@@ -7,6 +7,9 @@ multi-agent LeRobot dataset.
         --workers 2
     uv run python recipes/collect.py --env lift --n_episodes 100 --out datasets/lift_expert \
         --workers 2
+    # the same demos with a camera stream (a LeRobot video feature; ~35 s more per demo)
+    uv run python recipes/collect.py --env lift --n_episodes 100 --out outputs/lift_expert_video \
+        --workers 2 --camera frontview
     # after an interruption: the same command with --resume true continues where it stopped
     uv run python recipes/collect.py --env swap --n_episodes 300 --out DIR --resume true
 
@@ -36,6 +39,8 @@ class CollectConfig:
     resume: bool = False  # continue an existing (possibly interrupted) collection
     max_attempts: int = 50  # per episode, before giving up
     progress: bool = True
+    camera: str | None = None  # lift: also record this robosuite camera (e.g. frontview) as video
+    image_size: int = 128  # lift: camera frame size (pixels, square)
 
     def __post_init__(self):
         if self.env not in EXPERTS:
@@ -56,6 +61,8 @@ def main(cfg: CollectConfig):
         max_attempts=cfg.max_attempts,
         progress=cfg.progress,
         command=command,
+        camera=cfg.camera,
+        image_size=cfg.image_size,
     )
     print(summary)
     return summary

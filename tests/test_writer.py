@@ -310,3 +310,66 @@ def test_recovery_is_idempotent_after_a_torn_save(tmp_path):
     np.testing.assert_array_equal(
         td["agents", "observation", "state"][-4:, 1].numpy(), eps[1]["state"]["agent_1"]
     )
+
+
+def _frames(t: int, size: int = 32, seed: int = 0) -> np.ndarray:
+    """Distinct frames of 8 × 8-pixel colour blocks: ``(t, size, size, 3)`` uint8."""
+    blocks = np.random.default_rng(seed).integers(0, 256, (t, size // 8, size // 8, 3))
+    return blocks.repeat(8, axis=1).repeat(8, axis=2).astype(np.uint8)
+
+
+def test_camera_frames_are_video_features_that_resume_and_recovery_keep(tmp_path):
+    import shutil
+
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from mimicd.data.integrity import CHECKSUMS_PATH, verify
+    from mimicd.data.schema import Camera, DatasetSpec
+
+    base = make_spec()
+    spec = DatasetSpec(base.agents, fps=10, scene=base.scene, cameras=(Camera("front", 32, 32),))
+    root, rng = tmp_path / "ds", np.random.default_rng(0)
+    frames = {}
+    with MultiAgentDatasetWriter.create(root, spec, tasks=["t0"]) as w:
+        for i, n in enumerate((6, 5)):
+            ep = random_episode(spec, n, rng)
+            frames[i] = _frames(n, seed=i)
+            w.add_episode(
+                ep["state"], ep["action"], "t0", goal=ep["goal"], images={"front": frames[i]}
+            )
+        with pytest.raises(DatasetError, match=r"camera 'front' frames are float32"):
+            w.add_episode(
+                ep["state"],
+                ep["action"],
+                "t0",
+                goal=ep["goal"],
+                images={"front": frames[1].astype(np.float32)},
+            )
+        with pytest.raises(DatasetError, match=r"images given for cameras \[\]"):
+            w.add_episode(ep["state"], ep["action"], "t0", goal=ep["goal"])
+    sealed = json.loads((root / CHECKSUMS_PATH).read_text())["files"]
+    videos = sorted(k for k in sealed if k.startswith("videos/"))
+    assert videos and all(k.endswith(".mp4") for k in videos)
+    assert verify(root) and load(root)["agents", "action"].shape == (11, 2, 2)
+
+    def decoded(path, index):  # the stock reader, offline: (3, H, W) floats in [0, 1]
+        image = LeRobotDataset("local/ds", root=path)[index]["observation.images.front"]
+        return (image.permute(1, 2, 0).numpy() * 255).astype(np.float32)
+
+    assert np.abs(decoded(root, 8) - frames[1][2]).mean() < 12  # lossy, but the same picture
+    assert np.abs(decoded(root, 8) - frames[0][2]).mean() > 20  # not another frame
+
+    before = {k: (root / k).read_bytes() for k in videos}
+    w = MultiAgentDatasetWriter.resume(root)
+    ep = random_episode(spec, 7, rng)
+    frames[2] = _frames(7, seed=2)
+    w.add_episode(ep["state"], ep["action"], "t0", goal=ep["goal"], images={"front": frames[2]})
+    crashed = tmp_path / "crashed"  # the folder as a killed writer leaves it
+    shutil.copytree(root, crashed)
+    w.close()
+    assert all((root / k).read_bytes() == b for k, b in before.items())  # earlier videos kept
+    assert recover(crashed) == 1  # the journal replays the frames too
+    for path in (root, crashed):
+        ds = LeRobotDataset("local/ds", root=path)
+        assert (ds.num_episodes, ds.num_frames) == (3, 18) and verify(path)
+        assert np.abs(decoded(path, 14) - frames[2][3]).mean() < 12

@@ -23,7 +23,7 @@ from pathlib import Path
 from mimicd.data.schema import DatasetError
 
 CHECKSUMS_PATH = "meta/mimicd_checksums.json"
-_COVERED = ("data", "meta")  # every file below these is listed
+_COVERED = ("data", "meta", "videos")  # every file below these is listed
 _NO_EXTRAS = ("data/", "meta/episodes/")  # files the reader globs: none may appear unlisted
 
 

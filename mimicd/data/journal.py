@@ -11,7 +11,9 @@ So a writing session keeps, in ``<root>/.mimicd_session/``:
   checksums of :mod:`mimicd.data.integrity`, and the list of data / episode-metadata files as
   they were when the session started (a valid dataset);
 * ``journal/episode_<i>.npz``: every episode completed in this session, written atomically
-  (temporary file + ``os.replace``) right after it is handed to LeRobot;
+  (temporary file + ``os.replace``) right after it is handed to LeRobot (camera frames
+  included, compressed; LeRobot starts a new video file in every session, so the videos
+  written before it are never changed);
 * ``session.json``: present while a session is open.
 
 Recovery (:func:`recover`) restores the snapshot, deletes the files the session created, and
@@ -38,7 +40,7 @@ _SNAPSHOT_FILES = (
     "meta/tasks.parquet",
     "meta/mimicd_checksums.json",
 )
-_TRACKED_DIRS = ("data", "meta/episodes")
+_TRACKED_DIRS = ("data", "meta/episodes", "videos")
 
 
 def session_dir(root: Path) -> Path:
@@ -98,7 +100,10 @@ def record(root: Path, episode_index: int, arrays: dict[str, np.ndarray], task: 
     path = session_dir(root) / "journal" / f"episode_{episode_index:06d}.npz"
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "wb") as f:
-        np.savez(f, __task__=np.array(task), **arrays)
+        save = (
+            np.savez_compressed if any(a.dtype == np.uint8 for a in arrays.values()) else np.savez
+        )
+        save(f, __task__=np.array(task), **arrays)  # camera frames: compressed
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)

@@ -5,7 +5,9 @@ importers share. It maps to LeRobot features (DESIGN.md §3):
 
 * ``observation.state.<agent>`` and ``action.<agent>`` for every agent (required),
 * ``observation.goal.<agent>`` for every agent (optional, all agents or none),
-* ``observation.environment_state`` (optional, shared).
+* ``observation.environment_state`` (optional, shared),
+* ``observation.images.<camera>`` for each camera (optional, shared): a LeRobot **video**
+  feature, ``(height, width, 3)`` uint8 frames stored as MP4 under ``videos/``.
 
 Each per-agent feature carries ``names`` (its dims) and ``info: {"agent": <agent>}``. Because
 LeRobot drops unknown keys of ``meta/info.json``, agent order and dims are also written to
@@ -66,6 +68,27 @@ class Scene:
 
 
 @dataclass(frozen=True)
+class Camera:
+    """One camera stream of a dataset, stored as a LeRobot video feature."""
+
+    name: str
+    height: int
+    width: int
+
+    def __post_init__(self):
+        if not AGENT_NAME.match(self.name):
+            raise DatasetError(
+                f"camera name {self.name!r} is not allowed: use lower-case letters, digits and '_'"
+            )
+        if self.height < 2 or self.width < 2:
+            raise DatasetError(f"camera {self.name!r}: {self.height}x{self.width} is too small")
+
+    @property
+    def feature(self) -> str:
+        return keys.image_feature(self.name)
+
+
+@dataclass(frozen=True)
 class AgentSpec:
     """One agent: its name and the names of the dims of each of its features."""
 
@@ -99,6 +122,7 @@ class DatasetSpec:
     fps: int = 10
     environment_state_names: tuple[str, ...] | None = None
     scene: Scene = field(default_factory=Scene)
+    cameras: tuple[Camera, ...] = ()
 
     def __post_init__(self):
         if not self.agents:
@@ -111,6 +135,8 @@ class DatasetSpec:
             raise DatasetError("observation.goal must be given for every agent or for none")
         if self.fps <= 0:
             raise DatasetError(f"fps must be positive, got {self.fps}")
+        if len({c.name for c in self.cameras}) != len(self.cameras):
+            raise DatasetError(f"camera names must be unique, got {[c.name for c in self.cameras]}")
 
     @property
     def agent_names(self) -> list[str]:
@@ -143,11 +169,18 @@ class DatasetSpec:
                 "shape": (len(self.environment_state_names),),
                 "names": list(self.environment_state_names),
             }
+        for cam in self.cameras:
+            out[cam.feature] = {
+                "dtype": "video",
+                "shape": (cam.height, cam.width, 3),
+                "names": ["height", "width", "channels"],
+            }
         return out
 
     def feature_dims(self) -> dict[str, int]:
-        """LeRobot feature name -> dim, for every feature of this spec."""
-        return {k: v["shape"][0] for k, v in self.lerobot_features().items()}
+        """LeRobot feature name -> dim, for every vector feature of this spec (not videos)."""
+        feats = self.lerobot_features().items()
+        return {k: v["shape"][0] for k, v in feats if v["dtype"] == "float32"}
 
     def to_json(self) -> dict:
         """The spec as plain JSON data (stored in checkpoints)."""
@@ -171,6 +204,7 @@ class DatasetSpec:
             fps=int(d["fps"]),
             environment_state_names=names(d.get("environment_state_names")),
             scene=Scene.from_json(d.get("scene", {})),
+            cameras=tuple(Camera(**c) for c in d.get("cameras", ())),
         )
 
     # --- meta/agents.json + meta/scene.json ----------------------------------------------------
@@ -191,6 +225,7 @@ class DatasetSpec:
             "environment_state_names": (
                 list(self.environment_state_names) if self.environment_state_names else None
             ),
+            "cameras": [asdict(c) for c in self.cameras],
         }
         _write_json(root / AGENTS_PATH, agents)
         _write_json(root / SCENE_PATH, self.scene.to_json())
@@ -226,6 +261,7 @@ class DatasetSpec:
                 fps=int(info["fps"]),
                 environment_state_names=tuple(env_names) if env_names else None,
                 scene=scene,
+                cameras=tuple(Camera(**c) for c in agents_json.get("cameras") or ()),
             )
         except (KeyError, TypeError) as e:
             raise DatasetError(

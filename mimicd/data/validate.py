@@ -75,3 +75,32 @@ def check_per_agent(
             f"{spec.agent_names}"
         )
     return values
+
+
+def check_images(
+    values: Mapping | None, *, cameras, at: str, frames: int | None = None
+) -> dict[str, np.ndarray]:
+    """Camera name -> uint8 frames ``(H, W, 3)`` (or ``(frames, H, W, 3)``), exactly the spec's
+    cameras."""
+    names = [c.name for c in cameras]
+    given = dict(values or {})
+    if set(given) != set(names):
+        raise DatasetError(
+            f"{at}: images given for cameras {sorted(given)}, but the dataset spec has "
+            f"{sorted(names)}"
+        )
+    out = {}
+    for cam in cameras:
+        arr = given[cam.name]
+        if hasattr(arr, "detach"):
+            arr = arr.detach().cpu().numpy()
+        arr = np.asarray(arr)
+        expected = (cam.height, cam.width, 3)
+        expected = expected if frames is None else (frames, *expected)
+        if arr.dtype != np.uint8 or arr.shape != expected:
+            raise DatasetError(
+                f"{at}: camera '{cam.name}' frames are {arr.dtype} {arr.shape}, expected uint8 "
+                f"{expected} (RGB)"
+            )
+        out[cam.feature] = arr
+    return out

@@ -34,7 +34,7 @@ from mimicd.data.lerobot_io import (
     write_episode,
 )
 from mimicd.data.schema import DatasetError, DatasetSpec
-from mimicd.data.validate import check_array, check_per_agent, where
+from mimicd.data.validate import check_array, check_images, check_per_agent, where
 
 __all__ = ["CARD_META_PATH", "MultiAgentDatasetWriter", "recover"]
 log = logging.getLogger(__name__)
@@ -90,7 +90,7 @@ class MultiAgentDatasetWriter:
             features=spec.lerobot_features(),
             root=root,
             robot_type=robot_type,
-            use_videos=False,
+            use_videos=bool(spec.cameras),
         )
         spec.write_meta(root)
         if tasks:
@@ -127,15 +127,17 @@ class MultiAgentDatasetWriter:
         action: Mapping,
         goal: Mapping | None = None,
         environment_state=None,
+        images: Mapping | None = None,
     ) -> None:
         """Add one time step of all agents to the current episode.
 
         Args:
             state, action, goal: mappings agent name -> float32 array ``(D,)``.
             environment_state: float32 array ``(D,)`` shared by all agents, if the spec has one.
+            images: camera name -> uint8 RGB frame ``(H, W, 3)``, for the spec's cameras.
         """
         at = where(self.num_episodes, len(self._frames), source=self.root)
-        frame = self._check(state, action, goal, environment_state, at=at, frames=None)
+        frame = self._check(state, action, goal, environment_state, images, at=at, frames=None)
         self._frames.append(frame)
 
     def add_episode(
@@ -145,8 +147,10 @@ class MultiAgentDatasetWriter:
         task: str,
         goal: Mapping | None = None,
         environment_state=None,
+        images: Mapping | None = None,
     ) -> int:
-        """Add and save a whole episode of arrays ``(T, D)``; return its episode index."""
+        """Add and save a whole episode of arrays ``(T, D)`` (camera frames ``(T, H, W, 3)``);
+        return its episode index."""
         if self._frames:
             raise DatasetError(
                 f"{self.root}: episode {self.num_episodes} already has {len(self._frames)} frames "
@@ -157,7 +161,7 @@ class MultiAgentDatasetWriter:
         except (KeyError, IndexError, TypeError):
             n = -1
         at = where(self.num_episodes, source=self.root)
-        arrays = self._check(state, action, goal, environment_state, at=at, frames=n)
+        arrays = self._check(state, action, goal, environment_state, images, at=at, frames=n)
         return self._save(arrays, task)
 
     def save_episode(self, task: str) -> int:
@@ -173,7 +177,7 @@ class MultiAgentDatasetWriter:
         """Discard the frames of the current, unsaved episode."""
         self._frames = []
 
-    def _check(self, state, action, goal, environment_state, *, at: str, frames: int | None):
+    def _check(self, state, action, goal, environment_state, images, *, at, frames):
         spec, out = self.spec, {}
         per_agent = {
             keys.FEATURE_STATE: check_per_agent(
@@ -206,6 +210,8 @@ class MultiAgentDatasetWriter:
             )
         elif environment_state is not None:
             raise DatasetError(f"{at}: '{name}' given, but the dataset spec does not declare it")
+        if spec.cameras or images:
+            out.update(check_images(images, cameras=spec.cameras, at=at, frames=frames))
         return out
 
     def _save(self, arrays: dict[str, np.ndarray], task: str) -> int:

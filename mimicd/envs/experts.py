@@ -208,13 +208,18 @@ class RoadExpert:
 EXPERTS = ("swap", "road", "lift")
 
 
-def make_expert(env: str) -> Expert:
+def make_expert(env: str, camera: str | None = None, image_size: int = 128) -> Expert:
+    """The scripted expert of ``env``; ``camera`` (lift only) also records that robosuite
+    camera's frames as a video feature."""
+    if camera is not None and env != "lift":
+        raise ValueError(f"a camera stream is recorded for the lift only, not {env!r}")
     if env == "swap":
         return SwapExpert()
     if env == "road":
         return RoadExpert()
     if env == "lift":
+        from mimicd.envs.lift import LiftConfig
         from mimicd.envs.lift_expert import LiftDemonstrator  # robosuite: imported on demand
 
-        return LiftDemonstrator()
+        return LiftDemonstrator(LiftConfig(camera=camera, image_size=image_size))
     raise ValueError(f"env must be one of {EXPERTS}, got {env!r}")

@@ -27,7 +27,7 @@ from scipy.spatial.transform import Rotation
 from tensordict import TensorDict
 
 from mimicd import keys
-from mimicd.data.schema import AgentSpec, DatasetSpec, Scene
+from mimicd.data.schema import AgentSpec, Camera, DatasetSpec, Scene
 from mimicd.envs.experts import Demo
 from mimicd.envs.lift import GRASP_ORIENTATION, LiftConfig, LiftEnv, rot6d_from_matrix
 
@@ -215,7 +215,9 @@ class LiftDemonstrator:
     (:class:`~mimicd.envs.experts.ExpertFailure`) unless it succeeds overall on its mode's side.
 
     Frames: T = ``LiftConfig.steps`` states at 20 Hz; ``action`` at t is the command sent at t
-    (the last frame repeats the one before). The recorded task is the mode.
+    (the last frame repeats the one before). The recorded task is the mode. With a
+    ``LiftConfig.camera`` the camera's frames are recorded too (a LeRobot video feature; about
+    50 ms a frame to render with OSMesa).
     """
 
     env = "lift"
@@ -225,11 +227,14 @@ class LiftDemonstrator:
         if self.cfg.rotation != ("6d", "6d"):
             raise ValueError("LiftDemonstrator records pose-controlled arms (rotation='6d')")
         self.tasks = list(MODES)
+        size = self.cfg.image_size
+        cameras = () if self.cfg.camera is None else (Camera(self.cfg.camera, size, size),)
         self.spec = DatasetSpec(
             agents=tuple(AgentSpec(f"agent_{k}", POSE10, POSE10) for k in range(2)),
             fps=20 // self.cfg.control_steps,
             environment_state_names=HANDLES,
             scene=Scene("lift"),
+            cameras=cameras,
         )
         self._env: LiftEnv | None = None
 
@@ -270,5 +275,8 @@ class LiftDemonstrator:
             "action": {a: action[:, k] for k, a in enumerate(names)},
             "environment_state": env_state,
         }
+        if self.cfg.camera is not None:
+            frames = torch.cat([rollout["pixels"][:1], rollout["next", "pixels"]]).numpy()
+            arrays["images"] = {self.cfg.camera: frames}
         info = {k: v for k, v in result.items() if k not in ("lift", "overall")}
         return Demo(paths=None, task=mode, info=info, arrays=arrays)
