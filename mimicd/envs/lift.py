@@ -19,7 +19,7 @@ Each arm is one agent. Entries follow TorchRL's multi-agent layout (agents stack
     ("agents", "action")                [N, Da]  target position (3) and 6-D rotation (6) in
                                                  the base frame, gripper command (1: −1 open,
                                                  +1 close)
-    ("agents", "reward")                [N, 1]   robosuite's TwoArmLift reward
+    ("agents", "reward")                [N, 1]   robosuite's TwoArmLift reward (sparse: 3 lifted)
     ("agents", "grasping")              [N]      the arm grasps its handle
     ("observation", "environment_state") [6]     both handle positions, world frame
     ("scene", "pot_pos" | "pot_quat" | "box_pos" | "box_quat")   world frame, quaternions xyzw
@@ -114,15 +114,14 @@ def rot6d_from_matrix(mat: np.ndarray) -> np.ndarray:
 
 
 def matrix_from_rot6d(v: np.ndarray) -> np.ndarray:
-    """``[..., 6]`` -> the nearest rotation matrix ``[..., 3, 3]`` to ``[a, b, a × b]``
-    (scipy's ``Rotation.from_matrix`` orthonormalises), so any 6 numbers give a rotation."""
+    """``[..., 6]`` -> rotation matrices ``[..., 3, 3]`` by Gram-Schmidt on the two columns (the
+    6-D representation of Zhou et al., CVPR 2019), so any 6 numbers (a ≠ 0, b ∦ a) give a
+    rotation; on :func:`rot6d_from_matrix`'s output it is the exact inverse."""
     v = np.asarray(v, dtype=np.float64)
-    a, b = v[..., :3], v[..., 3:6]
-    a = a / np.linalg.norm(a, axis=-1, keepdims=True).clip(1e-9)
-    b = b - (a * b).sum(-1, keepdims=True) * a  # Gram-Schmidt keeps a; then scipy normalises
-    mat = np.stack([a, b, np.cross(a, b)], axis=-1)
-    shape = mat.shape
-    return Rotation.from_matrix(mat.reshape(-1, 3, 3)).as_matrix().reshape(shape)
+    a = v[..., :3] / np.linalg.norm(v[..., :3], axis=-1, keepdims=True).clip(1e-12)
+    b = v[..., 3:6] - (a * v[..., 3:6]).sum(-1, keepdims=True) * a
+    b = b / np.linalg.norm(b, axis=-1, keepdims=True).clip(1e-12)
+    return np.stack([a, b, np.cross(a, b)], axis=-1)
 
 
 # -- the robosuite scene --------------------------------------------------------------------
@@ -218,6 +217,68 @@ def controller_config(robot: str, kp: float, damping_ratio: float) -> dict:
     return cfg
 
 
+def arm_frames(scene):
+    """Per arm of a robosuite scene: the robot, its OSC controller, its base pose (position,
+    rotation matrix: the frame its absolute targets are read in) and the site it drives."""
+    for robot in scene.robots:
+        arm = robot.arms[0]
+        ctrl = robot.part_controllers[arm]
+        pos, rot = robot.composite_controller.get_controller_base_pose(controller_name=arm)
+        yield robot, ctrl, np.asarray(pos), np.asarray(rot)
+
+
+def arm_layout(scene) -> list[tuple]:
+    """Per arm: (controlled site id, base position, base rotation, finger joint qpos address,
+    its range) — fixed for a fixed-base robot, so an environment looks them up once a reset."""
+    model = scene.sim.model
+    out = []
+    for robot, ctrl, base_pos, base_rot in arm_frames(scene):
+        joint = model.joint_name2id(robot.gripper[robot.arms[0]].joints[0])
+        lo, hi = model.jnt_range[joint]
+        site = model.site_name2id(ctrl.ref_name)
+        out.append((site, base_pos, base_rot, model.jnt_qposadr[joint], lo, hi))
+    return out
+
+
+def arm_poses(scene, layout=None) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per arm: the controlled site's position and rotation matrix in the arm's base frame."""
+    data = scene.sim.data
+    out = []
+    for site, base_pos, base_rot, *_ in layout or arm_layout(scene):
+        pos = base_rot.T @ (data.site_xpos[site] - base_pos)
+        out.append((pos, base_rot.T @ data.site_xmat[site].reshape(3, 3)))
+    return out
+
+
+def arm_states(scene, rotation: tuple[str, ...], layout=None) -> list[np.ndarray]:
+    """Each arm's state vector (position, 6-D rotation unless ``rotation[i] == "none"``,
+    gripper opening in [−1, 1] from the first finger joint's range), base frames, float32."""
+    layout = layout or arm_layout(scene)
+    qpos = scene.sim.data.qpos
+    out = []
+    for i, ((pos, rot), (*_, adr, lo, hi)) in enumerate(
+        zip(arm_poses(scene, layout), layout, strict=True)
+    ):
+        opening = 2.0 * (qpos[adr] - lo) / max(hi - lo, 1e-9) - 1.0
+        parts = [pos, rot6d_from_matrix(rot)] if rotation[i] == "6d" else [pos]
+        out.append(np.concatenate([*parts, [opening]]).astype(np.float32))
+    return out
+
+
+def robosuite_action(actions: list[np.ndarray], rotation: tuple[str, ...]) -> np.ndarray:
+    """Per-arm mimicd actions -> robosuite's action vector (per arm: position, rotation vector,
+    gripper, all in the base frame); position-only arms hold :data:`GRASP_ORIENTATION`."""
+    out = []
+    for i, a in enumerate(actions):
+        a = np.asarray(a, dtype=np.float64)
+        if rotation[i] == "6d":
+            rotvec = Rotation.from_matrix(matrix_from_rot6d(a[3:9])).as_rotvec()
+        else:
+            rotvec = GRASP_ORIENTATION.as_rotvec()
+        out.append(np.concatenate([a[:3], rotvec, [np.clip(a[-1], -1.0, 1.0)]]))
+    return np.concatenate(out)
+
+
 def _check_renderer():
     """A clear error, before robosuite builds a renderer, when OSMesa is asked for but absent."""
     import ctypes.util
@@ -273,7 +334,6 @@ class LiftEnv(EnvBase):
             horizon=cfg.steps * cfg.control_steps + 1,
             ignore_done=True,
             hard_reset=False,
-            reward_shaping=True,
         )
         self._set_seed(seed)
         self._make_specs()
@@ -335,43 +395,13 @@ class LiftEnv(EnvBase):
         )
 
     # -- frames ---------------------------------------------------------------------------
-    def _arm_frames(self):
-        """Per arm: the OSC controller, its base pose (pos, rot) and the site it drives."""
-        for robot in self.scene.robots:
-            arm = robot.arms[0]
-            ctrl = robot.part_controllers[arm]
-            pos, rot = robot.composite_controller.get_controller_base_pose(controller_name=arm)
-            yield robot, ctrl, np.asarray(pos), np.asarray(rot)
-
     def arm_states(self) -> list[np.ndarray]:
         """Each arm's state (see the module docstring), in its base frame."""
-        data, model = self.scene.sim.data, self.scene.sim.model
-        out = []
-        for i, (robot, ctrl, base_pos, base_rot) in enumerate(self._arm_frames()):
-            site = model.site_name2id(ctrl.ref_name)
-            pos = base_rot.T @ (data.site_xpos[site] - base_pos)
-            rot = base_rot.T @ data.site_xmat[site].reshape(3, 3)
-            gripper = robot.gripper[robot.arms[0]]
-            joint = model.joint_name2id(gripper.joints[0])
-            lo, hi = model.jnt_range[joint]
-            q = data.qpos[model.jnt_qposadr[joint]]
-            opening = 2.0 * (q - lo) / max(hi - lo, 1e-9) - 1.0
-            parts = [pos, rot6d_from_matrix(rot)] if self.cfg.rotation[i] == "6d" else [pos]
-            out.append(np.concatenate([*parts, [opening]]).astype(np.float32))
-        return out
+        return arm_states(self.scene, self.cfg.rotation, self._layout)
 
     def robosuite_action(self, actions: list[np.ndarray]) -> np.ndarray:
-        """Per-arm mimicd actions -> robosuite's action vector (per arm: position, rotation
-        vector, gripper, all in the base frame)."""
-        out = []
-        for i, a in enumerate(actions):
-            a = np.asarray(a, dtype=np.float64)
-            if self.cfg.rotation[i] == "6d":
-                rotvec = Rotation.from_matrix(matrix_from_rot6d(a[3:9])).as_rotvec()
-            else:
-                rotvec = GRASP_ORIENTATION.as_rotvec()
-            out.append(np.concatenate([a[:3], rotvec, [np.clip(a[-1], -1.0, 1.0)]]))
-        return np.concatenate(out)
+        """Per-arm mimicd actions -> robosuite's action vector."""
+        return robosuite_action(actions, self.cfg.rotation)
 
     def _observe(self, raw: dict, count: int, reward: float | None = None) -> TensorDict:
         cfg, scene = self.cfg, self.scene
@@ -507,6 +537,7 @@ class LiftEnv(EnvBase):
 
     def _reset(self, tensordict: TensorDict | None = None, **kwargs) -> TensorDict:
         raw = self.scene.reset()
+        self._layout = arm_layout(self.scene)
         return self._observe(raw, 0)
 
     def _actions(self, tensordict: TensorDict) -> list[np.ndarray]:

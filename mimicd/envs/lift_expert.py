@@ -29,7 +29,14 @@ from tensordict import TensorDict
 from mimicd import keys
 from mimicd.data.schema import AgentSpec, Camera, DatasetSpec, Scene
 from mimicd.envs.experts import Demo
-from mimicd.envs.lift import GRASP_ORIENTATION, LiftConfig, LiftEnv, rot6d_from_matrix
+from mimicd.envs.lift import (
+    GRASP_ORIENTATION,
+    LiftConfig,
+    LiftEnv,
+    arm_frames,
+    arm_poses,
+    rot6d_from_matrix,
+)
 
 STATE = (keys.AGENTS, keys.OBSERVATION, keys.STATE)
 ENV_STATE = (keys.OBSERVATION, keys.ENVIRONMENT_STATE)
@@ -86,7 +93,7 @@ class LiftExpert:
         """``[2, 3]``: arm k's grasp point on handle k, in its base frame."""
         scene = self.env.scene
         handles = (scene._handle0_xpos, scene._handle1_xpos)
-        frames = list(self.env._arm_frames())
+        frames = list(arm_frames(self.env.scene))
         out = [
             base_rot.T @ (h - base_pos)
             for h, (_, _, base_pos, base_rot) in zip(handles, frames, strict=True)
@@ -138,23 +145,10 @@ class LiftExpert:
     def finished(self) -> bool:
         return self.index >= len(self.waypoints)
 
-    def _measured(self):
-        data, model = self.env.scene.sim.data, self.env.scene.sim.model
-        out = []
-        for _, ctrl, base_pos, base_rot in self.env._arm_frames():
-            site = model.site_name2id(ctrl.ref_name)
-            out.append(
-                (
-                    base_rot.T @ (data.site_xpos[site] - base_pos),
-                    base_rot.T @ data.site_xmat[site].reshape(3, 3),
-                )
-            )
-        return out
-
     def act(self) -> np.ndarray:
         """``[2, 10]`` actions (target position, 6-D rotation, gripper) for this step."""
         cfg = self.cfg
-        measured = self._measured()
+        measured = arm_poses(self.env.scene, self.env._layout)
         wp = self.waypoints[min(self.index, len(self.waypoints) - 1)]
         target_rot = Rotation.from_matrix(self.rot)
         actions = []
