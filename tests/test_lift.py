@@ -242,3 +242,34 @@ def test_lift_heads_plan_only_from_their_observation_function(tmp_path, other_st
         assert torch.equal(plan(moved, i), base)
         moved["observation", "environment_state"] += 0.1  # the handles: seen by both
         assert not torch.equal(plan(moved, i), base)
+
+
+def test_shipped_lift_demos_lift_and_carry_the_pot_in_both_modes():
+    from pathlib import Path
+
+    from mimicd.data import read_info
+
+    root = Path(__file__).resolve().parents[1] / "datasets/lift_expert"
+    info = read_info(root)
+    td = load(root)  # the seal is checked
+    assert info.num_episodes == 100 and set(info.episode_lengths) == {700}
+    tasks = list(MODES)
+    counts = torch.bincount(td["task"][td["frame"] == 0], minlength=2).tolist()
+    assert counts == [50, 50] and list(info.tasks) == tasks
+    handles = td["observation", "environment_state"].view(100, 700, 2, 3)  # world frame
+    grip = td["agents", "action"][..., -1].view(100, 700, 2)
+    rise = handles[..., 2].amax(1) - handles[:, 0, :, 2]  # [E, 2]
+    assert float(rise.min()) > 0.10  # both handles lifted in every demo
+    start, end = handles[:, 0].mean(1), handles[:, -1].mean(1)  # pot centre between handles
+    assert torch.allclose(end[:, 0], -start[:, 0], atol=0.03)  # carried across the box
+    assert torch.allclose(end[:, 1], start[:, 1], atol=0.03)
+    # the side of the box the pot passed (its y where it crosses x = 0) is the mode's side
+    middle = handles.mean(2)  # [E, T, 3]
+    crossing = (middle[..., 0] < 0).int().argmax(1)
+    y = middle[torch.arange(100), crossing, 1]
+    mode = td["task"][td["frame"] == 0]
+    side = {tasks.index("pass near agent_0"): -1, tasks.index("pass near agent_1"): 1}
+    assert all(float(y[e]) * side[int(mode[e])] > 0.05 for e in range(100))
+    closes = (grip[:, 1:] > 0) & (grip[:, :-1] < 0)
+    opens = (grip[:, 1:] < 0) & (grip[:, :-1] > 0)
+    assert bool((closes.sum(1) == 1).all() and (opens.sum(1) == 1).all())  # one grasp each
