@@ -85,9 +85,7 @@ def main(cfg: ReplayConfig):
         print(f"{cfg.out}: episode {cfg.episode} of {root}, {paths.shape[1]} frames")
         return cfg.out
 
-    import torch
-
-    from mimicd.envs.lift import LiftEnv
+    from mimicd.envs.lift import LiftEnv, rollout_states
     from mimicd.envs.render import write_mp4
     from mimicd.metrics import lift_success
 
@@ -99,12 +97,7 @@ def main(cfg: ReplayConfig):
         rollout, frames = env.replay(
             _seed(root, cfg.episode), actions[:-1], film=(cfg.camera, cfg.size, every)
         )
-        replayed = torch.cat(
-            [
-                rollout["agents", "observation", "state"][:1],
-                rollout["next", "agents", "observation", "state"],
-            ]
-        ).numpy()
+        replayed = rollout_states(rollout, ("agents", "observation", "state"))
         result = lift_success(env.episode_record(rollout))
     finally:
         env.close()

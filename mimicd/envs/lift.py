@@ -290,6 +290,13 @@ def _check_renderer():
         )
 
 
+def rollout_states(rollout: TensorDict, key) -> np.ndarray:
+    """Entry ``key`` over all T states of a rollout (batch ``[T − 1]``): the first state's,
+    then every ``"next"`` one."""
+    key = (key,) if isinstance(key, str) else tuple(key)
+    return torch.cat([rollout[key][:1], rollout[("next", *key)]]).numpy()
+
+
 def _xyzw(quats):
     """MuJoCo's wxyz quaternion rows -> a function body id -> xyzw (scipy's order)."""
     return lambda body: np.asarray(quats[body])[[1, 2, 3, 0]]
@@ -472,16 +479,14 @@ class LiftEnv(EnvBase):
         """The scene of a rollout (batch ``[T − 1]``) over its T states, as
         :func:`mimicd.metrics.lift_success` reads it."""
 
-        def states(key):
-            first = rollout[key][:1]
-            return torch.cat([first, rollout["next", *key]]).numpy()
-
-        record = {k: states(("scene", k)) for k in self.full_observation_spec["scene"].keys()}
+        scene = self.full_observation_spec["scene"].keys()
+        record = {k: rollout_states(rollout, ("scene", k)) for k in scene}
         record["pot_height"] = record["pot_height"].reshape(-1)
         if self.cfg.homogeneous:
-            record["grasping"] = states((keys.AGENTS, "grasping"))
+            record["grasping"] = rollout_states(rollout, (keys.AGENTS, "grasping"))
         else:
-            record["grasping"] = np.stack([states((a, "grasping")) for a in self.agent_names], 1)
+            grasping = [rollout_states(rollout, (a, "grasping")) for a in self.agent_names]
+            record["grasping"] = np.stack(grasping, 1)
         return record
 
     def render(self, camera: str = "frontview", size: int = 256) -> np.ndarray:
@@ -503,24 +508,17 @@ class LiftEnv(EnvBase):
         frames = []
         self.set_seed(seed)
         td = self.reset()
-        if self.cfg.homogeneous:
-            actions = torch.as_tensor(np.asarray(actions), dtype=torch.float32)
-            steps = actions.shape[0]
-        else:
-            actions = [torch.as_tensor(np.asarray(a), dtype=torch.float32) for a in actions]
-            steps = actions[0].shape[0]
+        if self.cfg.homogeneous:  # [T', N, D] -> one [T', D] per arm
+            actions = torch.as_tensor(np.asarray(actions), dtype=torch.float32).unbind(1)
+        per_arm = [torch.as_tensor(np.asarray(a), dtype=torch.float32) for a in actions]
+        steps = per_arm[0].shape[0]
         t = iter(range(steps))
 
         def policy(td: TensorDict) -> TensorDict:
             i = next(t)
             if film is not None and i % film[2] == 0:
                 frames.append(self.render(film[0], film[1]))
-            if self.cfg.homogeneous:
-                td[keys.AGENTS, keys.ACTION] = actions[i]
-            else:
-                for name, a in zip(self.agent_names, actions, strict=True):
-                    td[name, keys.ACTION] = a[i]
-            return td
+            return self.set_actions(td, [a[i] for a in per_arm])
 
         rollout = self.rollout(steps, policy, auto_reset=False, tensordict=td)
         if film is None:
@@ -539,6 +537,16 @@ class LiftEnv(EnvBase):
         raw = self.scene.reset()
         self._layout = arm_layout(self.scene)
         return self._observe(raw, 0)
+
+    def set_actions(self, td: TensorDict, actions) -> TensorDict:
+        """Write one action per arm (each ``[D_i]``, in agent order) into ``td``, in this
+        environment's layout (stacked under ``"agents"``, or one group per agent)."""
+        if self.cfg.homogeneous:
+            td[keys.AGENTS, keys.ACTION] = torch.stack([torch.as_tensor(a) for a in actions])
+        else:
+            for name, a in zip(self.agent_names, actions, strict=True):
+                td[name, keys.ACTION] = torch.as_tensor(a)
+        return td
 
     def _actions(self, tensordict: TensorDict) -> list[np.ndarray]:
         if self.cfg.homogeneous:

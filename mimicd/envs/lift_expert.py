@@ -35,6 +35,7 @@ from mimicd.envs.lift import (
     LiftEnv,
     arm_frames,
     arm_poses,
+    rollout_states,
     rot6d_from_matrix,
 )
 
@@ -186,14 +187,10 @@ def expert_episode(
     expert.plan()
 
     def policy(td: TensorDict) -> TensorDict:
-        action = torch.from_numpy(expert.act())
-        if env.cfg.homogeneous:
-            td[keys.AGENTS, keys.ACTION] = action
-        else:
-            for k, name in enumerate(env.agent_names):  # a position-only arm: (x, y, z, grip)
-                a = action[k] if env.cfg.rotation[k] == "6d" else action[k, [0, 1, 2, -1]]
-                td[name, keys.ACTION] = a
-        return td
+        action = torch.from_numpy(expert.act())  # [2, 10]; a position-only arm: (x, y, z, grip)
+        rotation = env.cfg.rotation
+        arms = [a if rotation[k] == "6d" else a[[0, 1, 2, -1]] for k, a in enumerate(action)]
+        return env.set_actions(td, arms)
 
     rollout = env.rollout(env.cfg.steps - 1, policy, auto_reset=False, tensordict=td)
     return rollout, expert
@@ -259,10 +256,10 @@ class LiftDemonstrator:
                 f"(side {result['side']}, drops {result['drops']}, abandoned waypoints "
                 f"{expert.abandoned}, seed {seed})"
             )
-        state = torch.cat([rollout[STATE][:1], rollout["next", *STATE]]).numpy()  # [T, 2, 10]
+        state = rollout_states(rollout, STATE)  # [T, 2, 10]
         action = rollout[keys.AGENTS, keys.ACTION].numpy()  # [T - 1, 2, 10]
         action = np.concatenate([action, action[-1:]])
-        env_state = torch.cat([rollout[ENV_STATE][:1], rollout["next", *ENV_STATE]]).numpy()
+        env_state = rollout_states(rollout, ENV_STATE)
         names = [a.name for a in self.spec.agents]
         arrays = {
             "state": {a: state[:, k] for k, a in enumerate(names)},
@@ -270,7 +267,6 @@ class LiftDemonstrator:
             "environment_state": env_state,
         }
         if self.cfg.camera is not None:
-            frames = torch.cat([rollout["pixels"][:1], rollout["next", "pixels"]]).numpy()
-            arrays["images"] = {self.cfg.camera: frames}
+            arrays["images"] = {self.cfg.camera: rollout_states(rollout, "pixels")}
         info = {k: v for k, v in result.items() if k not in ("lift", "overall")}
         return Demo(paths=None, task=mode, info=info, arrays=arrays)
