@@ -234,3 +234,25 @@ def _provenance(env, seed, expert, tasks, failures, command, n) -> dict:
         },
         "expert": (type(expert).__doc__ or "").strip(),
     }
+
+
+def collected_seeds(root: str | Path) -> set[int]:
+    """Every environment seed a collected dataset used: each episode's recorded seed and the
+    seeds of its rejected attempts before it (from ``meta/mimicd_collect.jsonl`` and the base
+    seed in the card). Empty for a dataset mimicd did not collect."""
+    root = Path(root)
+    path = root / LOG_PATH
+    if not path.exists():
+        return set()
+    card = root / "meta/mimicd_card.json"
+    meta = json.loads(card.read_text()) if card.exists() else {}
+    base = meta.get("provenance", {}).get("collect", {}).get("seed")
+    seeds = set()
+    for line in path.read_text().splitlines():
+        if not line.strip():
+            continue
+        rec = json.loads(line)
+        seeds.add(int(rec["seed"]))
+        if base is not None:
+            seeds.update(episode_seed(base, rec["episode"], a) for a in range(rec["attempts"]))
+    return seeds

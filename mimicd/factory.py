@@ -65,7 +65,7 @@ def make_policy(
             "from the training frames, but none were given"
         )
     bounds = [plan_bound(dc, stats, agents, a) for a in actions]
-    build = HeadBuilder(dc, stats, agents, data if measure else None)
+    build = HeadBuilder(dc, stats, agents, data if measure else None, cfg.frame_stride)
     if cfg.method == "diffusion":
         heads = [build(obs_norms[i], actions[i]) for i in range(n)]
         return DiffusionPolicy(dc, agents, obs_fns, heads, bounds)
@@ -102,8 +102,16 @@ class HeadBuilder:
     """Builds :class:`DiffusionHead` s: normalisers from the statistics, and, with training
     ``data``, σd and relative-plan statistics measured over every window."""
 
-    def __init__(self, dc: DiffusionConfig, stats, agents: list[str], data: TensorDict | None):
+    def __init__(
+        self,
+        dc: DiffusionConfig,
+        stats,
+        agents: list[str],
+        data: TensorDict | None,
+        stride: int = 1,
+    ):
         self.dc, self.stats, self.agents, self.data = dc, stats, agents, data
+        self.stride = stride
 
     def __call__(self, obs_norm: Normalizer, parts: list[Part]) -> DiffusionHead:
         idx = [p.agent for p in parts]  # whose actions make up the plan (several: centralized)
@@ -122,7 +130,7 @@ class HeadBuilder:
     def windows(self, idx: list[int]) -> tuple[torch.Tensor, torch.Tensor]:
         """The action chunks ``[F, H, D]`` of the window at every frame and the states ``[F, D]``
         they start from, of agents ``idx`` concatenated along D."""
-        table, _ = window_table(self.data[keys.EPISODE], self.dc.horizon)  # [F, H]
+        table, _ = window_table(self.data[keys.EPISODE], self.dc.horizon, self.stride)  # [F, H]
         actions = torch.cat(
             [agent_entry(self.data, self.agents, i, (keys.ACTION,)) for i in idx], -1
         )

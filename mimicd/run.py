@@ -189,7 +189,9 @@ def make_trainer(
     cfg = resolved(cfg)  # the run config records the precision and compilation chosen
     run_config = to_dict(cfg) | {"output_dir": str(out)}
     sampler_gen = torch.Generator().manual_seed(cfg.train.seed)
-    sampler = WindowSampler(data.frames, cfg.policy.horizon, cfg.train.batch_size, sampler_gen)
+    sampler = WindowSampler(
+        data.frames, cfg.policy.horizon, cfg.train.batch_size, sampler_gen, cfg.policy.frame_stride
+    )
     checkpointer = Checkpointer(
         out / "checkpoints", cfg.train.keep_last, run_config, data.spec, data.stats
     )

@@ -35,7 +35,13 @@ from pathlib import Path
 import torch
 
 from mimicd.checkpoint import read_run, resolve_checkpoint
-from mimicd.config import EXECUTION_SETTINGS, EvaluateConfig, RolloutConfig, parse_seeds
+from mimicd.config import (
+    EXECUTION_SETTINGS,
+    ROLLOUT_ENVS,
+    EvaluateConfig,
+    RolloutConfig,
+    parse_seeds,
+)
 from mimicd.data import read_info, resolve_dataset
 from mimicd.evaluation import (
     evaluate_policy,
@@ -59,8 +65,10 @@ def main(cfg: EvaluateConfig, given: set[str] = frozenset()) -> Path:
             f"--card true writes into a pretrained-policy folder, and {cfg.checkpoint} is not "
             "one (make one with recipes/export.py)"
         )
+    execution = {k: getattr(cfg.execution, k) for k in given}
+    if cfg.checkpoint and (cfg.env or policy_env(cfg.checkpoint)) == "lift":
+        return lift(cfg, execution, t0)
     if cfg.checkpoint:
-        execution = {k: getattr(cfg.execution, k) for k in given}
         policy, run = load_policy(cfg.checkpoint, ema=cfg.ema, execution=execution)
         env = cfg.env or policy_env(cfg.checkpoint, run.dataset)
         name = Path(cfg.checkpoint).name
@@ -82,6 +90,24 @@ def main(cfg: EvaluateConfig, given: set[str] = frozenset()) -> Path:
         record = card_record(cfg, ev, execution, text)
         print(f"wrote the results into {write_evaluation(cfg.checkpoint, record)}")
     print(f"wrote {out} in {time.time() - t0:.1f} s")
+    return out
+
+
+def lift(cfg: EvaluateConfig, execution: dict, t0: float) -> Path:
+    """``--env lift``: held-out placements × seeds in parallel processes, the success table."""
+    from mimicd.lift_evaluation import evaluate_lift, save_lift_evaluation
+
+    out = Path(cfg.out or f"outputs/eval/{Path(cfg.checkpoint).name}")
+    seeds = parse_seeds(cfg.seeds)
+    ev = evaluate_lift(cfg.checkpoint, seeds, cfg.lift, cfg.rollout, cfg.ema, execution, out)
+    text = save_lift_evaluation(out, ev)
+    print(text)
+    for line in ev.warnings():
+        print(line, file=sys.stderr)
+    if cfg.card:
+        record = card_record(cfg, ev, execution, text)
+        print(f"wrote the results into {write_evaluation(cfg.checkpoint, record)}")
+    print(f"wrote {out} in {time.time() - t0:.1f} s ({ev.seconds:.1f} s of episodes)")
     return out
 
 
@@ -117,17 +143,21 @@ def card_record(cfg: EvaluateConfig, ev, execution: dict, text: str) -> dict:
     }
 
 
-def policy_env(checkpoint: str, dataset: str) -> str:
-    """The environment a policy was trained for: the scene stored with it, else its dataset's."""
-    scene = read_run(resolve_checkpoint(checkpoint))[1]["spec"].get("scene", {})
-    return scene["env"] if scene.get("env") in ("swap", "road") else dataset_env(dataset)
+def policy_env(checkpoint: str, dataset: str | None = None) -> str:
+    """The environment a policy was trained for: the scene stored with it, else that of its
+    dataset (``dataset``, default the run's)."""
+    config, stored, _ = read_run(resolve_checkpoint(checkpoint))
+    scene = stored["spec"].get("scene", {})
+    if scene.get("env") in ROLLOUT_ENVS:
+        return scene["env"]
+    return dataset_env(dataset or config["dataset"])
 
 
 def dataset_env(dataset: str) -> str:
-    """The environment (swap | road) of the scene a run's dataset was recorded in."""
+    """The environment (swap | road | lift) of the scene a run's dataset was recorded in."""
     scene_env = read_info(resolve_dataset(dataset)).spec.scene.env
-    if scene_env not in ("swap", "road"):
-        raise ValueError(f"cannot tell the environment of {dataset}: pass --env swap|road")
+    if scene_env not in ROLLOUT_ENVS:
+        raise ValueError(f"cannot tell the environment of {dataset}: pass --env swap|road|lift")
     return scene_env
 
 

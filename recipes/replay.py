@@ -56,17 +56,6 @@ def _seed(root: Path, episode: int) -> int:
     raise ValueError(f"{path}: no seed recorded for episode {episode}")
 
 
-def _scene(root: Path, steps: int):
-    """The LiftConfig the dataset was collected with (its card), else the defaults."""
-    from mimicd.envs.lift import LiftConfig
-
-    card = root / "meta/mimicd_card.json"
-    meta = json.loads(card.read_text()) if card.exists() else {}
-    made = (meta.get("provenance", {}).get("collect", {}).get("config") or {}).get("lift", {})
-    fields = {k: v for k, v in made.items() if k not in ("camera", "image_size")}
-    return LiftConfig(**{**fields, "steps": steps})
-
-
 def main(cfg: ReplayConfig):
     from mimicd.data import load, read_info
     from mimicd.data.official import resolve_dataset
@@ -85,14 +74,15 @@ def main(cfg: ReplayConfig):
         print(f"{cfg.out}: episode {cfg.episode} of {root}, {paths.shape[1]} frames")
         return cfg.out
 
-    from mimicd.envs.lift import LiftEnv, rollout_states
+    from mimicd.envs.lift import LiftEnv, collected_config, rollout_states
     from mimicd.envs.render import write_mp4
     from mimicd.metrics import lift_success
 
     actions = np.stack([ep[a, "action"].numpy() for a in names], 1)  # [T, N, D]
     states = np.stack([ep[a, "observation", "state"].numpy() for a in names], 1)
     every = max(1, round(spec.fps / cfg.fps))
-    env = LiftEnv(_scene(root, len(actions)), offscreen=True)  # frames: every `every` steps
+    # frames: every `every` steps
+    env = LiftEnv(collected_config(root, steps=len(actions)), offscreen=True)
     try:
         rollout, frames = env.replay(
             _seed(root, cfg.episode), actions[:-1], film=(cfg.camera, cfg.size, every)

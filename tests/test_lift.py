@@ -273,3 +273,91 @@ def test_shipped_lift_demos_lift_and_carry_the_pot_in_both_modes():
     closes = (grip[:, 1:] > 0) & (grip[:, :-1] < 0)
     opens = (grip[:, 1:] < 0) & (grip[:, :-1] > 0)
     assert bool((closes.sum(1) == 1).all() and (opens.sum(1) == 1).all())  # one grasp each
+
+
+def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path):
+    """A (barely trained) policy runs the lift evaluation end to end: its placements are checked
+    against the demos' seeds, an episode is a pure function of (placement, seed), the worker
+    processes give the same episodes as the main process, and the table, records and video are
+    written."""
+    from pathlib import Path
+
+    from mimicd.collect import collected_seeds
+    from mimicd.config import LiftEvalConfig, RolloutConfig
+    from mimicd.lift_evaluation import check_held_out, evaluate_lift, lift_episode, scene_config
+    from mimicd.run import load_policy
+
+    root = Path(__file__).resolve().parents[1] / "datasets/lift_expert"
+    run_dir = tmp_path / "run"
+    run_recipe(
+        "recipes/train.py",
+        "--config_path",
+        "recipes/configs/smoke.yaml",
+        "--dataset",
+        root,
+        "--policy.frame_stride",
+        5,
+        "--policy.observation.environment_state",
+        "true",
+        "--policy.diffusion.execution.n_action_steps",
+        3,
+        "--train.steps",
+        4,
+        "--train.progress",
+        "false",
+        "--output_dir",
+        run_dir,
+    )
+    demo_seed = json.loads((root / "meta/mimicd_collect.jsonl").read_text().splitlines()[0])
+    assert int(demo_seed["seed"]) in collected_seeds(root)
+    with pytest.raises(ValueError, match="used to collect the training demos"):
+        check_held_out([0, int(demo_seed["seed"])], root)
+
+    cfg = LiftEvalConfig(placements=2, workers=2, control_steps=30, videos=1, video_size=64)
+    policy, run = load_policy(run_dir)
+    scene = scene_config(run, cfg)
+    assert (scene.steps, scene.control_steps, scene.pot_range) == (6, 5, 0.05)
+    sim = LiftEnv(scene, offscreen=True)
+    try:
+        a, _ = lift_episode(policy, sim, cfg.first_placement, 1)
+        b, _ = lift_episode(policy, sim, cfg.first_placement, 1)
+        c, _ = lift_episode(policy, sim, cfg.first_placement + 1, 1)
+    finally:
+        sim.close()
+    timing = ("plan_seconds", "seconds")
+    assert {k: v for k, v in a.items() if k not in timing} == {
+        k: v for k, v in b.items() if k not in timing
+    }
+    assert a["start"] != c["start"]  # another placement
+
+    out = tmp_path / "eval"
+    ev = evaluate_lift(str(run_dir), [1, 2], cfg, RolloutConfig(progress=False), out=out)
+    assert len(ev.episodes) == 4 and [r["episodes"] for r in ev.results["mimicd"]] == [2, 2]
+    first = next(e for e in ev.episodes if e["placement"] == a["placement"] and e["seed"] == 1)
+    assert first["start"] == a["start"] and first["goal_distance"] == a["goal_distance"]
+    assert all(e["nearest_demo"] > 0 for e in ev.episodes)  # a held-out start
+    assert (out / "videos" / f"placement{cfg.first_placement}_seed1.mp4").stat().st_size > 1000
+    assert len(list((out / "videos").iterdir())) == 1
+
+    proc = run_recipe(
+        "recipes/evaluate.py",
+        "--checkpoint",
+        run_dir,
+        "--seeds",
+        0,
+        "--lift.placements",
+        1,
+        "--lift.workers",
+        1,
+        "--lift.control_steps",
+        10,
+        "--lift.videos",
+        0,
+        "--rollout.progress",
+        "false",
+        "--out",
+        tmp_path / "recipe",
+    )
+    assert "| mimicd | 1 | 1 |" in proc.stdout, proc.stdout
+    records = (tmp_path / "recipe/episodes.jsonl").read_text().splitlines()
+    assert len(records) == 1 and json.loads(records[0])["placement"] == 1_000_000

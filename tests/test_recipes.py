@@ -80,6 +80,8 @@ PRESETS = {
     "road_magail": ("magail", "datasets/road_expert", 250_000, True, "independent"),
     "road_centralized": ("centralized", "datasets/road_expert", 250_000, True, "paired"),
     "road_mimicd_w128": ("diffusion", "official:road", 50_000, True, "independent"),
+    "lift_mimicd": ("diffusion", "datasets/lift_expert", 500_000, True, "independent"),
+    "lift_vanilla": ("diffusion", "datasets/lift_expert", 500_000, False, "independent"),
     "smoke": ("diffusion", "datasets/swap_expert", 20, True, "independent"),
 }
 
@@ -106,9 +108,15 @@ def test_presets_parse_to_their_documented_values(preset):
             10,
             "euler",
         )
-        assert d.network.width == (128 if preset.stem.endswith("w128") else 256)
+        lift = preset.stem.startswith("lift")
+        assert d.network.width == (128 if preset.stem.endswith("w128") or lift else 256)
         paper_run = preset.stem.endswith(("paper", "w128"))
-        assert d.loss.condition_dropout == (0.0 if paper_run else 0.2)
+        assert d.loss.condition_dropout == (0.0 if paper_run or lift else 0.2)
+    if preset.stem.startswith("lift"):  # 5x subsampled, h = 10 of H = 25, the handles seen
+        assert cfg.policy.frame_stride == 5 and cfg.policy.observation.environment_state
+        assert d.execution.n_action_steps == 10
+    else:
+        assert cfg.policy.frame_stride == 1
     assert (cfg.train.amp, cfg.train.compile) == ("auto", "auto")  # chosen from the hardware
     if method in ("bc", "magail"):
         assert cfg.train.ema_decay == 0.0

@@ -18,6 +18,18 @@ def test_window_table_pads_with_the_last_frame_of_the_episode():
     assert (episode[idx] == episode.unsqueeze(1)).all()  # never crosses an episode
 
 
+def test_a_frame_stride_takes_the_command_that_ends_each_block_of_frames():
+    episode = torch.tensor([0] * 12 + [1] * 4)
+    idx, pad = window_table(episode, horizon=3, stride=5)
+    assert idx[0].tolist() == [4, 9, 11] and pad[0].tolist() == [False, False, True]
+    assert idx[2].tolist() == [6, 11, 11] and pad[2].tolist() == [False, False, True]
+    assert idx[12].tolist() == [15, 15, 15] and pad[12].tolist() == [True, True, True]
+    assert (episode[idx] == episode.unsqueeze(1)).all()  # never crosses an episode
+    same, _ = window_table(episode, horizon=3, stride=1)
+    assert torch.equal(same, window_table(episode, horizon=3)[0])
+    assert same[0].tolist() == [0, 1, 2]
+
+
 def test_windows_match_a_naive_reference(tmp_path):
     spec = make_spec(n_agents=3, env_state=True)
     write_dataset(tmp_path / "ds", spec, [5, 30, 2, 12])

@@ -10,7 +10,8 @@ from mimicd.config.checks import positive as _positive
 from mimicd.config.policy import LABELS, ExecutionConfig
 from mimicd.hardware import AMP_CHOICES, compile_setting
 
-ENVS = ("swap", "road")
+ENVS = ("swap", "road")  # the planar scenes (stored trajectories, planar rollouts)
+ROLLOUT_ENVS = (*ENVS, "lift")  # every scene a policy can be rolled out in
 
 
 @dataclass
@@ -36,6 +37,29 @@ class RolloutConfig:
         _positive(self, "n_episodes")
 
 
+@dataclass
+class LiftEvalConfig:
+    """The two-arm lift evaluation (``evaluate.py --env lift``): held-out pot placements × the
+    ``--seeds`` of the arms' noise, episodes run in parallel processes."""
+
+    placements: int = 20  # held-out pot placements
+    # placement p is drawn by environment seed first_placement + p; every one of them must
+    # differ from the seeds the training demos were collected with (checked when the
+    # policy's dataset is at hand)
+    first_placement: int = 1_000_000
+    workers: int = 2  # parallel processes (each one torch thread and its own simulator)
+    control_steps: int = 700  # length of an episode at 20 Hz (the demos': 700)
+    videos: int = 2  # episodes filmed (the first placements, first seed); 0 = none
+    camera: str = "frontview"
+    video_size: int = 256
+    video_every: int = 4  # film every k-th environment step (about 50 ms a frame with OSMesa)
+
+    def __post_init__(self):
+        _positive(self, "placements", "workers", "control_steps", "video_size", "video_every")
+        if self.videos < 0 or self.first_placement < 0:
+            raise ValueError("--lift.videos and --lift.first_placement must be >= 0")
+
+
 def parse_seeds(seeds: str) -> list[int]:
     """``"0,10,20"`` -> ``[0, 10, 20]``, with an error naming a bad entry."""
     try:
@@ -50,7 +74,7 @@ class EvaluateConfig:
 
     checkpoint: str | None = None  # a run folder or checkpoint file to roll out
     trajectories: str | None = None  # or a .npz of (episodes, agents, T, 2) arrays to score
-    env: str | None = None  # swap | road (default: the checkpoint's dataset scene)
+    env: str | None = None  # swap | road | lift (default: the checkpoint's dataset scene)
     methods: str | None = None  # comma-separated method prefixes of --trajectories arrays
     seeds: str = "0"  # comma-separated seeds: of the rollouts, or of the arrays to keep
     ema: bool = True  # evaluate the EMA weights
@@ -61,6 +85,7 @@ class EvaluateConfig:
     # folder --checkpoint names (its README.md and Hub model-index metadata)
     card: bool = False
     rollout: RolloutConfig = field(default_factory=RolloutConfig)
+    lift: LiftEvalConfig = field(default_factory=LiftEvalConfig)  # --env lift only
     # Diffusion execution settings. Each one given on the command line replaces the run's;
     # the others stay as the run was trained.
     execution: ExecutionConfig = field(default_factory=ExecutionConfig)
@@ -72,6 +97,8 @@ class EvaluateConfig:
             raise ValueError(f"--threads must be >= 1, got {self.threads}")
         if self.trajectories is not None and self.env not in ENVS:
             raise ValueError("--trajectories needs --env swap or --env road")
+        if self.env is not None and self.env not in ROLLOUT_ENVS:
+            raise ValueError(f"--env must be one of {ROLLOUT_ENVS}, got {self.env!r}")
         if self.card and self.checkpoint is None:
             raise ValueError(
                 "--card true writes into a pretrained-policy folder: give --checkpoint"

@@ -224,6 +224,10 @@ class PolicyConfig:
     """Which method, what each agent observes, and each method's settings."""
 
     method: str = "diffusion"  # diffusion (MIMIC-D / Vanilla), centralized, bc, magail
+    # dataset frames per policy step: a planned action is the command that ends a block of this
+    # many frames, and the environment holds it for as many control steps (the lift's
+    # control_steps). 1 = the dataset's own rate (swap, road).
+    frame_stride: int = 1
     observation: ObservationConfig = field(default_factory=ObservationConfig)
     diffusion: DiffusionConfig = field(default_factory=DiffusionConfig)  # diffusion, centralized
     bc: BCConfig = field(default_factory=BCConfig)
@@ -231,6 +235,7 @@ class PolicyConfig:
 
     def __post_init__(self):
         _choice(self, "method", METHODS)
+        _positive(self, "frame_stride")
 
     @property
     def settings_field(self) -> str:

@@ -1,8 +1,13 @@
 """Episode-aware training windows: the observation at t and the action chunk t … t+H−1.
 
-A window may start at every frame. Chunks that would run past the end of their episode are
-end-padded by repeating the episode's last frame (as the official MIMIC-D code does), and
-``action_is_pad`` marks the padded steps. Windows never cross episodes.
+With a frame stride s > 1 (``PolicyConfig.frame_stride``) a policy step spans s frames: the
+chunk holds the actions at frames t+s−1, t+2s−1, …, t+Hs−1, the command that ends each block of
+s frames (the target a controller holding it for s steps must reach).
+
+A window may start at every frame (with a stride too, not only at multiples of s). Chunks that
+would run past the end of their episode are end-padded by repeating the episode's last frame
+(as the official MIMIC-D code does), and ``action_is_pad`` marks the padded steps.
+Windows never cross episodes.
 
 Sampling is plain index gathering over the in-memory TensorDict: a precomputed ``[F, H]`` table of
 frame indices turns a batch of start frames into one ``index_select`` per feature. TorchRL's
@@ -29,20 +34,25 @@ from tensordict import TensorDict
 from mimicd import keys
 
 
-def window_table(episode: torch.Tensor, horizon: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """Frame indices ``[F, H]`` of the window starting at each frame, and its padding mask.
+def window_table(
+    episode: torch.Tensor, horizon: int, stride: int = 1
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Frame indices ``[F, H]`` of the action chunk starting at each frame, and its padding mask.
 
-    ``episode`` is the ``[F]`` episode index of frames stored contiguously per episode.
+    ``episode`` is the ``[F]`` episode index of frames stored contiguously per episode. Step k
+    of the chunk at frame t is frame ``t + (k + 1)·stride − 1`` (``t + k`` without a stride).
     """
     if horizon < 1:
         raise ValueError(f"horizon must be >= 1, got {horizon}")
+    if stride < 1:
+        raise ValueError(f"stride must be >= 1, got {stride}")
     n = episode.shape[0]
     change = torch.ones(n, dtype=torch.bool)
     change[1:] = episode[1:] != episode[:-1]
     starts = torch.nonzero(change).squeeze(1)  # first frame of each episode
     lengths = torch.diff(starts, append=torch.tensor([n]))
     last = torch.repeat_interleave(starts + lengths - 1, lengths)  # [F] last frame of own episode
-    idx = torch.arange(n).unsqueeze(1) + torch.arange(horizon)  # [F, H]
+    idx = torch.arange(n).unsqueeze(1) + stride * torch.arange(1, horizon + 1) - 1  # [F, H]
     is_pad = idx > last.unsqueeze(1)
     return torch.minimum(idx, last.unsqueeze(1)), is_pad
 
@@ -55,6 +65,7 @@ class WindowSampler:
         horizon: H, the action-chunk length (the paper uses 25).
         batch_size: B, windows per batch.
         generator: torch.Generator for reproducible sampling.
+        stride: frames per policy step (see the module doc).
     """
 
     def __init__(
@@ -63,6 +74,7 @@ class WindowSampler:
         horizon: int,
         batch_size: int,
         generator: torch.Generator | None = None,
+        stride: int = 1,
     ):
         if batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")
@@ -70,7 +82,8 @@ class WindowSampler:
         self.horizon = horizon
         self.batch_size = batch_size
         self.generator = generator
-        self.table, self.is_pad = window_table(data[keys.EPISODE], horizon)  # [F, H]
+        self.stride = stride
+        self.table, self.is_pad = window_table(data[keys.EPISODE], horizon, stride)  # [F, H]
         self.groups = [
             k for k in data.keys() if isinstance(data.get(k), TensorDict) and k != keys.OBSERVATION
         ]

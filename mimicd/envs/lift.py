@@ -198,10 +198,14 @@ def _scene_class():
 
 def controller_config(robot: str, kp: float, damping_ratio: float) -> dict:
     """robosuite's ``BASIC`` composite controller for ``robot`` with its arm switched to
-    absolute OSC pose targets in the base frame (no interpolation)."""
+    absolute OSC pose targets in the base frame (no interpolation). Only the robot's own arms
+    keep a part (robosuite would warn about every other one, at every reset)."""
     from robosuite.controllers import load_composite_controller_config
+    from robosuite.models.robots.robot_model import create_robot
 
     cfg = load_composite_controller_config(controller="BASIC", robot=robot)
+    arms = set(create_robot(robot).arms)
+    cfg["body_parts"] = {k: v for k, v in cfg["body_parts"].items() if k in arms}
     for part in cfg["body_parts"].values():  # the arm(s); the gripper config is nested inside
         part.update(
             type="OSC_POSE",
@@ -300,6 +304,19 @@ def rollout_states(rollout: TensorDict, key) -> np.ndarray:
 def _xyzw(quats):
     """MuJoCo's wxyz quaternion rows -> a function body id -> xyzw (scipy's order)."""
     return lambda body: np.asarray(quats[body])[[1, 2, 3, 0]]
+
+
+def collected_config(root, **overrides) -> LiftConfig:
+    """The :class:`LiftConfig` a lift dataset at ``root`` was collected with (its card records
+    it; the defaults where it does not), with ``overrides``. The camera is not carried over."""
+    import json
+    from pathlib import Path
+
+    card = Path(root) / "meta/mimicd_card.json"
+    meta = json.loads(card.read_text()) if card.exists() else {}
+    made = (meta.get("provenance", {}).get("collect", {}).get("config") or {}).get("lift", {})
+    fields = {k: v for k, v in made.items() if k not in ("camera", "image_size")}
+    return LiftConfig(**{**fields, **overrides})
 
 
 # -- the TorchRL environment ----------------------------------------------------------------

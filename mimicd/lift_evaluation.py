@@ -1,0 +1,321 @@
+"""Decentralized receding-horizon execution in the two-arm lift, scored by the success rules.
+
+Each arm plans H steps from its own observation with its own noise generator
+(:meth:`~mimicd.policy.MultiAgentPolicy.select_action`) and executes the first h; every planned
+action is held for ``PolicyConfig.frame_stride`` control steps (20 Hz), as the policy was
+trained. An evaluation runs ``placements`` pot placements × the noise seeds, spread over
+``workers`` spawned processes (one torch thread and one simulator each), and scores every
+episode with :func:`mimicd.metrics.lift_success`.
+
+Placements are held out: placement p is drawn by environment seed ``first_placement + p``, and
+those seeds are checked against every seed the policy's training demos were collected with
+(:func:`mimicd.collect.collected_seeds`) before anything runs. Each episode also records how far
+its pot start is from the nearest demo's (``nearest_demo``, m, over both handles).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import multiprocessing as mp
+import time
+from contextlib import nullcontext
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from mimicd import keys
+from mimicd.config import LiftEvalConfig, RolloutConfig, TrainRunConfig
+from mimicd.hardware import resolve_amp
+
+SIDES = ("agent_0", "agent_1")
+
+
+# -- what is evaluated ------------------------------------------------------------------------
+def training_dataset(run: TrainRunConfig) -> Path | None:
+    """The local folder of the dataset a run trained on, or None where it is not at hand."""
+    from mimicd.data import resolve_dataset
+
+    try:
+        root = Path(resolve_dataset(run.dataset))
+    except (OSError, ValueError):
+        return None
+    return root if (root / "meta/info.json").exists() else None
+
+
+def scene_config(run: TrainRunConfig, cfg: LiftEvalConfig):
+    """The scene of the evaluation: the one the training demos were collected in (their card),
+    with each planned action held for the policy's frame stride."""
+    from mimicd.envs.lift import LiftConfig, collected_config
+
+    stride = run.policy.frame_stride
+    timing = {"steps": cfg.control_steps // stride, "control_steps": stride}
+    root = training_dataset(run)
+    return collected_config(root, **timing) if root is not None else LiftConfig(**timing)
+
+
+def placement_seeds(cfg: LiftEvalConfig) -> list[int]:
+    return list(range(cfg.first_placement, cfg.first_placement + cfg.placements))
+
+
+def check_held_out(placements: list[int], root: Path | None) -> None:
+    """Refuse placement seeds that a training demo (or a rejected attempt) used."""
+    from mimicd.collect import collected_seeds
+
+    if root is None:
+        return
+    used = sorted(set(placements) & collected_seeds(root))
+    if used:
+        raise ValueError(
+            f"--lift.first_placement: placement seeds {used[:5]} were used to collect the "
+            f"training demos in {root}; choose placements the policy never trained on"
+        )
+
+
+def demo_starts(root: Path | None) -> np.ndarray | None:
+    """The handle positions ``[E, 6]`` (world frame) at the first frame of every demo."""
+    if root is None:
+        return None
+    from mimicd.data import load
+
+    data = load(root)
+    first = torch.ones_like(data[keys.EPISODE], dtype=torch.bool)
+    first[1:] = data[keys.EPISODE][1:] != data[keys.EPISODE][:-1]
+    env_state = keys.SHARED_FEATURES[keys.FEATURE_ENVIRONMENT_STATE]
+    if env_state not in data.keys(include_nested=True):
+        return None
+    return data[env_state][first].numpy().astype(np.float64)
+
+
+# -- one episode ------------------------------------------------------------------------------
+def arm_actions(env, out) -> list[torch.Tensor]:
+    """Each arm's action ``[D_i]`` from ``select_action``'s output for a batch of one."""
+    if env.cfg.homogeneous:
+        return list(out[keys.AGENTS, keys.ACTION][0].float().unbind(0))
+    return [out[name, keys.ACTION][0].float() for name in env.agent_names]
+
+
+@torch.no_grad()
+def lift_episode(
+    policy, env, placement: int, seed: int, amp: str = "none", film: tuple | None = None
+) -> tuple[dict, list[np.ndarray]]:
+    """One decentralized episode from the pot placement of ``placement`` with the arms' noise
+    drawn from ``seed``: its success record (plus ``plan_seconds``, ``seconds`` and the
+    ``start`` handle positions) and, with ``film=(camera, size, every)``, every ``every``-th
+    frame."""
+    from mimicd.metrics import LiftRules, lift_success
+
+    env.set_seed(placement)
+    td = env.reset()
+    policy.reset(seed=seed)
+    autocast = torch.autocast("cpu", dtype=torch.bfloat16) if amp == "bf16" else nullcontext()
+    frames, planning, step = [], 0.0, 0
+    t0 = time.perf_counter()
+
+    def act(td):
+        nonlocal planning, step
+        if film is not None and step % film[2] == 0:
+            frames.append(env.render(film[0], film[1]))
+        step += 1
+        t = time.perf_counter()
+        with autocast:
+            out = policy.select_action(td.unsqueeze(0))
+        planning += time.perf_counter() - t
+        return env.set_actions(td, arm_actions(env, out))
+
+    rollout = env.rollout(env.cfg.steps - 1, act, auto_reset=False, tensordict=td)
+    if film is not None:
+        frames.append(env.render(film[0], film[1]))
+    rules = LiftRules(fps=20.0 / env.cfg.control_steps)
+    result = lift_success(env.episode_record(rollout), rules, env.cfg.box_half_size)
+    start = rollout[0][keys.OBSERVATION, keys.ENVIRONMENT_STATE].numpy().astype(np.float64)
+    result |= {
+        "placement": placement,
+        "seed": seed,
+        "plan_seconds": round(planning, 3),
+        "seconds": round(time.perf_counter() - t0, 3),
+        "start": start.round(5).tolist(),
+    }
+    return result, frames
+
+
+# -- the worker processes ---------------------------------------------------------------------
+_WORKER: dict = {}
+
+
+def _setup(checkpoint: str, ema: bool, execution: dict, scene: dict, amp: str) -> None:
+    """Per process: one torch thread, the policy and one simulator, built once."""
+    from mimicd.envs.lift import LiftConfig, LiftEnv
+    from mimicd.run import load_policy
+
+    torch.set_num_threads(1)
+    policy, _ = load_policy(checkpoint, ema=ema, execution=execution or None)
+    env = LiftEnv(LiftConfig(**scene), offscreen=True)
+    _WORKER.update(policy=policy, env=env, amp=amp)
+
+
+def _run(job: tuple) -> tuple[dict, str | None]:
+    placement, seed, film, video = job
+    result, frames = lift_episode(
+        _WORKER["policy"], _WORKER["env"], placement, seed, _WORKER["amp"], film
+    )
+    if video is not None:
+        from mimicd.envs.render import write_mp4
+
+        fps = 20.0 / (_WORKER["env"].cfg.control_steps * film[2])
+        write_mp4(frames, video, fps=fps)
+    return result, video
+
+
+# -- an evaluation ----------------------------------------------------------------------------
+@dataclass
+class LiftEvaluation:
+    """Episodes of one method over placements × seeds, and their scores per seed."""
+
+    env: str
+    results: dict[str, list[dict]]  # label -> one summary per noise seed
+    episodes: list[dict]  # every episode's record
+    seconds: float = 0.0  # wall time of the episodes
+    info: dict = field(default_factory=dict)
+
+    def warnings(self) -> list[str]:
+        near = [e for e in self.episodes if (e.get("nearest_demo") or 1.0) < 1e-3]
+        if near:
+            return [
+                f"warning: {len(near)} episodes start within 1 mm of a training demo's pot "
+                "placement: they are not held out in effect"
+            ]
+        return []
+
+
+def summarize(episodes: list[dict], seed: int) -> dict:
+    """One noise seed's episodes -> its success counts and means."""
+    from mimicd.metrics import LiftRules
+
+    mine = [e for e in episodes if e["seed"] == seed]
+    won = [e for e in mine if e["overall"]]
+    lifted = [e["time_to_lift"] for e in mine if e["lift"]]
+    return {
+        "seed": seed,
+        "episodes": len(mine),
+        "lifts": sum(e["lift"] for e in mine),
+        "overall": len(won),
+        "sides": {s: sum(e["side"] == s for e in won) for s in SIDES},  # of the successes
+        "time_to_lift": round(float(np.mean(lifted)), 3) if lifted else None,
+        "drops": sum(e["drops"] for e in mine),
+        "box_knocked": sum(e["box_tilt"] >= LiftRules().box_max_tilt for e in mine),
+        "box_clearance": round(float(np.mean([e["box_clearance"] for e in mine])), 4),
+        "plan_seconds": round(float(np.mean([e["plan_seconds"] for e in mine])), 2),
+    }
+
+
+def evaluate_lift(
+    checkpoint: str,
+    seeds: list[int],
+    cfg: LiftEvalConfig,
+    rollout_cfg: RolloutConfig,
+    ema: bool = True,
+    execution: dict | None = None,
+    out: Path | None = None,
+    echo=print,
+) -> LiftEvaluation:
+    """Roll the lift policy at ``checkpoint`` out over ``cfg.placements`` held-out placements ×
+    ``seeds``, ``cfg.workers`` episodes at a time; films the first ``cfg.videos`` placements of
+    the first seed into ``out/videos``."""
+    from mimicd.run import load_policy
+
+    _, run = load_policy(checkpoint, ema=ema, execution=execution or None)  # checks it loads
+    amp = resolve_amp(rollout_cfg.amp, "cpu")
+    scene = scene_config(run, cfg)
+    placements = placement_seeds(cfg)
+    root = training_dataset(run)
+    check_held_out(placements, root)
+    starts = demo_starts(root)
+    stride = run.policy.frame_stride
+    every = max(1, round(cfg.video_every / stride))
+    film = (cfg.camera, cfg.video_size, every)
+    jobs = []
+    for s in seeds:
+        for k, p in enumerate(placements):
+            filmed = out is not None and s == seeds[0] and k < cfg.videos
+            video = str(out / "videos" / f"placement{p}_seed{s}.mp4") if filmed else None
+            jobs.append((p, s, film if filmed else None, video))
+    echo(
+        f"lift: {len(placements)} placements (seeds {placements[0]}..{placements[-1]}) x "
+        f"{len(seeds)} noise seeds, {cfg.workers} workers, planning amp {amp}, each action "
+        f"held {stride} control steps ({scene.steps} per episode)"
+    )
+    args = (str(checkpoint), ema, execution or {}, dataclasses.asdict(scene), amp)
+    t0 = time.perf_counter()
+    episodes = []
+    bar = tqdm(total=len(jobs), disable=not rollout_cfg.progress, desc="lift episodes")
+    pool = None
+    try:
+        if cfg.workers == 1:
+            _setup(*args)
+            results = map(_run, jobs)
+        else:
+            pool = mp.get_context("spawn").Pool(cfg.workers, initializer=_setup, initargs=args)
+            results = pool.imap(_run, jobs)
+        for result, _ in results:
+            if starts is not None:
+                gap = np.linalg.norm(starts - np.asarray(result["start"]), axis=-1).min()
+                result["nearest_demo"] = round(float(gap), 5)
+            episodes.append(result)
+            bar.update(1)
+    finally:
+        bar.close()
+        if pool is not None:
+            pool.close()
+            pool.join()
+        _WORKER.clear()
+    seconds = time.perf_counter() - t0
+    label = run.policy.label
+    ev = LiftEvaluation("lift", {label: [summarize(episodes, s) for s in seeds]}, episodes, seconds)
+    ev.info["rollout"] = {"amp": amp, "compile": "false"}
+    ev.info["lift"] = dataclasses.asdict(cfg)
+    ev.info["frame_stride"] = stride
+    return ev
+
+
+def _ms(values, digits=1) -> str:
+    v = np.asarray([x for x in values if x is not None], dtype=float)
+    if not len(v):
+        return "–"
+    return f"{v.mean():.{digits}f} ± {v.std():.{digits}f}"
+
+
+def lift_table(results: dict[str, list[dict]]) -> str:
+    """The lift success table: counts per seed as mean ± std over the noise seeds, and which
+    side the successes took (pooled over seeds)."""
+    lines = [
+        "| method | seeds | placements | lifts | overall | side agent_0 / agent_1 "
+        "(% of overall) | time to lift (s) | drops | box knocked | box clearance (m) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for m, rs in results.items():
+        won = sum(sum(r["sides"].values()) for r in rs)
+        sides = [sum(r["sides"][s] for r in rs) for s in SIDES]
+        share = " / ".join(f"{100 * n / won:.0f}" for n in sides) if won else "–"
+        lines.append(
+            f"| {m} | {len(rs)} | {rs[0]['episodes']} | {_ms([r['lifts'] for r in rs])} | "
+            f"{_ms([r['overall'] for r in rs])} | {share} | "
+            f"{_ms([r['time_to_lift'] for r in rs])} | {sum(r['drops'] for r in rs)} | "
+            f"{sum(r['box_knocked'] for r in rs)} | {_ms([r['box_clearance'] for r in rs], 3)} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def save_lift_evaluation(out: Path, ev: LiftEvaluation) -> str:
+    """Write ``metrics.json``, ``table.md`` and ``episodes.jsonl`` (one record per episode)."""
+    out.mkdir(parents=True, exist_ok=True)
+    record = {"env": ev.env, "results": ev.results, "rollout_seconds": ev.seconds, **ev.info}
+    (out / "metrics.json").write_text(json.dumps(record, indent=2))
+    text = lift_table(ev.results)
+    (out / "table.md").write_text(text)
+    lines = "".join(json.dumps(e) + "\n" for e in ev.episodes)
+    (out / "episodes.jsonl").write_text(lines)
+    return text
