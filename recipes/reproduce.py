@@ -1,10 +1,12 @@
-"""Reproduce the paper's swap / road comparison: train every method, evaluate decentralized.
+"""Reproduce the paper's swap / road / lift comparison: train every method, evaluate
+decentralized.
 
     uv run python recipes/reproduce.py --env swap                     # official demos, CPU preset
     uv run python recipes/reproduce.py --env swap --datasets official:swap,datasets/swap_expert
     uv run python recipes/reproduce.py --env road --steps 20000 --seeds 0,10,20
     uv run python recipes/reproduce.py --env swap --steps 50 --seeds 0 --n_episodes 5 \
         --width 32 --out outputs/smoke                                  # a smoke run
+    uv run python recipes/reproduce.py --env lift --steps 50000      # the shipped lift demos
 
 For each dataset and method (mimicd, vanilla, bc, magail, centralized) it trains with the
 settings below, rolls the EMA policy out with the paper's start convention over ``--seeds`` x
@@ -14,6 +16,13 @@ folder ``--out/<env>/<dataset>-<method>/`` (``table.md``, ``metrics.json``,
 ``trajectories.npz``, ``trajectories.png``), then the results page ``--results`` (default
 ``--out/<env>/results.md``) with the tables, the exact command, the seeds, model sizes, steps
 and wall times.
+
+Lift: trained on ``datasets/lift_expert`` (100 scripted demos) with every policy step 5 frames
+(0.25 s; ``PolicyConfig.frame_stride``), each arm observing the handles too, and evaluated by
+``mimicd.lift_evaluation`` over ``--lift.placements`` held-out pot placements × ``--seeds``
+(default 0,1,2) in parallel processes: the success table (lifts, overall, the side taken),
+per-episode records and videos. Diffusion methods execute h = 10 of H = 25 (BC and MA-GAIL
+replan every step).
 
 CPU preset: the paper's DiT at width 128 (depth 3, 4 heads; the paper uses 256), 8,000 steps of
 batch 32 per agent with bf16 autocast; the paper trains 50 k (swap) and 250 k (road) steps.
@@ -38,6 +47,7 @@ from mimicd.config import (
     DiffusionConfig,
     DiffusionLossConfig,
     DiTConfig,
+    ExecutionConfig,
     ObservationConfig,
     PolicyConfig,
     ReproduceConfig,
@@ -49,21 +59,25 @@ from mimicd.config import (
 from mimicd.evaluation import evaluate_policy, expert_set, save_evaluation, table
 from mimicd.factory import make_policy
 from mimicd.hardware import available_cores, describe, resolve_amp
+from mimicd.lift_evaluation import evaluate_lift, lift_table, save_lift_evaluation
 from mimicd.run import differing_settings, load_policy, make_dataset, make_trainer, prepare_output
 from mimicd.trainer import resolve_device
 
 
 def run_config(cfg: ReproduceConfig, dataset: str, method: str, out: Path) -> TrainRunConfig:
     """The training run of one method in the CPU preset."""
+    lift = cfg.env == "lift"
     policy = PolicyConfig(
         method={"mimicd": "diffusion", "vanilla": "diffusion"}.get(method, method),
-        observation=ObservationConfig(other_states=method != "vanilla"),
+        frame_stride=5 if lift else 1,
+        observation=ObservationConfig(other_states=method != "vanilla", environment_state=lift),
         diffusion=DiffusionConfig(
             network=DiTConfig(width=cfg.width, obs_token_width=max(cfg.width // 2, 16)),
             plan_frame=cfg.plan_frame,
             loss=DiffusionLossConfig(
                 state_noise=cfg.state_noise, condition_dropout=cfg.condition_dropout
             ),
+            execution=ExecutionConfig(n_action_steps=10 if lift else 1),
         ),
     )
     train = TrainConfig(
@@ -103,9 +117,12 @@ def main(cfg: ReproduceConfig) -> Path:
     t_all = time.time()
     torch.set_num_threads(cfg.threads or available_cores())
     print(describe())
-    datasets = (cfg.datasets or f"official:{cfg.env}").split(",")
+    default = "datasets/lift_expert" if cfg.env == "lift" else f"official:{cfg.env}"
+    datasets = (cfg.datasets or default).split(",")
     seeds = parse_seeds(cfg.seeds)
-    reference, reference_name = expert_set(cfg.reference, cfg.env, datasets)
+    reference, reference_name = None, "none"
+    if cfg.env != "lift":  # the lift is scored by success, not against an expert set
+        reference, reference_name = expert_set(cfg.reference, cfg.env, datasets)
     rollout_cfg = RolloutConfig(
         n_episodes=cfg.n_episodes, amp=cfg.amp, compile=cfg.compile, progress=cfg.progress
     )
@@ -117,10 +134,15 @@ def main(cfg: ReproduceConfig) -> Path:
             rc = run_config(cfg, dataset, method, out)
             train_s, done = train_or_reuse(rc, out)
             print(f"[{tag}/{method}] {done}")
-            policy, _ = load_policy(out, ema=rc.train.ema_decay > 0, device=resolve_device("auto"))
+            ema = rc.train.ema_decay > 0
+            policy, _ = load_policy(out, ema=ema, device=resolve_device("auto"))
             t1 = time.time()
-            ev = evaluate_policy(policy, cfg.env, seeds, rollout_cfg, reference, method)
-            save_evaluation(out, ev, f"{method} ({tag})")
+            if cfg.env == "lift":
+                ev = evaluate_lift(str(out), seeds, cfg.lift, rollout_cfg, ema, out=out / "eval")
+                save_lift_evaluation(out / "eval", ev)
+            else:
+                ev = evaluate_policy(policy, cfg.env, seeds, rollout_cfg, reference, method)
+                save_evaluation(out, ev, f"{method} ({tag})")
             eval_s = time.time() - t1
             name = f"{method} ({tag})"
             results[name] = ev.results[method]
@@ -130,7 +152,7 @@ def main(cfg: ReproduceConfig) -> Path:
             (cfg.out / cfg.env / "results.json").write_text(json.dumps(results, indent=2))
     path = cfg.results or cfg.out / cfg.env / "results.md"
     write_report(path, cfg, results, facts, seeds, time.time() - t_all, reference_name)
-    print(table(results, cfg.env))
+    print(results_table(results, cfg.env))
     print(f"wrote {path} ({time.time() - t_all:.0f} s in all)")
     return path
 
@@ -138,18 +160,30 @@ def main(cfg: ReproduceConfig) -> Path:
 def write_report(path: Path, cfg, results, facts, seeds, wall, reference_name) -> None:
     command = "uv run python recipes/reproduce.py " + shlex.join(sys.argv[1:])
     device = describe(resolve_device("auto"))
+    if cfg.env == "lift":
+        lift = cfg.lift
+        evaluation = (
+            f"Evaluation: {lift.placements} held-out pot placements (environment seeds "
+            f"{lift.first_placement}…) × noise seeds {seeds}, {lift.workers} worker processes, "
+            f"{lift.control_steps} control steps an episode; success by mimicd.metrics."
+            "lift_success. Every policy step is 5 frames (0.25 s)."
+        )
+    else:
+        evaluation = (
+            f"Evaluation: the paper's start convention, perfect tracking, seeds {seeds}, "
+            f"{cfg.n_episodes} episodes each; EMD against {reference_name}."
+        )
+    h = 10 if cfg.env == "lift" else 1
     lines = [
         f"# Reproduction: {cfg.env}",
         "",
         f"Command: `{command}`",
         "",
-        f"Device: {device}. Evaluation: the paper's start convention, perfect tracking, "
-        f"seeds {seeds}, {cfg.n_episodes} episodes each; EMD against {reference_name}. "
-        f"Total wall time: {wall / 60:.1f} min.",
+        f"Device: {device}. {evaluation} Total wall time: {wall / 60:.1f} min.",
         "",
-        f"Diffusion methods: DiT width {cfg.width}, depth 3, 4 heads, H = 25, h = 1, N = 10 Euler "
-        f"steps, plan frame {cfg.plan_frame}, state noise {cfg.state_noise}, condition dropout "
-        f"{cfg.condition_dropout}, {cfg.steps} steps of batch {cfg.batch_size} per agent, "
+        f"Diffusion methods: DiT width {cfg.width}, depth 3, 4 heads, H = 25, h = {h}, N = 10 "
+        f"Euler steps, plan frame {cfg.plan_frame}, state noise {cfg.state_noise}, condition "
+        f"dropout {cfg.condition_dropout}, {cfg.steps} steps of batch {cfg.batch_size} per agent, "
         f"precision {resolve_amp(cfg.amp, resolve_device('auto'))} (amp {cfg.amp}).",
         "",
         "| run | parameters | steps | train | evaluate |",
@@ -157,9 +191,13 @@ def write_report(path: Path, cfg, results, facts, seeds, wall, reference_name) -
     ]
     for name, n, steps, tr, ev in facts:
         lines.append(f"| {name} | {n / 1e6:.2f} M | {steps} | {tr:.0f} s | {ev:.0f} s |")
-    lines += ["", table(results, cfg.env)]
+    lines += ["", results_table(results, cfg.env)]
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("\n".join(lines))
+
+
+def results_table(results: dict, env: str) -> str:
+    return lift_table(results) if env == "lift" else table(results, env)
 
 
 if __name__ == "__main__":

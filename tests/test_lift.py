@@ -288,26 +288,38 @@ def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path):
     from mimicd.run import load_policy
 
     root = Path(__file__).resolve().parents[1] / "datasets/lift_expert"
-    run_dir = tmp_path / "run"
-    run_recipe(
-        "recipes/train.py",
-        "--config_path",
-        "recipes/configs/smoke.yaml",
-        "--dataset",
-        root,
-        "--policy.frame_stride",
-        5,
-        "--policy.observation.environment_state",
-        "true",
-        "--policy.diffusion.execution.n_action_steps",
-        3,
-        "--train.steps",
+    proc = run_recipe(  # trains MIMIC-D and BC on the shipped demos, 5x subsampled, and evaluates
+        "recipes/reproduce.py",
+        "--env",
+        "lift",
+        "--methods",
+        "mimicd,bc",
+        "--steps",
         4,
-        "--train.progress",
+        "--width",
+        32,
+        "--seeds",
+        0,
+        "--lift.placements",
+        1,
+        "--lift.workers",
+        1,
+        "--lift.control_steps",
+        10,
+        "--lift.videos",
+        0,
+        "--out",
+        tmp_path / "runs",
+        "--progress",
         "false",
-        "--output_dir",
-        run_dir,
+        "--compile",
+        "false",
     )
+    text = (tmp_path / "runs/lift/results.md").read_text()
+    assert "| mimicd (lift_expert) | 1 | 1 |" in text and "| bc (lift_expert) | 1 | 1 |" in text
+    assert "1 held-out pot placements" in text, text
+    run_dir = tmp_path / "runs/lift/lift_expert-mimicd"
+    assert (run_dir / "eval/episodes.jsonl").exists()
     demo_seed = json.loads((root / "meta/mimicd_collect.jsonl").read_text().splitlines()[0])
     assert int(demo_seed["seed"]) in collected_seeds(root)
     with pytest.raises(ValueError, match="used to collect the training demos"):

@@ -110,8 +110,8 @@ class EvaluateConfig:
 class ReproduceConfig:
     """``recipes/reproduce.py``: train every method on the CPU preset, evaluate, tabulate."""
 
-    env: str = "swap"  # swap | road
-    datasets: str | None = None  # comma-separated; default official:<env>
+    env: str = "swap"  # swap | road | lift
+    datasets: str | None = None  # comma-separated; default official:<env> (lift: the shipped)
     methods: str = ",".join(LABELS)
     steps: int = 8000  # training steps per method
     width: int = 128  # DiT width of the diffusion methods (paper: 256)
@@ -121,11 +121,15 @@ class ReproduceConfig:
     # diffusion plans: offsets from the current state, normalised per step (official: absolute)
     plan_frame: str = "relative"
     # training noise on the observed states, in state units (official: 0); default about a
-    # fifth of the scene's mean demonstrated step: swap 0.05 (step 0.23), road 0.007 (0.034)
+    # fifth of the scene's mean demonstrated step: swap 0.05 (step 0.23), road 0.007 (0.034);
+    # lift 0 (not tuned)
     state_noise: float | None = None
     condition_dropout: float = 0.0  # (official: 0.2, although it samples without guidance)
-    seeds: str = "0,10,20,30,40,50,60,70,80,90"  # evaluation seeds (the paper's stored seeds)
-    n_episodes: int = 100
+    # evaluation seeds: swap, road 0,10,…,90 (the paper's stored seeds); lift 0,1,2 (the arms'
+    # noise, over --lift.placements held-out placements)
+    seeds: str | None = None
+    n_episodes: int = 100  # swap, road: episodes per seed
+    lift: LiftEvalConfig = field(default_factory=LiftEvalConfig)  # --env lift only
     out: Path = Path("outputs/reproduce")  # runs, rollouts and plots: out/<env>/<dataset>-<method>
     results: Path | None = None  # the results page (default: out/<env>/results.md)
     threads: int | None = None  # torch CPU threads (default: the cores this process may use)
@@ -135,9 +139,11 @@ class ReproduceConfig:
     reference: str = "auto"
 
     def __post_init__(self):
-        _choice(self, "env", ENVS)
+        _choice(self, "env", ROLLOUT_ENVS)
         if self.state_noise is None:
-            self.state_noise = {"swap": 0.05, "road": 0.007}[self.env]
+            self.state_noise = {"swap": 0.05, "road": 0.007, "lift": 0.0}[self.env]
+        if self.seeds is None:
+            self.seeds = "0,1,2" if self.env == "lift" else "0,10,20,30,40,50,60,70,80,90"
         if self.state_noise < 0:
             raise ValueError(f"--state_noise must be >= 0, got {self.state_noise}")
         _choice(self, "amp", AMP_CHOICES)
