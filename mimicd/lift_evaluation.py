@@ -208,7 +208,6 @@ def summarize(episodes: list[dict], seed: int) -> dict:
         "drops": sum(e["drops"] for e in mine),
         "box_knocked": sum(e["box_tilt"] >= LiftRules().box_max_tilt for e in mine),
         "box_clearance": round(float(np.mean([e["box_clearance"] for e in mine])), 4),
-        "plan_seconds": round(float(np.mean([e["plan_seconds"] for e in mine])), 2),
     }
 
 
@@ -278,6 +277,8 @@ def evaluate_lift(
     ev.info["rollout"] = {"amp": amp, "compile": "false"}
     ev.info["lift"] = dataclasses.asdict(cfg)
     ev.info["frame_stride"] = stride
+    plans = [e["plan_seconds"] for e in episodes]
+    ev.info["plan_seconds_per_episode"] = {"median": float(np.median(plans)), "max": max(plans)}
     return ev
 
 

@@ -255,9 +255,17 @@ def model_card(config: dict, out: Path, evaluation: dict | None = None) -> str:
             "",
         ]
         return "\n".join(lines)
+    if evaluation["env"] == "lift":
+        lift = evaluation["lift"]
+        against = (
+            f"{lift['placements']} held-out pot placements (environment seeds "
+            f"{lift['first_placement']}…) per seed"
+        )
+    else:
+        against = f"EMD against {evaluation['reference']}"
     lines += [
         f"{evaluation['env']}, seeds {','.join(str(r['seed']) for r in evaluation['results'])}, "
-        f"EMD against {evaluation['reference']}; planning with amp "
+        f"{against}; planning with amp "
         f"{evaluation['rollout']['amp']}, compiled {evaluation['rollout']['compile']}; "
         f"{evaluation['seconds']:.0f} s on {evaluation['machine']}.",
         "",
@@ -286,10 +294,13 @@ def observed(observation: dict) -> str:
 
 def evaluation_metrics(evaluation: dict) -> dict[str, float]:
     """The headline numbers of an evaluation, means over its seeds (rounded as the card shows
-    them): total / agent / obstacle collisions and the EMD of each agent."""
+    them): total / agent / obstacle collisions and the EMD of each agent; for the lift, the
+    lifts and overall successes."""
     import numpy as np
 
     rs = evaluation["results"]
+    if evaluation["env"] == "lift":
+        return {k: round(float(np.mean([r[k] for r in rs])), 2) for k in ("lifts", "overall")}
     out = {
         f"{k} collisions": round(float(np.mean([r["collisions"][k] for r in rs])), 2)
         for k in ("total", "agent", "obstacle")
@@ -335,8 +346,6 @@ def check_card(folder: str | Path, echo=print) -> list[str]:
     """Evaluate the pretrained ``folder`` again exactly as its card records (seeds, reference,
     rollout settings, threads) and compare every per-seed score with the card's. Returns the
     differences (empty: the card holds)."""
-    import math
-
     from mimicd.config import RolloutConfig
     from mimicd.evaluation import evaluate_policy, expert_set
     from mimicd.run import load_policy
@@ -344,14 +353,31 @@ def check_card(folder: str | Path, echo=print) -> list[str]:
     card = card_evaluation(folder)
     if card is None:
         raise ValueError(f"{Path(folder) / CARD} records no evaluation (evaluate.py --card true)")
-    policy, run = load_policy(folder, ema=card["ema"], execution=card.get("execution") or None)
+    execution = card.get("execution") or None
+    seeds = [r["seed"] for r in card["results"]]
+    if card["env"] == "lift":
+        from mimicd.config import LiftEvalConfig
+        from mimicd.lift_evaluation import evaluate_lift
+
+        rollout = RolloutConfig(amp=card["rollout"]["amp"], progress=False)
+        lift = LiftEvalConfig(**{**card["lift"], "videos": 0})
+        ev = evaluate_lift(str(folder), seeds, lift, rollout, card["ema"], execution, echo=echo)
+        (label,) = ev.results
+        return _differences(card["results"], ev.results[label])
+    policy, run = load_policy(folder, ema=card["ema"], execution=execution)
     reference, _ = expert_set(card["reference"], card["env"])
     torch.set_num_threads(card["threads"])
-    seeds = [r["seed"] for r in card["results"]]
     rollout = RolloutConfig(**card["rollout"], progress=False)
     ev = evaluate_policy(policy, card["env"], seeds, rollout, reference, run.policy.label, echo)
+    return _differences(card["results"], ev.results[run.policy.label])
+
+
+def _differences(card: list[dict], now: list[dict]) -> list[str]:
+    """Every per-seed score that differs between a card's results and a new evaluation's."""
+    import math
+
     diffs = []
-    for want, got in zip(card["results"], ev.results[run.policy.label], strict=True):
+    for want, got in zip(card, now, strict=True):
         for key in sorted(set(want) | set(got)):
             a, b = want.get(key), got.get(key)
             same = a == b

@@ -118,17 +118,22 @@ def card_record(cfg: EvaluateConfig, ev, execution: dict, text: str) -> dict:
     defaults = dataclasses.asdict(RolloutConfig())
     threads = torch.get_num_threads()
     flags = [f"--checkpoint {cfg.checkpoint}", f"--env {ev.env}", f"--seeds {cfg.seeds}"]
-    flags += [f"--reference {cfg.reference}", f"--ema {str(cfg.ema).lower()}"]
-    flags += [f"--threads {threads}"]
-    flags += [
-        f"--rollout.{k} {str(v).lower() if isinstance(v, bool) else v}"
-        for k, v in rollout.items()
-        if k in ("amp", "compile") or v != defaults[k]
-    ]
+    if ev.env == "lift":
+        flags += [f"--ema {str(cfg.ema).lower()}", f"--rollout.amp {rollout['amp']}"]
+        flags += [f"--lift.{k} {v}" for k, v in ev.info["lift"].items()]
+    else:
+        flags += [f"--reference {cfg.reference}", f"--ema {str(cfg.ema).lower()}"]
+        flags += [f"--threads {threads}"]
+        flags += [
+            f"--rollout.{k} {str(v).lower() if isinstance(v, bool) else v}"
+            for k, v in rollout.items()
+            if k in ("amp", "compile") or v != defaults[k]
+        ]
     flags += [f"--execution.{k} {v}" for k, v in sorted(execution.items())]
     command = "uv run python recipes/evaluate.py " + " \\\n    ".join(flags)
     (label,) = ev.results
-    return {
+    lift = {"lift": ev.info["lift"]} if ev.env == "lift" else {}
+    return lift | {
         "env": ev.env,
         "reference": cfg.reference,
         "ema": cfg.ema,

@@ -351,10 +351,13 @@ def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path):
     assert (out / "videos" / f"placement{cfg.first_placement}_seed1.mp4").stat().st_size > 1000
     assert len(list((out / "videos").iterdir())) == 1
 
+    from mimicd.pretrained import CARD, check_card, export
+
+    folder = export(run_dir, tmp_path / "pretrained")  # a shipped-model folder, and its card
     proc = run_recipe(
         "recipes/evaluate.py",
         "--checkpoint",
-        run_dir,
+        folder,
         "--seeds",
         0,
         "--lift.placements",
@@ -369,7 +372,12 @@ def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path):
         "false",
         "--out",
         tmp_path / "recipe",
+        "--card",
+        "true",
     )
     assert "| mimicd | 1 | 1 |" in proc.stdout, proc.stdout
     records = (tmp_path / "recipe/episodes.jsonl").read_text().splitlines()
     assert len(records) == 1 and json.loads(records[0])["placement"] == 1_000_000
+    card = (folder / CARD).read_text()
+    assert "1 held-out pot placements" in card and "--lift.control_steps 10" in card
+    assert check_card(folder, echo=lambda *_: None) == []  # the card's episodes, again
