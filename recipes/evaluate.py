@@ -67,7 +67,8 @@ def main(cfg: EvaluateConfig, given: set[str] = frozenset()) -> Path:
         )
     execution = {k: getattr(cfg.execution, k) for k in given}
     if cfg.checkpoint and (cfg.env or policy_env(cfg.checkpoint)) == "lift":
-        return lift(cfg, execution, t0)
+        ev, out, text = lift(cfg, execution)
+        return report(cfg, ev, execution, out, text, t0)
     if cfg.checkpoint:
         policy, run = load_policy(cfg.checkpoint, ema=cfg.ema, execution=execution)
         env = cfg.env or policy_env(cfg.checkpoint, run.dataset)
@@ -83,31 +84,28 @@ def main(cfg: EvaluateConfig, given: set[str] = frozenset()) -> Path:
         ev = score_runs(env, load_arrays(cfg.trajectories, cfg.methods, cfg.seeds, env), reference)
     out = Path(cfg.out or f"outputs/eval/{name}")
     text = save_evaluation(out, ev, name, trajectories=cfg.checkpoint is not None)
-    print(text)
-    for line in ev.warnings():
-        print(line, file=sys.stderr)
-    if cfg.card:
-        record = card_record(cfg, ev, execution, text)
-        print(f"wrote the results into {write_evaluation(cfg.checkpoint, record)}")
-    print(f"wrote {out} in {time.time() - t0:.1f} s")
-    return out
+    return report(cfg, ev, execution, out, text, t0)
 
 
-def lift(cfg: EvaluateConfig, execution: dict, t0: float) -> Path:
+def lift(cfg: EvaluateConfig, execution: dict):
     """``--env lift``: held-out placements × seeds in parallel processes, the success table."""
     from mimicd.lift_evaluation import evaluate_lift, save_lift_evaluation
 
     out = Path(cfg.out or f"outputs/eval/{Path(cfg.checkpoint).name}")
     seeds = parse_seeds(cfg.seeds)
     ev = evaluate_lift(cfg.checkpoint, seeds, cfg.lift, cfg.rollout, cfg.ema, execution, out)
-    text = save_lift_evaluation(out, ev)
+    return ev, out, save_lift_evaluation(out, ev)
+
+
+def report(cfg: EvaluateConfig, ev, execution: dict, out: Path, text: str, t0: float) -> Path:
+    """Print the table and any warnings; with ``--card true`` write the card."""
     print(text)
     for line in ev.warnings():
         print(line, file=sys.stderr)
     if cfg.card:
         record = card_record(cfg, ev, execution, text)
         print(f"wrote the results into {write_evaluation(cfg.checkpoint, record)}")
-    print(f"wrote {out} in {time.time() - t0:.1f} s ({ev.seconds:.1f} s of episodes)")
+    print(f"wrote {out} in {time.time() - t0:.1f} s ({ev.seconds:.1f} s of rollouts)")
     return out
 
 

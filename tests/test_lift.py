@@ -275,6 +275,11 @@ def test_shipped_lift_demos_lift_and_carry_the_pot_in_both_modes():
     assert bool((closes.sum(1) == 1).all() and (opens.sum(1) == 1).all())  # one grasp each
 
 
+# one placement of 10 control steps, in the main process, nothing filmed
+TINY_LIFT_EVALUATION = ["--lift.placements", 1, "--lift.workers", 1, "--lift.control_steps", 10]
+TINY_LIFT_EVALUATION += ["--lift.videos", 0]
+
+
 def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path):
     """A (barely trained) policy runs the lift evaluation end to end: its placements are checked
     against the demos' seeds, an episode is a pure function of (placement, seed), the worker
@@ -298,22 +303,8 @@ def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path):
         4,
         "--width",
         32,
-        "--seeds",
-        0,
-        "--lift.placements",
-        1,
-        "--lift.workers",
-        1,
-        "--lift.control_steps",
-        10,
-        "--lift.videos",
-        0,
-        "--out",
-        tmp_path / "runs",
-        "--progress",
-        "false",
-        "--compile",
-        "false",
+        *("--seeds", 0, *TINY_LIFT_EVALUATION, "--out", tmp_path / "runs"),
+        *("--progress", "false", "--compile", "false"),
     )
     text = (tmp_path / "runs/lift/results.md").read_text()
     assert "| mimicd (lift_expert) | 1 | 1 |" in text and "| bc (lift_expert) | 1 | 1 |" in text
@@ -360,14 +351,7 @@ def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path):
         folder,
         "--seeds",
         0,
-        "--lift.placements",
-        1,
-        "--lift.workers",
-        1,
-        "--lift.control_steps",
-        10,
-        "--lift.videos",
-        0,
+        *TINY_LIFT_EVALUATION,
         "--rollout.progress",
         "false",
         "--out",
