@@ -188,8 +188,11 @@ class LiftRules:
     lift_height: float = 0.10  # pot bottom above the table (m) for a lift
     max_tilt: float = 30.0  # pot tilt (degrees) allowed for a lift and for the set-down
     goal_radius: float = 0.10  # set down within this horizontal distance of the goal (m)
-    resting_height: float = 0.02  # pot bottom at most this high at the end: it is on the table
-    drop_height: float = 0.03  # the pot let go higher than this, away from the goal: a drop
+    resting_height: float = 0.02  # pot bottom at most this high: it is on the table
+    drop_height: float = 0.03  # pot bottom higher than this: it is off the table
+    # a pot bottom falling faster than this (m/s, between consecutive states) is falling, not
+    # lowered: three times the scripted expert's fastest descent (0.10 m/s)
+    max_descent: float = 0.3
     box_max_tilt: float = 30.0  # the box tilted more than this (degrees): knocked over
     fps: float = 20.0
 
@@ -211,6 +214,22 @@ def _box_gap(points: np.ndarray, half: Sequence[float], box: np.ndarray, box_hal
     return np.linalg.norm(np.maximum(excess, 0.0), axis=-1)
 
 
+def _drops(height: np.ndarray, to_goal: np.ndarray, rules: LiftRules) -> int:
+    """Off-table spells (pot bottom above ``drop_height``) that end on the table away from the
+    goal, or in which the pot fell faster than ``max_descent``; one count per spell."""
+    drops, airborne, fell = 0, False, False
+    fall = (height[:-1] - height[1:]) * rules.fps > rules.max_descent  # [T - 1], into t + 1
+    for t in range(len(height)):
+        if height[t] > rules.drop_height:
+            airborne = True
+        if airborne and t > 0 and fall[t - 1]:
+            fell = True
+        if airborne and height[t] < rules.resting_height:  # back on the table
+            drops += fell or to_goal[t] > rules.goal_radius
+            airborne, fell = False, False
+    return int(drops + (airborne and fell))  # still falling at the end
+
+
 def lift_success(
     episode: dict[str, np.ndarray],
     rules: LiftRules = LiftRules(),
@@ -228,8 +247,11 @@ def lift_success(
       upright on the table within ``goal_radius`` of the goal (the start mirrored across the
       box), never dropped on the way, and the box never knocked over.
 
-    Also returned: ``time_to_lift`` (s, None without a lift), ``drops`` (times the pot was let go
-    higher than ``drop_height`` away from the goal), ``side`` (the agent whose side of the box the
+    Also returned: ``time_to_lift`` (s, None without a lift), ``drops`` (times the pot, off the
+    table, came down on it away from the goal, or fell faster than ``max_descent`` anywhere),
+    ``grasp_losses`` (times both arms' grasp contacts held at one step and not at the next, the
+    final release included; the contact test misses some firm holds, so these are not drops),
+    ``side`` (the agent whose side of the box the
     pot passed: ``"agent_0"`` is the side of the arm at negative y; None if it never passed),
     ``box_clearance`` / ``eef_clearance`` (closest approach of the pot's body and of either
     gripper site to the box, m, as axis-aligned boxes: 0 is contact), ``goal_distance`` and
@@ -245,10 +267,8 @@ def lift_success(
     first = int(np.argmax(lifted)) if lifted.any() else None
     goal = np.array([2 * box[0, 0] - pot[0, 0], pot[0, 1]])
     to_goal = np.linalg.norm(pot[:, :2] - goal, axis=-1)
-    let_go = np.flatnonzero(grasp[:-1] & ~grasp[1:]) + 1  # both grasped at t-1, not at t
-    drops = int(
-        sum(height[t] > rules.drop_height and to_goal[t] > rules.goal_radius for t in let_go)
-    )
+    grasp_losses = int((grasp[:-1] & ~grasp[1:]).sum())  # both grasped at t-1, not at t
+    drops = _drops(height, to_goal, rules)
     far = np.flatnonzero(pot[:, 0] < box[:, 0])  # the pot's centre past the box's centre line
     side = None
     if len(far) and pot[0, 0] > box[0, 0]:
@@ -270,6 +290,7 @@ def lift_success(
         "overall": overall,
         "time_to_lift": None if first is None else first / rules.fps,
         "drops": drops,
+        "grasp_losses": grasp_losses,
         "side": side,
         "box_clearance": float(_box_gap(pot, pot_half_size, box, box_half_size).min()),
         "eef_clearance": float(_box_gap(eef, (0.0, 0.0, 0.0), box, box_half_size).min()),

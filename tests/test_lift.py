@@ -107,10 +107,28 @@ def test_success_rules_on_a_clean_episode_and_each_failure():
     assert ok["time_to_lift"] == pytest.approx(np.argmax(np.arange(120) > 20) / 20, abs=0.1)
     assert lift_success(_episode(side=-1.0))["side"] == "agent_0"  # the other side
 
-    dropped = _episode()
-    dropped["grasping"][50:] = False  # let go at 50, 0.2 m up, far from the goal
+    dropped = _episode()  # let go at 50, 0.2 m up, far from the goal: the pot falls
+    dropped["grasping"][50:] = False
+    dropped["pot_height"][50:] = np.maximum(0.2 - 4.9 * (np.arange(70) / 20) ** 2, 0.0)
     r = lift_success(dropped)
-    assert r["lift"] and r["drops"] == 1 and not r["overall"]
+    assert r["lift"] and r["drops"] == 1 and not r["overall"] and r["grasp_losses"] == 1
+
+    missed = _episode()  # one arm's contact test fails mid-carry while the pot stays up
+    missed["grasping"][50:104, 1] = False
+    r = lift_success(missed)
+    assert r["overall"] and r["drops"] == 0 and r["grasp_losses"] == ok["grasp_losses"] + 1
+
+    set_aside = _episode()  # lowered gently, but onto the table before the far side
+    set_aside["pot_height"][50:60] = np.linspace(0.2, 0.0, 10)
+    set_aside["pot_height"][60:70] = 0.0
+    r = lift_success(set_aside)
+    assert r["drops"] == 1 and not r["overall"]
+
+    at_goal = _episode()  # falls from 0.2 m onto the goal: a drop, though it lands there
+    at_goal["pot_height"][82:100] = np.maximum(0.2 - 4.9 * (np.arange(18) / 20) ** 2, 0.0)
+    r = lift_success(at_goal)
+    assert r["drops"] == 1 and not r["overall"]
+    assert lift_success(at_goal, LiftRules(max_descent=10.0))["overall"]  # a fall, not lowering
 
     tilted = _episode()
     tilted["pot_quat"][:] = Rotation.from_euler("x", 40, degrees=True).as_quat()
