@@ -50,9 +50,11 @@ class LiftEvalConfig:
     workers: int = 2  # parallel processes (each one torch thread and its own simulator)
     control_steps: int = 700  # length of an episode at 20 Hz (the demos': 700)
     videos: int = 2  # episodes filmed (the first placements, first seed); 0 = none
-    camera: str = "frontview"
-    video_size: int = 256
-    video_every: int = 4  # film every k-th environment step (about 50 ms a frame with OSMesa)
+    camera: str = "frontview"  # the robosuite camera filmed (frontview, birdview, agentview, …)
+    video_size: int = 256  # square frames (pixels)
+    # film every k-th control step (20 Hz), rounded to whole policy steps (the lift presets'
+    # are 5 control steps: every policy step is filmed); about 50 ms a frame with OSMesa
+    video_every: int = 4
 
     def __post_init__(self):
         _positive(self, "placements", "workers", "control_steps", "video_size", "video_every")
