@@ -165,8 +165,7 @@ def _open_writer(out: Path, env: str, seed: int, expert, resume: bool) -> MultiA
     """Resume the dataset at ``out`` (collected with the same env and seed), or create it."""
     if resume and out.exists():
         writer = MultiAgentDatasetWriter.resume(out)
-        meta = json.loads((out / "meta/mimicd_card.json").read_text())
-        made_with = meta.get("provenance", {}).get("collect", {})
+        made_with = collect_provenance(out)
         if made_with.get("env") != env or made_with.get("seed") != seed:
             writer.close()
             raise ValueError(
@@ -236,6 +235,14 @@ def _provenance(env, seed, expert, tasks, failures, command, n) -> dict:
     }
 
 
+def collect_provenance(root: str | Path) -> dict:
+    """What the card of a collected dataset records of its collection (env, seed, the scene and
+    expert config, ...); empty for a dataset mimicd did not collect."""
+    card = Path(root) / "meta/mimicd_card.json"
+    meta = json.loads(card.read_text()) if card.exists() else {}
+    return meta.get("provenance", {}).get("collect", {})
+
+
 def collected_seeds(root: str | Path) -> set[int]:
     """Every environment seed a collected dataset used: each episode's recorded seed and the
     seeds of its rejected attempts before it (from ``meta/mimicd_collect.jsonl`` and the base
@@ -244,9 +251,7 @@ def collected_seeds(root: str | Path) -> set[int]:
     path = root / LOG_PATH
     if not path.exists():
         return set()
-    card = root / "meta/mimicd_card.json"
-    meta = json.loads(card.read_text()) if card.exists() else {}
-    base = meta.get("provenance", {}).get("collect", {}).get("seed")
+    base = collect_provenance(root).get("seed")
     seeds = set()
     for line in path.read_text().splitlines():
         if not line.strip():

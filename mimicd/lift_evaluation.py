@@ -30,8 +30,7 @@ from tqdm.auto import tqdm
 from mimicd import keys
 from mimicd.config import LiftEvalConfig, RolloutConfig, TrainRunConfig
 from mimicd.hardware import resolve_amp
-
-SIDES = ("agent_0", "agent_1")
+from mimicd.tables import SIDES, table
 
 
 # -- what is evaluated ------------------------------------------------------------------------
@@ -46,14 +45,14 @@ def training_dataset(run: TrainRunConfig) -> Path | None:
     return root if (root / "meta/info.json").exists() else None
 
 
-def scene_config(run: TrainRunConfig, cfg: LiftEvalConfig):
-    """The scene of the evaluation: the one the training demos were collected in (their card),
-    with each planned action held for the policy's frame stride."""
+def scene_config(run: TrainRunConfig, cfg: LiftEvalConfig, root: Path | None):
+    """The scene of the evaluation: the one the training demos at ``root`` were collected in
+    (their card; the defaults without them), each planned action held for the policy's frame
+    stride."""
     from mimicd.envs.lift import LiftConfig, collected_config
 
     stride = run.policy.frame_stride
     timing = {"steps": cfg.control_steps // stride, "control_steps": stride}
-    root = training_dataset(run)
     return collected_config(root, **timing) if root is not None else LiftConfig(**timing)
 
 
@@ -108,27 +107,20 @@ def lift_episode(
     frame."""
     from mimicd.metrics import LiftRules, lift_success
 
-    env.set_seed(placement)
-    td = env.reset()
     policy.reset(seed=seed)
     autocast = torch.autocast("cpu", dtype=torch.bfloat16) if amp == "bf16" else nullcontext()
-    frames, planning, step = [], 0.0, 0
+    planning = 0.0
     t0 = time.perf_counter()
 
-    def act(td):
-        nonlocal planning, step
-        if film is not None and step % film[2] == 0:
-            frames.append(env.render(film[0], film[1]))
-        step += 1
+    def act(td, _):
+        nonlocal planning
         t = time.perf_counter()
         with autocast:
             out = policy.select_action(td.unsqueeze(0))
         planning += time.perf_counter() - t
-        return env.set_actions(td, arm_actions(env, out))
+        return arm_actions(env, out)
 
-    rollout = env.rollout(env.cfg.steps - 1, act, auto_reset=False, tensordict=td)
-    if film is not None:
-        frames.append(env.render(film[0], film[1]))
+    rollout, frames = env.episode(placement, act, film=film)
     rules = LiftRules(fps=20.0 / env.cfg.control_steps)
     result = lift_success(env.episode_record(rollout), rules, env.cfg.box_half_size)
     start = rollout[0][keys.OBSERVATION, keys.ENVIRONMENT_STATE].numpy().astype(np.float64)
@@ -228,9 +220,9 @@ def evaluate_lift(
 
     _, run = load_policy(checkpoint, ema=ema, execution=execution or None)  # checks it loads
     amp = resolve_amp(rollout_cfg.amp, "cpu")
-    scene = scene_config(run, cfg)
-    placements = placement_seeds(cfg)
     root = training_dataset(run)
+    scene = scene_config(run, cfg, root)
+    placements = placement_seeds(cfg)
     check_held_out(placements, root)
     starts = demo_starts(root)
     stride = run.policy.frame_stride
@@ -270,6 +262,8 @@ def evaluate_lift(
         if pool is not None:
             pool.close()
             pool.join()
+        elif "env" in _WORKER:  # the episodes ran here: close this process's simulator
+            _WORKER["env"].close()
         _WORKER.clear()
     seconds = time.perf_counter() - t0
     label = run.policy.label
@@ -282,40 +276,12 @@ def evaluate_lift(
     return ev
 
 
-def _ms(values, digits=1) -> str:
-    v = np.asarray([x for x in values if x is not None], dtype=float)
-    if not len(v):
-        return "–"
-    return f"{v.mean():.{digits}f} ± {v.std():.{digits}f}"
-
-
-def lift_table(results: dict[str, list[dict]]) -> str:
-    """The lift success table: counts per seed as mean ± std over the noise seeds, and which
-    side the successes took (pooled over seeds)."""
-    lines = [
-        "| method | seeds | placements | lifts | overall | side agent_0 / agent_1 "
-        "(% of overall) | time to lift (s) | drops | box knocked | box clearance (m) |",
-        "|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    for m, rs in results.items():
-        won = sum(sum(r["sides"].values()) for r in rs)
-        sides = [sum(r["sides"][s] for r in rs) for s in SIDES]
-        share = " / ".join(f"{100 * n / won:.0f}" for n in sides) if won else "–"
-        lines.append(
-            f"| {m} | {len(rs)} | {rs[0]['episodes']} | {_ms([r['lifts'] for r in rs])} | "
-            f"{_ms([r['overall'] for r in rs])} | {share} | "
-            f"{_ms([r['time_to_lift'] for r in rs])} | {sum(r['drops'] for r in rs)} | "
-            f"{sum(r['box_knocked'] for r in rs)} | {_ms([r['box_clearance'] for r in rs], 3)} |"
-        )
-    return "\n".join(lines) + "\n"
-
-
 def save_lift_evaluation(out: Path, ev: LiftEvaluation) -> str:
     """Write ``metrics.json``, ``table.md`` and ``episodes.jsonl`` (one record per episode)."""
     out.mkdir(parents=True, exist_ok=True)
     record = {"env": ev.env, "results": ev.results, "rollout_seconds": ev.seconds, **ev.info}
     (out / "metrics.json").write_text(json.dumps(record, indent=2))
-    text = lift_table(ev.results)
+    text = table(ev.results, ev.env)
     (out / "table.md").write_text(text)
     lines = "".join(json.dumps(e) + "\n" for e in ev.episodes)
     (out / "episodes.jsonl").write_text(lines)

@@ -4,6 +4,8 @@
 population std over the seeds. Tables: collisions (agent / obstacle / total on the swap),
 agent-agent collisions per threshold, Fréchet-EMD per agent (and over the episodes that stayed in
 the scene, where some did not), episodes that left the scene, and the swap mode histogram.
+The lift's (:func:`mimicd.lift_evaluation.summarize` per seed): lifts, overall successes, the
+sides the successes took (pooled over seeds), time to lift, drops, box knocked, box clearance.
 """
 
 from __future__ import annotations
@@ -103,8 +105,40 @@ def _modes(results: Results) -> list[str]:
     return lines
 
 
+SIDES = ("agent_0", "agent_1")  # the lift's: the side of the box the pot passed
+
+
+def _ms_some(values: Sequence[float | None], digits: int = 1) -> str:
+    """:func:`_ms` of the values that are not None (— where none are)."""
+    v = [x for x in values if x is not None]
+    return _ms(v, digits) if v else "—"
+
+
+def lift_table(results: Results) -> str:
+    """The lift success table: one row per method, counts of its placements per seed."""
+    lines = [
+        "| method | seeds | placements | lifts | overall | side agent_0 / agent_1 "
+        "(% of overall) | time to lift (s) | drops | box knocked | box clearance (m) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for m, rs in results.items():
+        won = sum(sum(r["sides"].values()) for r in rs)
+        sides = [sum(r["sides"][s] for r in rs) for s in SIDES]
+        share = " / ".join(f"{100 * n / won:.0f}" for n in sides) if won else "—"
+        lines.append(
+            f"| {m} | {len(rs)} | {rs[0]['episodes']} | {_ms_some([r['lifts'] for r in rs])} | "
+            f"{_ms_some([r['overall'] for r in rs])} | {share} | "
+            f"{_ms_some([r['time_to_lift'] for r in rs])} | {sum(r['drops'] for r in rs)} | "
+            f"{sum(r['box_knocked'] for r in rs)} | "
+            f"{_ms_some([r['box_clearance'] for r in rs], 3)} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def table(results: Results, env: str) -> str:
     """Markdown tables in the paper's form: ``results[method]`` = one score per seed."""
+    if env == "lift":
+        return lift_table(results)
     lines = _collisions(results, env) + _sweep(results) + _emd(results) + _left_scene(results)
     if env == "swap":
         lines += _modes(results)

@@ -59,7 +59,7 @@ from mimicd.config import (
 from mimicd.evaluation import evaluate_policy, expert_set, save_evaluation, table
 from mimicd.factory import make_policy
 from mimicd.hardware import available_cores, describe, resolve_amp
-from mimicd.lift_evaluation import evaluate_lift, lift_table, save_lift_evaluation
+from mimicd.lift_evaluation import evaluate_lift, save_lift_evaluation
 from mimicd.run import differing_settings, load_policy, make_dataset, make_trainer, prepare_output
 from mimicd.trainer import resolve_device
 
@@ -152,7 +152,7 @@ def main(cfg: ReproduceConfig) -> Path:
             (cfg.out / cfg.env / "results.json").write_text(json.dumps(results, indent=2))
     path = cfg.results or cfg.out / cfg.env / "results.md"
     write_report(path, cfg, results, facts, seeds, time.time() - t_all, reference_name)
-    print(results_table(results, cfg.env))
+    print(table(results, cfg.env))
     print(f"wrote {path} ({time.time() - t_all:.0f} s in all)")
     return path
 
@@ -191,13 +191,9 @@ def write_report(path: Path, cfg, results, facts, seeds, wall, reference_name) -
     ]
     for name, n, steps, tr, ev in facts:
         lines.append(f"| {name} | {n / 1e6:.2f} M | {steps} | {tr:.0f} s | {ev:.0f} s |")
-    lines += ["", results_table(results, cfg.env)]
+    lines += ["", table(results, cfg.env)]
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("\n".join(lines))
-
-
-def results_table(results: dict, env: str) -> str:
-    return lift_table(results) if env == "lift" else table(results, env)
 
 
 if __name__ == "__main__":

@@ -307,7 +307,13 @@ def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path):
 
     from mimicd.collect import collected_seeds
     from mimicd.config import LiftEvalConfig, RolloutConfig
-    from mimicd.lift_evaluation import check_held_out, evaluate_lift, lift_episode, scene_config
+    from mimicd.lift_evaluation import (
+        check_held_out,
+        evaluate_lift,
+        lift_episode,
+        scene_config,
+        training_dataset,
+    )
     from mimicd.run import load_policy
 
     root = Path(__file__).resolve().parents[1] / "datasets/lift_expert"
@@ -336,7 +342,7 @@ def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path):
 
     cfg = LiftEvalConfig(placements=2, workers=2, control_steps=30, videos=1, video_size=64)
     policy, run = load_policy(run_dir)
-    scene = scene_config(run, cfg)
+    scene = scene_config(run, cfg, training_dataset(run))
     assert (scene.steps, scene.control_steps, scene.pot_range) == (6, 5, 0.05)
     sim = LiftEnv(scene, offscreen=True)
     try:

@@ -309,12 +309,9 @@ def _xyzw(quats):
 def collected_config(root, **overrides) -> LiftConfig:
     """The :class:`LiftConfig` a lift dataset at ``root`` was collected with (its card records
     it; the defaults where it does not), with ``overrides``. The camera is not carried over."""
-    import json
-    from pathlib import Path
+    from mimicd.collect import collect_provenance
 
-    card = Path(root) / "meta/mimicd_card.json"
-    meta = json.loads(card.read_text()) if card.exists() else {}
-    made = (meta.get("provenance", {}).get("collect", {}).get("config") or {}).get("lift", {})
+    made = (collect_provenance(root).get("config") or {}).get("lift", {})
     fields = {k: v for k, v in made.items() if k not in ("camera", "image_size")}
     return LiftConfig(**{**fields, **overrides})
 
@@ -514,35 +511,42 @@ class LiftEnv(EnvBase):
         image = self.scene.sim.render(camera_name=camera, height=size, width=size)
         return np.ascontiguousarray(image[::-1])  # MuJoCo renders bottom-up
 
-    def replay(self, seed: int, actions, film: tuple[str, int, int] | None = None):
-        """Reset with ``seed`` and execute recorded actions (homogeneous arms: ``[T', N, D]``;
-        otherwise one ``[T', D]`` per agent): the rollout, batch ``[T']``. The simulation is
-        deterministic, so a demo's own seed and actions reproduce its states.
-
-        ``film=(camera, size, every)`` also returns the frames of every ``every``-th state
-        (rendering costs ~50 ms a frame with OSMesa, 4× a simulation step): ``(rollout,
-        frames)``."""
+    def episode(self, seed: int, act, steps: int | None = None, film: tuple | None = None):
+        """Reset with ``seed`` and step ``steps`` times (default: the episode's T − 1), the
+        arms' actions from ``act(td, i)`` (one ``[D_i]`` per arm, agent order): the rollout
+        (batch ``[steps]``) and, with ``film=(camera, size, every)``, the frames of every
+        ``every``-th state (rendering costs ~50 ms a frame with OSMesa, 4× a simulation step;
+        otherwise an empty list)."""
         frames = []
         self.set_seed(seed)
         td = self.reset()
-        if self.cfg.homogeneous:  # [T', N, D] -> one [T', D] per arm
-            actions = torch.as_tensor(np.asarray(actions), dtype=torch.float32).unbind(1)
-        per_arm = [torch.as_tensor(np.asarray(a), dtype=torch.float32) for a in actions]
-        steps = per_arm[0].shape[0]
+        steps = self.cfg.steps - 1 if steps is None else steps
         t = iter(range(steps))
 
         def policy(td: TensorDict) -> TensorDict:
             i = next(t)
             if film is not None and i % film[2] == 0:
                 frames.append(self.render(film[0], film[1]))
-            return self.set_actions(td, [a[i] for a in per_arm])
+            return self.set_actions(td, act(td, i))
 
         rollout = self.rollout(steps, policy, auto_reset=False, tensordict=td)
-        if film is None:
-            return rollout
-        if steps % film[2] == 0:
+        if film is not None and steps % film[2] == 0:
             frames.append(self.render(film[0], film[1]))  # the last state
         return rollout, frames
+
+    def replay(self, seed: int, actions, film: tuple[str, int, int] | None = None):
+        """Reset with ``seed`` and execute recorded actions (homogeneous arms: ``[T', N, D]``;
+        otherwise one ``[T', D]`` per agent): the rollout, batch ``[T']``. The simulation is
+        deterministic, so a demo's own seed and actions reproduce its states.
+
+        ``film=(camera, size, every)`` also returns the frames of every ``every``-th state
+        (:meth:`episode`): ``(rollout, frames)``."""
+        if self.cfg.homogeneous:  # [T', N, D] -> one [T', D] per arm
+            actions = torch.as_tensor(np.asarray(actions), dtype=torch.float32).unbind(1)
+        per_arm = [torch.as_tensor(np.asarray(a), dtype=torch.float32) for a in actions]
+        steps = per_arm[0].shape[0]
+        rollout, frames = self.episode(seed, lambda td, i: [a[i] for a in per_arm], steps, film)
+        return rollout if film is None else (rollout, frames)
 
     # -- EnvBase --------------------------------------------------------------------------
     def _set_seed(self, seed: int | None):
