@@ -23,6 +23,10 @@ ACTION = "action"  # the command the agent issued at t (a chunk [H, D] in traini
 ACTION_IS_PAD = "action_is_pad"  # bool [H]: True where the chunk was end-padded
 REWARD = "reward"  # environments: ("agents", "reward") [E, N, 1]
 ENVIRONMENT_STATE = "environment_state"  # (OBSERVATION, ENVIRONMENT_STATE) at the root
+# (OBSERVATION, ENVIRONMENT_START) at the root: the environment state at the episode's first
+# frame (the lift's pot placement). Not stored: training windows derive it from their episode's
+# first frame, and environments that have an environment state report it at every step.
+ENVIRONMENT_START = "environment_start"
 
 # --- root entries -----------------------------------------------------------------------------
 EPISODE = "episode"  # episode index, int64
@@ -37,6 +41,8 @@ FEATURE_STATE = "observation.state"
 FEATURE_GOAL = "observation.goal"
 FEATURE_ACTION = "action"
 FEATURE_ENVIRONMENT_STATE = "observation.environment_state"
+# derived from observation.environment_state (ENVIRONMENT_START above), never stored
+FEATURE_ENVIRONMENT_START = "observation.environment_start"
 FEATURE_IMAGES = "observation.images"  # + ".<camera>": LeRobot video features, (H, W, 3) uint8
 
 # Per-agent feature kind -> key inside the agent group of the TensorDict.
@@ -48,6 +54,10 @@ AGENT_FEATURES: dict[str, tuple[str, ...]] = {
 # Shared feature -> key at the TensorDict root.
 SHARED_FEATURES: dict[str, tuple[str, ...]] = {
     FEATURE_ENVIRONMENT_STATE: (OBSERVATION, ENVIRONMENT_STATE),
+}
+# Derived shared feature -> (its key at the TensorDict root, the stored feature it comes from).
+DERIVED_FEATURES: dict[str, tuple[tuple[str, ...], str]] = {
+    FEATURE_ENVIRONMENT_START: ((OBSERVATION, ENVIRONMENT_START), FEATURE_ENVIRONMENT_STATE),
 }
 REQUIRED_AGENT_FEATURES = (FEATURE_STATE, FEATURE_ACTION)
 

@@ -103,24 +103,47 @@ class ObservationFunction:
                     "observation.environment_state"
                 )
             parts.append(Part(keys.FEATURE_ENVIRONMENT_STATE, None))
+        if cfg.environment_start:
+            if keys.FEATURE_ENVIRONMENT_STATE not in dims:
+                raise ValueError(
+                    "ObservationConfig.environment_start is set but the dataset has no "
+                    "observation.environment_state to take the episode's start from"
+                )
+            parts.append(Part(keys.FEATURE_ENVIRONMENT_START, None))
         if not parts:
             raise ValueError(f"agent {agents[i]} observes nothing (check ObservationConfig)")
         self.parts = tuple(parts)
         self.dims = tuple(dims[self._name(p)] for p in parts)
 
     def _name(self, p: Part) -> str:
-        return p.feature if p.agent is None else keys.agent_feature(p.feature, self.agents[p.agent])
+        """The stored LeRobot feature behind ``p`` (a derived feature's source)."""
+        if p.agent is None:
+            return keys.DERIVED_FEATURES.get(p.feature, (None, p.feature))[1]
+        return keys.agent_feature(p.feature, self.agents[p.agent])
 
     @property
     def features(self) -> list[str]:
-        """The LeRobot features this agent observes, in order (e.g. ``observation.state.a``)."""
-        return [self._name(p) for p in self.parts]
+        """The features this agent observes, in order (e.g. ``observation.state.a``; the
+        derived ``observation.environment_start``)."""
+        return [
+            p.feature if p.agent is None else keys.agent_feature(p.feature, self.agents[p.agent])
+            for p in self.parts
+        ]
 
     @property
     def dim(self) -> int:
         return sum(self.dims)
 
     def _read(self, td: TensorDict, p: Part) -> torch.Tensor:
+        if p.feature in keys.DERIVED_FEATURES:
+            key = keys.DERIVED_FEATURES[p.feature][0]
+            if key not in td.keys(include_nested=True):
+                raise KeyError(
+                    f"agent {self.agents[self.i] if self.i is not None else 'joint'} observes "
+                    f"{p.feature}, but the input has no {key} entry (training windows and the "
+                    "lift environment provide it)"
+                )
+            return td.get(key)
         if p.agent is None:
             return td.get(keys.SHARED_FEATURES[p.feature])
         return agent_entry(td, self.agents, p.agent, keys.AGENT_FEATURES[p.feature])
@@ -147,7 +170,10 @@ def parts_stats(
 
 
 def feature_stat(stats: TensorDict, agents: list[str], p: Part, stat: str) -> torch.Tensor:
-    """One statistic ``[D]`` of one feature block from :func:`mimicd.data.compute_stats`' layout."""
+    """One statistic ``[D]`` of one feature block from :func:`mimicd.data.compute_stats`' layout
+    (a derived feature is normalised as the stored feature it comes from)."""
+    if p.feature in keys.DERIVED_FEATURES:
+        p = Part(keys.DERIVED_FEATURES[p.feature][1], None)
     if p.agent is None:
         return stats.get((*keys.SHARED_FEATURES[p.feature], stat))
     key = (*keys.AGENT_FEATURES[p.feature], stat)

@@ -288,6 +288,7 @@ def observed(observation: dict) -> str:
         "other_states": "the other agents' states",
         "own_goal": "its goal",
         "environment_state": "the environment state",
+        "environment_start": "the environment state at the episode's start",
     }
     return ", ".join(v for k, v in parts.items() if observation.get(k)) or "nothing"
 

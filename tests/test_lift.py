@@ -37,6 +37,19 @@ def test_check_env_specs_homogeneous_and_heterogeneous(env):
     td = env.reset()
     assert td["agents", "observation", "state"].shape == (2, 10)
     assert td["observation", "environment_state"].shape == (6,)
+    start = td["observation", "environment_state"].clone()
+    assert torch.equal(td["observation", "environment_start"], start)
+    td["agents", "action"] = td["agents", "observation", "state"].clone()
+    td["agents", "action"][:, 2] += 0.05  # move both arms up: the pot stays, its start too
+    for _ in range(3):
+        td = env.step(td)["next"]
+        td["agents", "action"] = td["agents", "observation", "state"].clone()
+    assert torch.equal(td["observation", "environment_start"], start)
+    again = env.reset()  # a new placement: a new start
+    assert torch.equal(
+        again["observation", "environment_start"], again["observation", "environment_state"]
+    )
+    assert not torch.equal(again["observation", "environment_start"], start)
     mixed = LiftEnv(LiftConfig(rotation=("6d", "none"), steps=6))
     try:
         check_env_specs(mixed)
@@ -210,8 +223,9 @@ def test_collected_lift_demo_loads_and_replays_bit_identically(tmp_path):
 
 @pytest.mark.parametrize("other_states", [True, False])
 def test_lift_heads_plan_only_from_their_observation_function(tmp_path, other_states):
-    """MIMIC-D's arm sees its own pose, the other arm's pose and the handles; Vanilla's sees its
-    own pose and the handles. Each plan is bit-identical when anything else changes."""
+    """MIMIC-D's arm sees its own pose, the other arm's pose and the handles (now and at the
+    start); Vanilla's sees its own pose and the handles. Each plan is bit-identical when
+    anything else changes."""
     from conftest import random_episode
 
     from mimicd.config import DiffusionConfig, DiTConfig, ObservationConfig, PolicyConfig
@@ -233,7 +247,9 @@ def test_lift_heads_plan_only_from_their_observation_function(tmp_path, other_st
     data = load(tmp_path / "ds")
     cfg = PolicyConfig(
         method="diffusion",
-        observation=ObservationConfig(other_states=other_states, environment_state=True),
+        observation=ObservationConfig(
+            other_states=other_states, environment_state=True, environment_start=True
+        ),
         diffusion=DiffusionConfig(
             horizon=6, network=DiTConfig(width=32, depth=1, heads=2, obs_token_width=16)
         ),
@@ -244,6 +260,8 @@ def test_lift_heads_plan_only_from_their_observation_function(tmp_path, other_st
         p.data.add_(0.05 * torch.randn_like(p))
     policy.eval()
     obs = data[:4]
+    start = data["observation", "environment_state"][0]
+    obs["observation", "environment_start"] = start.expand(4, -1).clone()
 
     def plan(td, i):
         with torch.no_grad():
@@ -260,6 +278,11 @@ def test_lift_heads_plan_only_from_their_observation_function(tmp_path, other_st
         assert torch.equal(plan(moved, i), base)
         moved["observation", "environment_state"] += 0.1  # the handles: seen by both
         assert not torch.equal(plan(moved, i), base)
+        moved = obs.clone()
+        moved["observation", "environment_start"] += 0.1  # the pot's start: seen by both
+        assert not torch.equal(plan(moved, i), base)
+    with pytest.raises(KeyError, match=r"observation\.environment_start"):
+        plan(data[:4], 0)  # dataset frames alone do not carry the episode's start
 
 
 def test_shipped_lift_demos_lift_and_carry_the_pot_in_both_modes():

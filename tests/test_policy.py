@@ -173,6 +173,17 @@ def test_observation_functions_select_the_configured_features(dataset):
     assert torch.allclose(std[4:], data["observation", "environment_state"].std(0, correction=0))
     with pytest.raises(ValueError, match="selects no feature"):
         ObservationConfig(own_state=False, other_states=False)
+    # the episode's start: read from its own entry, normalised as the environment state
+    begun = ObservationConfig(own_state=False, other_states=False, environment_start=True)
+    start = ObservationFunction(agents, 0, begun, dims)
+    assert start.features == ["observation.environment_start"] and start.dim == 3
+    windows = WindowSampler(data, horizon=4, batch_size=8).sample(torch.arange(0, 40, 5))
+    first = windows["observation", "environment_start"]
+    assert torch.equal(start(windows), first)
+    assert not torch.equal(first, windows["observation", "environment_state"])
+    assert torch.equal(start.stats(stats)[1], full.stats(stats)[1][4:])
+    with pytest.raises(KeyError, match="environment_start"):
+        start(frames)
 
 
 def test_observation_functions_work_on_per_agent_groups(tmp_path):

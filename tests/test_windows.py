@@ -55,6 +55,11 @@ def test_windows_match_a_naive_reference(tmp_path):
         assert torch.equal(
             batch["observation", "environment_state"][t], td["observation", "environment_state"][t]
         )
+        first = int(torch.nonzero(ep == ep[t]).min())
+        assert torch.equal(
+            batch["observation", "environment_start"][t],
+            td["observation", "environment_state"][first],
+        )
     assert torch.equal(batch["episode"], td["episode"])
 
 

@@ -28,9 +28,18 @@ class ObservationConfig:
     other_states: bool = True  # the other agents' current states (MIMIC-D); False = Vanilla
     own_goal: bool = False  # agent i's goal (the paper's "extrainfo" variants)
     environment_state: bool = False  # the shared environment state, when the dataset has one
+    # the shared environment state at the episode's first frame (the lift's pot placement,
+    # which fixes where the pot must be set down)
+    environment_start: bool = False
 
     def __post_init__(self):
-        if not (self.own_state or self.other_states or self.own_goal or self.environment_state):
+        if not (
+            self.own_state
+            or self.other_states
+            or self.own_goal
+            or self.environment_state
+            or self.environment_start
+        ):
             raise ValueError("ObservationConfig selects no feature: enable at least one")
 
 

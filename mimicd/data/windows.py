@@ -21,6 +21,7 @@ A batch of ``B`` windows from a homogeneous dataset::
     ("agents", "action")                  [B, N, H, D]   the action chunk
     ("agents", "action_is_pad")           [B, N, H]
     ("observation", "environment_state")  [B, D]         (when present)
+    ("observation", "environment_start")  [B, D]         its value at the episode's first frame
     "episode", "frame", "index", "task"   [B]            of the start frame t
 
 Heterogeneous datasets give the same entries per agent group, without the ``N`` dim.
@@ -32,6 +33,16 @@ import torch
 from tensordict import TensorDict
 
 from mimicd import keys
+
+
+def episode_firsts(episode: torch.Tensor) -> torch.Tensor:
+    """``[F]``: the index of the first frame of each frame's episode (frames stored
+    contiguously per episode)."""
+    n = episode.shape[0]
+    change = torch.ones(n, dtype=torch.bool)
+    change[1:] = episode[1:] != episode[:-1]
+    starts = torch.nonzero(change).squeeze(1)
+    return torch.repeat_interleave(starts, torch.diff(starts, append=torch.tensor([n])))
 
 
 def window_table(
@@ -84,6 +95,7 @@ class WindowSampler:
         self.generator = generator
         self.stride = stride
         self.table, self.is_pad = window_table(data[keys.EPISODE], horizon, stride)  # [F, H]
+        self.firsts = episode_firsts(data[keys.EPISODE])  # [F]
         self.groups = [
             k for k in data.keys() if isinstance(data.get(k), TensorDict) and k != keys.OBSERVATION
         ]
@@ -104,6 +116,8 @@ class WindowSampler:
         env_key = keys.SHARED_FEATURES[keys.FEATURE_ENVIRONMENT_STATE]
         if env_key in self.data.keys(include_nested=True):
             out[env_key] = self.data[env_key][starts]
+            start_key = keys.DERIVED_FEATURES[keys.FEATURE_ENVIRONMENT_START][0]
+            out[start_key] = self.data[env_key][self.firsts[starts]]
         for group in self.groups:
             src = self.data[group]
             extra = src.batch_size[1:]  # (N,) for stacked agents, () per agent

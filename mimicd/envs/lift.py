@@ -22,6 +22,7 @@ Each arm is one agent. Entries follow TorchRL's multi-agent layout (agents stack
     ("agents", "reward")                [N, 1]   robosuite's TwoArmLift reward (sparse: 3 lifted)
     ("agents", "grasping")              [N]      the arm grasps its handle
     ("observation", "environment_state") [6]     both handle positions, world frame
+    ("observation", "environment_start") [6]     the same at the reset (the pot placement)
     ("scene", "pot_pos" | "pot_quat" | "box_pos" | "box_quat")   world frame, quaternions xyzw
     ("scene", "pot_height") [1]  pot bottom above the table; ("scene", "eef_pos") [N, 3] world
     "pixels" [H, W, 3] uint8 (with ``LiftConfig.camera``), "step_count", "done", ...
@@ -394,7 +395,9 @@ class LiftEnv(EnvBase):
             )
             act[name] = Composite({keys.ACTION: spec[keys.ACTION]}, shape=shape)
             rew[name] = Composite({keys.REWARD: spec[keys.REWARD]}, shape=shape)
-        obs[keys.OBSERVATION] = Composite(environment_state=Unbounded(shape=(6,)))
+        obs[keys.OBSERVATION] = Composite(
+            environment_state=Unbounded(shape=(6,)), environment_start=Unbounded(shape=(6,))
+        )
         obs["scene"] = Composite(
             pot_pos=Unbounded(shape=(3,)),
             pot_quat=Unbounded(shape=(4,)),
@@ -451,13 +454,19 @@ class LiftEnv(EnvBase):
                 group[keys.REWARD] = torch.full((*group.batch_size, 1), float(reward))
         data = scene.sim.data
         handles = np.concatenate([scene._handle0_xpos, scene._handle1_xpos]).astype(np.float32)
+        if count == 0:  # a reset: the placement this episode starts from
+            self._start = handles.copy()
         quat = _xyzw(data.body_xquat)
         done = torch.tensor([count >= cfg.steps - 1])
         out = TensorDict(
             {
                 **groups,
                 keys.OBSERVATION: TensorDict(
-                    {keys.ENVIRONMENT_STATE: torch.from_numpy(handles)}, []
+                    {
+                        keys.ENVIRONMENT_STATE: torch.from_numpy(handles),
+                        keys.ENVIRONMENT_START: torch.from_numpy(self._start.copy()),
+                    },
+                    [],
                 ),
                 "scene": TensorDict(
                     {

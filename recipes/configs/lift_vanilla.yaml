@@ -4,7 +4,7 @@ dataset: datasets/lift_expert
 policy:
   method: diffusion
   frame_stride: 5
-  observation: {own_state: true, other_states: false, environment_state: true}
+  observation: {own_state: true, other_states: false, environment_state: true, environment_start: true}
   diffusion:
     horizon: 25
     plan_frame: relative
