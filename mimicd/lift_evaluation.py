@@ -7,6 +7,12 @@ trained. An evaluation runs ``placements`` pot placements × the noise seeds, sp
 ``workers`` spawned processes (one torch thread and one simulator each), and scores every
 episode with :func:`mimicd.metrics.lift_success`.
 
+Each episode draws its own noise: the arms' generators are seeded from the pair (noise seed,
+placement) (:func:`episode_seed`), so the 20 episodes of a noise seed are 20 independent draws
+of the policy, not one draw of the arms' noise replayed on 20 placements (with one draw, whether
+the arms happen to pick the same side of the box at the fork repeats from placement to
+placement, and a seed's count swings between all and nothing).
+
 Placements are held out: placement p is drawn by environment seed ``first_placement + p``, and
 those seeds are checked against every seed the policy's training demos were collected with
 (:func:`mimicd.collect.collected_seeds`) before anything runs. Each episode also records how far
@@ -90,6 +96,12 @@ def demo_starts(root: Path | None) -> np.ndarray | None:
 
 
 # -- one episode ------------------------------------------------------------------------------
+def episode_seed(seed: int, placement: int) -> int:
+    """The arms' noise seed of one episode: a hash of (noise seed, placement) (numpy's
+    ``SeedSequence``), so every episode draws independent noise, reproducibly."""
+    return int(np.random.SeedSequence([seed, placement]).generate_state(1)[0])
+
+
 def arm_actions(env, out) -> list[torch.Tensor]:
     """Each arm's action ``[D_i]`` from ``select_action``'s output for a batch of one."""
     if env.cfg.homogeneous:
@@ -102,12 +114,12 @@ def lift_episode(
     policy, env, placement: int, seed: int, amp: str = "none", film: tuple | None = None
 ) -> tuple[dict, list[np.ndarray]]:
     """One decentralized episode from the pot placement of ``placement`` with the arms' noise
-    drawn from ``seed``: its success record (plus ``plan_seconds``, ``seconds`` and the
-    ``start`` handle positions) and, with ``film=(camera, size, every)``, every ``every``-th
-    frame."""
+    drawn from ``episode_seed(seed, placement)``: its success record (plus ``plan_seconds``,
+    ``seconds`` and the ``start`` handle positions) and, with ``film=(camera, size, every)``,
+    every ``every``-th frame."""
     from mimicd.metrics import LiftRules, lift_success
 
-    policy.reset(seed=seed)
+    policy.reset(seed=episode_seed(seed, placement))
     autocast = torch.autocast("cpu", dtype=torch.bfloat16) if amp == "bf16" else nullcontext()
     planning = 0.0
     t0 = time.perf_counter()

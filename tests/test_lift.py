@@ -332,6 +332,7 @@ def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path):
     from mimicd.config import LiftEvalConfig, RolloutConfig
     from mimicd.lift_evaluation import (
         check_held_out,
+        episode_seed,
         evaluate_lift,
         lift_episode,
         scene_config,
@@ -379,6 +380,13 @@ def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path):
         k: v for k, v in b.items() if k not in timing
     }
     assert a["start"] != c["start"]  # another placement
+    # every episode draws its own noise: per (seed, placement), not per seed
+    drawn = {
+        episode_seed(s, p)
+        for s in (0, 1, 2)
+        for p in range(cfg.first_placement, cfg.first_placement + 20)
+    }
+    assert len(drawn) == 60 and episode_seed(1, 7) == episode_seed(1, 7)
 
     out = tmp_path / "eval"
     ev = evaluate_lift(str(run_dir), [1, 2], cfg, RolloutConfig(progress=False), out=out)
