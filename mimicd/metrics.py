@@ -251,7 +251,10 @@ def lift_success(
     table, came down on it away from the goal, or fell faster than ``max_descent`` anywhere),
     ``grasp_losses`` (times both arms' grasp contacts held at one step and not at the next, the
     final release included; the contact test misses some firm holds, so these are not drops),
-    ``side`` (the agent whose side of the box the
+    ``eef_spread`` (the largest change, m, of the distance between the two grippers while the
+    pot is off the table, from its value when the pot left the table: the arms pulling apart or
+    pushing together, which is what two arms that chose different sides of the box do; None if
+    the pot never left the table), ``side`` (the agent whose side of the box the
     pot passed: ``"agent_0"`` is the side of the arm at negative y; None if it never passed),
     ``box_clearance`` / ``eef_clearance`` (closest approach of the pot's body and of either
     gripper site to the box, m, as axis-aligned boxes: 0 is contact), ``goal_distance`` and
@@ -285,12 +288,16 @@ def lift_success(
         and box_ok
     )
     eef = np.asarray(episode["eef_pos"], dtype=np.float64)
+    apart = np.linalg.norm(eef[:, 0] - eef[:, 1], axis=-1)  # [T]
+    up = np.flatnonzero(height > rules.drop_height)
+    spread = float(np.abs(apart[up] - apart[up[0]]).max()) if len(up) else None
     return {
         "lift": first is not None,
         "overall": overall,
         "time_to_lift": None if first is None else first / rules.fps,
         "drops": drops,
         "grasp_losses": grasp_losses,
+        "eef_spread": spread,
         "side": side,
         "box_clearance": float(_box_gap(pot, pot_half_size, box, box_half_size).min()),
         "eef_clearance": float(_box_gap(eef, (0.0, 0.0, 0.0), box, box_half_size).min()),

@@ -119,6 +119,14 @@ def test_success_rules_on_a_clean_episode_and_each_failure():
     assert ok["lift"] and ok["overall"] and ok["side"] == "agent_1" and ok["drops"] == 0
     assert ok["time_to_lift"] == pytest.approx(np.argmax(np.arange(120) > 20) / 20, abs=0.1)
     assert lift_success(_episode(side=-1.0))["side"] == "agent_0"  # the other side
+    assert ok["eef_spread"] == pytest.approx(0.0, abs=1e-12)  # the arms move as one
+
+    split = _episode()  # mid-carry the arms pull apart (each chose its own side): 0.15 m
+    split["eef_pos"][50:, 1, 1] += np.minimum(np.arange(70) * 0.01, 0.15)
+    assert lift_success(split)["eef_spread"] == pytest.approx(0.15)
+    never = _episode()
+    never["pot_height"][:] = 0.0
+    assert lift_success(never)["eef_spread"] is None
 
     dropped = _episode()  # let go at 50, 0.2 m up, far from the goal: the pot falls
     dropped["grasping"][50:] = False
