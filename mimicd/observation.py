@@ -96,20 +96,19 @@ class ObservationFunction:
             if keys.agent_feature(keys.FEATURE_GOAL, agents[0]) not in dims:
                 raise ValueError("ObservationConfig.own_goal is set but the dataset has no goals")
             parts += [Part(keys.FEATURE_GOAL, j) for j in (everyone if i is None else [i])]
-        if cfg.environment_state:
+        shared = {  # option -> the shared feature it adds (both need an environment state)
+            "environment_state": keys.FEATURE_ENVIRONMENT_STATE,
+            "environment_start": keys.FEATURE_ENVIRONMENT_START,
+        }
+        for option, feature in shared.items():
+            if not getattr(cfg, option):
+                continue
             if keys.FEATURE_ENVIRONMENT_STATE not in dims:
                 raise ValueError(
-                    "ObservationConfig.environment_state is set but the dataset has no "
+                    f"ObservationConfig.{option} is set but the dataset has no "
                     "observation.environment_state"
                 )
-            parts.append(Part(keys.FEATURE_ENVIRONMENT_STATE, None))
-        if cfg.environment_start:
-            if keys.FEATURE_ENVIRONMENT_STATE not in dims:
-                raise ValueError(
-                    "ObservationConfig.environment_start is set but the dataset has no "
-                    "observation.environment_state to take the episode's start from"
-                )
-            parts.append(Part(keys.FEATURE_ENVIRONMENT_START, None))
+            parts.append(Part(feature, None))
         if not parts:
             raise ValueError(f"agent {agents[i]} observes nothing (check ObservationConfig)")
         self.parts = tuple(parts)
