@@ -85,13 +85,13 @@ def demo_starts(root: Path | None) -> np.ndarray | None:
     if root is None:
         return None
     from mimicd.data import load
+    from mimicd.data.windows import episode_bounds
 
     data = load(root)
-    first = torch.ones_like(data[keys.EPISODE], dtype=torch.bool)
-    first[1:] = data[keys.EPISODE][1:] != data[keys.EPISODE][:-1]
     env_state = keys.SHARED_FEATURES[keys.FEATURE_ENVIRONMENT_STATE]
     if env_state not in data.keys(include_nested=True):
         return None
+    first, _ = episode_bounds(data[keys.EPISODE])
     return data[env_state][first].numpy().astype(np.float64)
 
 

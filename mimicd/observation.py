@@ -114,20 +114,20 @@ class ObservationFunction:
         self.parts = tuple(parts)
         self.dims = tuple(dims[self._name(p)] for p in parts)
 
+    def _feature(self, p: Part) -> str:
+        """The feature ``p`` observes (e.g. ``observation.state.a``)."""
+        return p.feature if p.agent is None else keys.agent_feature(p.feature, self.agents[p.agent])
+
     def _name(self, p: Part) -> str:
         """The stored LeRobot feature behind ``p`` (a derived feature's source)."""
-        if p.agent is None:
-            return keys.DERIVED_FEATURES.get(p.feature, (None, p.feature))[1]
-        return keys.agent_feature(p.feature, self.agents[p.agent])
+        name = self._feature(p)
+        return keys.DERIVED_FEATURES.get(name, (None, name))[1]
 
     @property
     def features(self) -> list[str]:
         """The features this agent observes, in order (e.g. ``observation.state.a``; the
         derived ``observation.environment_start``)."""
-        return [
-            p.feature if p.agent is None else keys.agent_feature(p.feature, self.agents[p.agent])
-            for p in self.parts
-        ]
+        return [self._feature(p) for p in self.parts]
 
     @property
     def dim(self) -> int:

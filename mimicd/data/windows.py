@@ -35,14 +35,20 @@ from tensordict import TensorDict
 from mimicd import keys
 
 
-def episode_firsts(episode: torch.Tensor) -> torch.Tensor:
-    """``[F]``: the index of the first frame of each frame's episode (frames stored
-    contiguously per episode)."""
+def episode_bounds(episode: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The first frame ``[E]`` and the length ``[E]`` of every episode, from the ``[F]`` episode
+    index of frames stored contiguously per episode."""
     n = episode.shape[0]
     change = torch.ones(n, dtype=torch.bool)
     change[1:] = episode[1:] != episode[:-1]
     starts = torch.nonzero(change).squeeze(1)
-    return torch.repeat_interleave(starts, torch.diff(starts, append=torch.tensor([n])))
+    return starts, torch.diff(starts, append=torch.tensor([n]))
+
+
+def episode_firsts(episode: torch.Tensor) -> torch.Tensor:
+    """``[F]``: the index of the first frame of each frame's episode."""
+    starts, lengths = episode_bounds(episode)
+    return torch.repeat_interleave(starts, lengths)
 
 
 def window_table(
@@ -58,10 +64,7 @@ def window_table(
     if stride < 1:
         raise ValueError(f"stride must be >= 1, got {stride}")
     n = episode.shape[0]
-    change = torch.ones(n, dtype=torch.bool)
-    change[1:] = episode[1:] != episode[:-1]
-    starts = torch.nonzero(change).squeeze(1)  # first frame of each episode
-    lengths = torch.diff(starts, append=torch.tensor([n]))
+    starts, lengths = episode_bounds(episode)
     last = torch.repeat_interleave(starts + lengths - 1, lengths)  # [F] last frame of own episode
     idx = torch.arange(n).unsqueeze(1) + stride * torch.arange(1, horizon + 1) - 1  # [F, H]
     is_pad = idx > last.unsqueeze(1)

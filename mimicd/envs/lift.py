@@ -453,9 +453,7 @@ class LiftEnv(EnvBase):
             for group in groups.values():
                 group[keys.REWARD] = torch.full((*group.batch_size, 1), float(reward))
         data = scene.sim.data
-        handles = np.concatenate([scene._handle0_xpos, scene._handle1_xpos]).astype(np.float32)
-        if count == 0:  # a reset: the placement this episode starts from
-            self._start = handles.copy()
+        handles = self._handles()
         quat = _xyzw(data.body_xquat)
         done = torch.tensor([count >= cfg.steps - 1])
         out = TensorDict(
@@ -563,9 +561,15 @@ class LiftEnv(EnvBase):
         self.scene.rng = rng  # the arms' initial joint noise
         self.scene.placement_initializer.rng = rng  # the pot placement
 
+    def _handles(self) -> np.ndarray:
+        """Both handle positions now, world frame: ``[6]`` float32."""
+        scene = self.scene
+        return np.concatenate([scene._handle0_xpos, scene._handle1_xpos]).astype(np.float32)
+
     def _reset(self, tensordict: TensorDict | None = None, **kwargs) -> TensorDict:
         raw = self.scene.reset()
         self._layout = arm_layout(self.scene)
+        self._start = self._handles()  # the placement this episode starts from
         return self._observe(raw, 0)
 
     def set_actions(self, td: TensorDict, actions) -> TensorDict:
