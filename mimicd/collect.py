@@ -116,7 +116,7 @@ def collect(
         raise FileExistsError(f"{out} already exists: pass resume to continue it, or a new folder")
     writer = _open_writer(out, env, seed, expert, resume)
     start = writer.num_episodes
-    log_lines = _read_log(out, keep_below=start)
+    log_lines = read_log(out, keep_below=start)
     failures: Counter = Counter()
     todo = [(env, i, seed, max_attempts, options) for i in range(start, n_episodes)]
     bar = tqdm(
@@ -135,7 +135,7 @@ def collect(
                 demo = r["demo"]
                 line = {k: r[k] for k in ("episode", "seed", "attempts")}
                 log_lines.append(json.dumps(line | {"task": demo.task, "info": demo.info}))
-                _write_log(out, log_lines)  # first: a line past the data is dropped on resume
+                write_log(out, log_lines)  # first: a line past the data is dropped on resume
                 ep = demo.arrays if demo.arrays is not None else position_episode(demo.paths)
                 writer.add_episode(task=demo.task, **ep)
                 bar.update(1)
@@ -143,7 +143,7 @@ def collect(
     finally:
         bar.close()
         log_lines = log_lines[: writer.num_episodes]
-        _write_log(out, log_lines)
+        write_log(out, log_lines)
         tasks = Counter(json.loads(x)["task"] for x in log_lines)
         writer.update_card(
             provenance=_provenance(env, seed, expert, tasks, failures, command, len(log_lines))
@@ -203,7 +203,9 @@ def _pool(workers: int):
     return mp.get_context("spawn").Pool(workers)
 
 
-def _read_log(root: Path, keep_below: int) -> list[str]:
+def read_log(root: Path, keep_below: int) -> list[str]:
+    """The per-episode log lines of a dataset (``meta/mimicd_collect.jsonl``), those of the
+    episodes below ``keep_below`` (a line past the data is left by an interrupted write)."""
     path = root / LOG_PATH
     if not path.exists():
         return []
@@ -211,7 +213,8 @@ def _read_log(root: Path, keep_below: int) -> list[str]:
     return [ln for ln in lines if json.loads(ln)["episode"] < keep_below]
 
 
-def _write_log(root: Path, lines: list[str]) -> None:
+def write_log(root: Path, lines: list[str]) -> None:
+    """Replace the per-episode log with ``lines`` (atomically)."""
     tmp = root / (LOG_PATH + ".tmp")
     tmp.write_text("".join(ln + "\n" for ln in lines))
     tmp.replace(root / LOG_PATH)

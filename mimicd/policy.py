@@ -167,11 +167,19 @@ class MultiAgentPolicy(nn.Module):
     @torch.no_grad()
     def select_action(self, obs: TensorDict) -> TensorDict:
         """One action per agent (``[B, N, D]`` or ``[B, D]`` per group); receding horizon."""
-        empty = self.queues.empty()
+        everyone = list(range(len(self.agents)))
+        return self._pack(obs, self.select_agent_actions(obs, everyone))
+
+    @torch.no_grad()
+    def select_agent_actions(self, obs: TensorDict, agents: list[int]) -> list[torch.Tensor]:
+        """:meth:`select_action` for some agents only (the others plan nothing and their queues
+        are untouched): each one's next action ``[B, D]``, in the order of ``agents``. A person
+        driving one agent beside the policies (``recipes/teleop.py --policy``) uses it."""
+        empty = [i for i in self.queues.empty() if i in agents]
         if empty:
             for i, plan in self._bounded_plans(obs, empty).items():
                 self.queues.push(i, plan)
-        return self._pack(obs, self.queues.pop())
+        return self.queues.pop(agents)
 
     def compile_planner(self, enable: bool = True) -> None:
         """Compile every diffusion head's denoiser for planning (see

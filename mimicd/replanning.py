@@ -29,9 +29,10 @@ class ActionQueues:
         """Queue the first ``h`` actions of agent i's plan ``[B, h', D]``."""
         self._queues[i].extend(plan[:, : self.n_action_steps].unbind(1))
 
-    def pop(self) -> list[torch.Tensor]:
-        """The next action ``[B, D]`` of every agent."""
-        return [q.popleft() for q in self._queues]
+    def pop(self, agents: list[int] | None = None) -> list[torch.Tensor]:
+        """The next action ``[B, D]`` of every agent (or of ``agents``, in that order)."""
+        agents = range(len(self._queues)) if agents is None else agents
+        return [self._queues[i].popleft() for i in agents]
 
     def clear(self) -> None:
         for q in self._queues:

@@ -1,0 +1,66 @@
+"""The operator's window for the planar tasks: a live matplotlib plot (the lift shows the MuJoCo
+viewer instead: :class:`~mimicd.teleop.drivers.LiftDriver` with ``viewer=True``).
+
+The plot's title is the session's status line (episode, task, recording or not, the driven
+agent); the terminal prints it at every change, for the lift too. matplotlib's own
+key bindings (``s`` saves a figure, ``q`` closes it, arrows page its history, ...) are switched
+off in the plot window, so that the teleop keys mean only what the key map says.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class PlanarView:
+    """A live plot of one planar episode: obstacles, goals, each agent and its trail."""
+
+    def __init__(self, driver, every: int = 1):
+        import matplotlib
+
+        if matplotlib.get_backend().lower() == "agg":
+            matplotlib.use("TkAgg")  # a window: Tk comes with Python
+        import matplotlib.pyplot as plt
+
+        for name in [k for k in matplotlib.rcParams if k.startswith("keymap.")]:
+            matplotlib.rcParams[name] = []
+        self.plt, self.driver, self.every, self.calls = plt, driver, every, 0
+        cfg = driver.env.cfg
+        self.fig, self.ax = plt.subplots(figsize=(7, 5))
+        self.fig.canvas.manager.set_window_title(f"mimicd teleop: {driver.name}")
+        for cx, cy, r in cfg.obstacles:
+            self.ax.add_patch(plt.Circle((cx, cy), r, color="0.7"))
+        self.ax.set_xlim(*(cfg.xlim or (-1, 21)))
+        self.ax.set_ylim(*(cfg.ylim or (-7, 7)))
+        self.ax.set_aspect("equal")
+        colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+        n = len(driver.agent_names)
+        self.trails = [self.ax.plot([], [], "-", color=colors[k], lw=1)[0] for k in range(n)]
+        self.dots = [
+            self.ax.plot([], [], "o", color=colors[k], ms=10, label=driver.agent_names[k])[0]
+            for k in range(n)
+        ]
+        self.goals = [self.ax.plot([], [], "x", color=colors[k], ms=10)[0] for k in range(n)]
+        self.ax.legend(loc="upper right", fontsize=8)
+        self.title = self.ax.set_title("", fontsize=9)
+        plt.show(block=False)
+
+    def __call__(self, status: str) -> None:
+        self.calls += 1
+        if self.calls % self.every:
+            return
+        from mimicd import keys
+
+        d = self.driver
+        trail = np.stack(d.positions, axis=1)  # [N, T, 2]
+        goal = d.td[keys.AGENTS, keys.OBSERVATION, keys.GOAL][0].numpy()
+        for k in range(len(self.dots)):
+            self.trails[k].set_data(trail[k, :, 0], trail[k, :, 1])
+            self.dots[k].set_data(trail[k, -1:, 0], trail[k, -1:, 1])
+            self.goals[k].set_data(goal[k, :1], goal[k, 1:])
+        self.title.set_text(status.replace(" | ", "\n", 1))
+        self.fig.canvas.draw_idle()
+        self.fig.canvas.flush_events()
+
+    def close(self) -> None:
+        self.plt.close(self.fig)
