@@ -1,0 +1,95 @@
+"""Merge multi-agent datasets of one task into one (e.g. teleoperated + scripted demos).
+
+The LeRobot files (frames, episodes, tasks, videos, statistics) are merged by LeRobot's own
+``aggregate_datasets``, which copies them without re-encoding any video and renumbers the
+episodes and tasks. mimicd adds what it keeps beside them: the agent and scene description
+(which must be the same in every source), the per-episode log (``meta/mimicd_collect.jsonl``,
+renumbered, each line naming its source), and a card whose provenance lists every source's.
+The result is sealed like any dataset mimicd writes.
+
+    from mimicd.data.merge import merge_datasets
+    merge_datasets(["outputs/teleop_swap", "datasets/swap_expert"], "outputs/swap_mixed")
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from collections.abc import Sequence
+from pathlib import Path
+
+from mimicd.data import integrity
+from mimicd.data.lerobot_io import CARD_META_PATH, write_card
+from mimicd.data.reader import read_info
+from mimicd.data.schema import DatasetError, DatasetSpec
+
+LOG_PATH = "meta/mimicd_collect.jsonl"  # mimicd.collect.LOG_PATH (not imported: no env deps)
+
+
+def _same_spec(roots: list[Path]) -> DatasetSpec:
+    spec = DatasetSpec.read(roots[0])
+    for root in roots[1:]:
+        other = DatasetSpec.read(root)
+        for name in ("agents", "fps", "environment_state_names", "cameras"):
+            if getattr(other, name) != getattr(spec, name):
+                raise DatasetError(
+                    f"{root}: its {name} differ from {roots[0]}'s ({getattr(other, name)} vs "
+                    f"{getattr(spec, name)}); only datasets of one task and layout merge"
+                )
+    return spec
+
+
+def merge_datasets(sources: Sequence[str | Path], out: str | Path) -> Path:
+    """Write the episodes of ``sources`` (in that order) as one new dataset ``out``.
+
+    Raises :class:`DatasetError` before writing anything when ``out`` exists, a source is not
+    a complete mimicd dataset (an interrupted one: recover it first), or the sources' agents,
+    frame rate, shared state or cameras differ.
+    """
+    from lerobot.datasets.aggregate import aggregate_datasets
+
+    roots, out = [Path(s) for s in sources], Path(out)
+    if len(roots) < 2:
+        raise DatasetError(f"merging needs two or more datasets, got {len(roots)}")
+    if out.exists():
+        raise DatasetError(f"{out} already exists; merge into a new folder")
+    infos = [read_info(r) for r in roots]  # a clear error for anything that does not load
+    spec = _same_spec(roots)
+    aggregate_datasets(
+        repo_ids=[f"local/{r.name}" for r in roots],
+        aggr_repo_id=f"local/{out.name}",
+        roots=roots,
+        aggr_root=out,
+    )
+    spec.write_meta(out)
+    lines, offset, provenance = [], 0, []
+    for root, info in zip(roots, infos, strict=True):
+        log = root / LOG_PATH
+        for line in log.read_text().splitlines() if log.exists() else ():
+            if line.strip():
+                rec = json.loads(line)
+                rec = rec | {"episode": rec["episode"] + offset, "source": str(root)}
+                lines.append(json.dumps(rec))
+        card = root / CARD_META_PATH
+        meta = json.loads(card.read_text()) if card.exists() else {}
+        provenance.append({"source": str(root), "episodes": info.num_episodes, **meta})
+        offset += info.num_episodes
+    if lines:
+        (out / LOG_PATH).write_text("".join(x + "\n" for x in lines))
+    tags = sorted({t for p in provenance for t in p.get("tags", [])})
+    card = {
+        "description": "Multi-agent demonstrations merged by mimicd from "
+        + ", ".join(f"{p['source']} ({p['episodes']} episodes)" for p in provenance)
+        + ".",
+        "provenance": {"merge": [{k: v for k, v in p.items() if k != "tags"} for p in provenance]},
+        "license": provenance[0].get("license"),
+        "tags": [*tags, "merged"],
+    }
+    (out / CARD_META_PATH).write_text(json.dumps(card, indent=2) + "\n")
+    write_card(out)
+    integrity.seal(out)
+    got = read_info(out)
+    if got.num_episodes != offset:  # LeRobot's aggregation must not lose an episode
+        shutil.rmtree(out)
+        raise DatasetError(f"merging wrote {got.num_episodes} episodes, expected {offset}")
+    return out
