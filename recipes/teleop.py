@@ -41,6 +41,7 @@ class TeleopConfig:
     seed: int = 0  # base seed of the scenes: episode i, scene r is episode_seed(seed, i, r)
     policy: str | None = None  # a trained run, pretrained folder or Hub id: drives all but --human
     human: str | None = None  # with --policy: the agent the person drives (agent_0, ...)
+    amp: str = "auto"  # with --policy: bf16 planning where the CPU has native bf16 | bf16 | none
     view: bool = True  # the window: a live plot (swap, road) or the MuJoCo viewer (lift)
     realtime: bool = True  # pace the steps at the control rate (swap, road 10 Hz; lift 20 Hz)
     max_episodes: int | None = None  # stop after saving this many episodes (default: until Esc)
@@ -76,11 +77,12 @@ def make_driver(cfg: TeleopConfig):
         if cfg.steps is not None:
             scene["steps"] = cfg.steps
         speed = 0.15 if cfg.speed is None else cfg.speed
-        return LiftDriver(LiftConfig(**scene), speed, cfg.turn, viewer=cfg.view)
+        return LiftDriver(LiftConfig(**scene), speed, cfg.turn)
     return PlanarDriver(cfg.env, 1.0 if cfg.speed is None else cfg.speed, cfg.steps)
 
 
 def main(cfg: TeleopConfig):
+    from mimicd.hardware import resolve_amp
     from mimicd.teleop.devices import keymap, make_device, require_display
     from mimicd.teleop.session import Session, check_pairing, open_dataset
 
@@ -102,10 +104,10 @@ def main(cfg: TeleopConfig):
         writer.close()
         raise
     view = None
-    if cfg.view and cfg.env != "lift":
-        from mimicd.teleop.views import PlanarView
+    if cfg.view:
+        from mimicd.teleop.views import LiftView, PlanarView
 
-        view = PlanarView(driver)
+        view = LiftView(driver) if cfg.env == "lift" else PlanarView(driver)
     echo(keymap(driver.motion_keys, coupled=driver.coupled_mode))
     session = Session(
         driver,
@@ -118,6 +120,7 @@ def main(cfg: TeleopConfig):
         view=view,
         realtime=cfg.realtime,
         max_episodes=cfg.max_episodes,
+        amp=resolve_amp(cfg.amp),
         echo=echo,
     )
     try:

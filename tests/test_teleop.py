@@ -196,7 +196,7 @@ def test_a_person_beside_a_trained_policy(display, tmp_path, trained):
 
     out = tmp_path / "beside"
     run = trained.output_dir
-    args = ("--env", "swap", "--out", out, "--policy", run, "--human", "agent_0", "--view", "false")
+    args = ("--env", "swap", "--out", out, "--policy", run, "--human", "agent_0", "--amp", "none")
     op = Operator(display, *args)
     op.wait_for("ready (Enter records)")
     op.record(("Right", 1.0))

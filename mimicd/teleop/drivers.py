@@ -132,7 +132,7 @@ class LiftDriver:
     motion_keys = ARM_MOTION_KEYS
     coupled_mode = True
 
-    def __init__(self, cfg=None, speed: float = 0.15, turn: float = 0.8, viewer: bool = False):
+    def __init__(self, cfg=None, speed: float = 0.15, turn: float = 0.8):
         from mimicd.envs.lift import LiftConfig, LiftEnv
         from mimicd.envs.lift_expert import LiftDemonstrator
 
@@ -148,8 +148,6 @@ class LiftDriver:
         self.steps = cfg.steps
         self.dp, self.dr = speed / self.fps, turn / self.fps  # per step at full rate
         self.device_env = self.env.scene  # robosuite's devices read its robots
-        self.viewer = None
-        self._want_viewer = viewer
 
     def config(self) -> dict:
         return {**self._config, "speed_m_s": self.dp * self.fps, "turn_rad_s": self.dr * self.fps}
@@ -166,8 +164,6 @@ class LiftDriver:
         self.grip = [-1.0] * len(poses)
         self.count = 0
         self.steps_td: list[TensorDict] = []
-        if self._want_viewer:
-            self._sync_viewer()
 
     @property
     def done(self) -> bool:
@@ -236,8 +232,6 @@ class LiftDriver:
             action_keys=self.env.action_keys,
         )
         self.count += 1
-        if self._want_viewer:
-            self._sync_viewer()
 
     def score(self) -> dict:
         """:func:`mimicd.metrics.lift_success` of the episode so far."""
@@ -250,17 +244,5 @@ class LiftDriver:
         result = lift_success(record, rules, self.env.cfg.box_half_size)
         return {"steps": self.count, **result}
 
-    def _sync_viewer(self) -> None:
-        if self.viewer is None:
-            import mujoco.viewer
-
-            sim = self.env.scene.sim
-            self.viewer = mujoco.viewer.launch_passive(
-                sim.model._model, sim.data._data, show_left_ui=False, show_right_ui=False
-            )
-        self.viewer.sync()
-
     def close(self) -> None:
-        if self.viewer is not None:
-            self.viewer.close()
         self.env.close()

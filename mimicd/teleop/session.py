@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import time
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -113,6 +114,9 @@ class Session:
         view: called with the status line after every step (a window, or None).
         realtime: pace the steps at the driver's control rate (off: as fast as it runs).
         max_episodes: stop once this many episodes were saved in this session.
+        amp: the policy's planning precision, ``"bf16"`` (autocast) or ``"none"`` (fp32). The
+            policy plans between two steps: where that takes longer than a control period, the
+            episode runs slower than real time (no step is skipped).
     """
 
     def __init__(
@@ -127,11 +131,14 @@ class Session:
         view=None,
         realtime: bool = True,
         max_episodes: int | None = None,
+        amp: str = "none",
         echo=print,
     ):
         self.driver, self.writer, self.keyboard, self.device = driver, writer, keyboard, device
         self.seed, self.policy, self.view, self.realtime = seed, policy, view, realtime
         self.max_episodes, self.echo = max_episodes, echo
+        bf16 = amp == "bf16"
+        self.autocast = torch.autocast("cpu", dtype=torch.bfloat16) if bf16 else nullcontext()
         names = driver.agent_names
         check_pairing(driver, policy, human)
         self.human = None if human is None else names.index(human)
@@ -218,7 +225,8 @@ class Session:
         out = {i: d.hold_action(i) for i in range(n)}
         out.update(d.human_actions(self.active, command, self.coupled))
         if self.robots:
-            planned = self.policy.select_agent_actions(d.observation(), self.robots)
+            with self.autocast:
+                planned = self.policy.select_agent_actions(d.observation(), self.robots)
             for i, a in zip(self.robots, planned, strict=True):
                 out[i] = a[0].float().numpy()
         return [out[i] for i in range(n)]

@@ -1,10 +1,14 @@
-"""The operator's window for the planar tasks: a live matplotlib plot (the lift shows the MuJoCo
-viewer instead: :class:`~mimicd.teleop.drivers.LiftDriver` with ``viewer=True``).
+"""The operator's windows: a live matplotlib plot for the planar tasks, the MuJoCo viewer for the
+lift.
 
-The plot's title is the session's status line (episode, task, recording or not, the driven
-agent); the terminal prints it at every change, for the lift too. matplotlib's own
+Both show the session's status line (episode, task, recording or not, the driven agent); the
+terminal prints it at every change too. matplotlib's own
 key bindings (``s`` saves a figure, ``q`` closes it, arrows page its history, ...) are switched
-off in the plot window, so that the teleop keys mean only what the key map says.
+off in the plot window, so that the teleop keys mean only what the key map says. The MuJoCo
+viewer keeps its own (letters toggle what it draws, Tab its side panels); none of them changes
+the simulation in this passive mode, except Backspace, which resets MuJoCo's state under the
+episode: the key map leaves Backspace out, and the keyboard listener hears the keys in any
+window, so the terminal can keep the focus.
 """
 
 from __future__ import annotations
@@ -64,3 +68,30 @@ class PlanarView:
 
     def close(self) -> None:
         self.plt.close(self.fig)
+
+
+class LiftView:
+    """The MuJoCo viewer (passive: the session steps the simulation) on the lift scene, from
+    robosuite's front camera, drawing the visual geometry only, with the status overlaid."""
+
+    def __init__(self, driver, camera: str = "frontview"):
+        import mujoco
+        import mujoco.viewer
+
+        sim = driver.env.scene.sim
+        self.mujoco = mujoco
+        self.viewer = mujoco.viewer.launch_passive(
+            sim.model._model, sim.data._data, show_left_ui=False, show_right_ui=False
+        )
+        with self.viewer.lock():
+            self.viewer.cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
+            self.viewer.cam.fixedcamid = sim.model.camera_name2id(camera)
+            self.viewer.opt.geomgroup[0] = 0  # robosuite's collision geometry
+
+    def __call__(self, status: str) -> None:
+        font, top = self.mujoco.mjtFontScale.mjFONTSCALE_150, self.mujoco.mjtGridPos.mjGRID_TOPLEFT
+        self.viewer.set_texts((font, top, status.replace(" | ", "\n"), ""))
+        self.viewer.sync()
+
+    def close(self) -> None:
+        self.viewer.close()
