@@ -26,6 +26,7 @@ import torch
 from tensordict import TensorDict
 from torch.optim.swa_utils import AveragedModel
 
+from mimicd import distributed
 from mimicd.checkpoint import (
     Checkpointer,
     CheckpointError,
@@ -61,7 +62,7 @@ FINE_TUNE_FREE = (
 )
 # Settings of how a run ran, not of what it learns: a resumed run may change them.
 # amp and compile too: "auto" resolves to what the current machine runs fastest.
-HOW_IT_RAN = ("progress", "num_threads", "device", "amp", "compile")
+HOW_IT_RAN = ("progress", "num_threads", "device", "amp", "compile", "dist_backend")
 
 
 def output_dir(cfg: TrainRunConfig) -> Path:
@@ -181,6 +182,8 @@ def make_trainer(
     restored from the run's newest checkpoint on ``resume``, or from the weights of
     ``init_from``."""
     n_params = sum(p.numel() for p in policy.parameters())
+    if not distributed.from_env().main:
+        echo = lambda _: None  # noqa: E731  (rank 0 speaks for the run)
     echo(
         f"{cfg.policy.label} on {data.root}: {data.num_episodes} episodes, "
         f"{data.frames.batch_size[0]} frames, agents {data.spec.agent_names}; "
@@ -188,25 +191,29 @@ def make_trainer(
     )
     cfg = resolved(cfg)  # the run config records the precision and compilation chosen
     run_config = to_dict(cfg) | {"output_dir": str(out)}
-    sampler_gen = torch.Generator().manual_seed(cfg.train.seed)
+    # under torchrun: each rank its share of the global batch, from its own generator
+    world = distributed.init(cfg.train.dist_backend, resolve_device(cfg.train.device))
+    batch = distributed.split_batch(cfg.train.batch_size, world)
+    sampler_gen = torch.Generator().manual_seed(distributed.rank_seed(cfg.train.seed, world.rank))
     sampler = WindowSampler(
-        data.frames, cfg.policy.horizon, cfg.train.batch_size, sampler_gen, cfg.policy.frame_stride
+        data.frames, cfg.policy.horizon, batch, sampler_gen, cfg.policy.frame_stride
     )
     checkpointer = Checkpointer(
         out / "checkpoints", cfg.train.keep_last, run_config, data.spec, data.stats
     )
     # what save_pretrained writes; the trainer advances it at every checkpoint
     policy.origin = run_origin(run_config, checkpointer.dataset, 0, None)
-    trainer = Trainer(policy, sampler, cfg.train, checkpointer, cfg.wandb)
+    trainer = Trainer(policy, sampler, cfg.train, checkpointer, cfg.wandb, world)
     if cfg.resume:
         echo(f"resumed from {trainer.resume()} (step {trainer.step})")
     elif data.init_from is not None:
         echo(f"initialised from {trainer.init_weights(data.init_from)} (weights and EMA)")
     t = cfg.train
     echo(describe(trainer.device))
+    ranks = f" = {world.size} processes x {batch}" if world.distributed else ""
     echo(
-        f"device {trainer.device}, {t.steps} steps, batch {t.batch_size}/agent, amp {t.amp}, "
-        f"compile {t.compile}"
+        f"device {trainer.device}, {t.steps} steps, batch {t.batch_size}/agent{ranks}, "
+        f"amp {t.amp}, compile {t.compile}"
     )
     return trainer
 

@@ -37,9 +37,17 @@ from torch.optim.lr_scheduler import ConstantLR, CosineAnnealingLR, LinearLR, Se
 from torch.optim.swa_utils import AveragedModel
 from tqdm.auto import tqdm
 
-from mimicd.checkpoint import Checkpointer, generators_state, load_weights, resolve_checkpoint
+from mimicd import distributed
+from mimicd.checkpoint import (
+    Checkpointer,
+    StateOf,
+    generators_state,
+    load_weights,
+    resolve_checkpoint,
+)
 from mimicd.config import TrainConfig, WandbConfig
 from mimicd.data.windows import WindowSampler
+from mimicd.distributed import SINGLE, World
 from mimicd.hardware import available_cores, resolve_amp, resolve_compile
 from mimicd.nn import MLP, DiT
 from mimicd.policy import MultiAgentPolicy
@@ -119,11 +127,57 @@ class StopRequest:
         self._saved.clear()
 
 
+class JointLoss(torch.nn.Module):
+    """The policy's joint loss as a dict of tensors: what DistributedDataParallel wraps (it
+    finds the graph's tensors in dicts, not in a TensorDict). All heads are in this one module,
+    so one backward of the summed loss and one all-reduce cover every agent."""
+
+    def __init__(self, policy: MultiAgentPolicy):
+        super().__init__()
+        self.policy = policy
+
+    def forward(self, batch: TensorDict, generator: torch.Generator) -> dict[str, torch.Tensor]:
+        return dict(self.policy(batch, generator=generator).items())
+
+
+def rank_generators(gens: dict[str, torch.Generator], world: World) -> StateOf:
+    """The generators of every rank, as one checkpoint entry (``rank_<r>`` -> their states);
+    :meth:`Trainer.save` gathers them, and on resume each rank takes its own."""
+    gathered: dict = {}
+
+    def get():
+        return gathered
+
+    def set_(state):
+        if len(state) != world.size:
+            raise ValueError(
+                f"the checkpoint holds the generators of {len(state)} processes; resume it with "
+                f"the same number (--nproc_per_node x --nnodes = {len(state)})"
+            )
+        for name, g in gens.items():
+            g.set_state(state[f"rank_{world.rank}"][name].cpu())
+
+    def gather():
+        local = {name: g.get_state() for name, g in gens.items()}
+        gathered.clear()
+        for r, states in enumerate(distributed.all_gather(local, world)):
+            gathered[f"rank_{r}"] = states
+
+    state = StateOf(get, set_)
+    state.gather = gather
+    return state
+
+
 class Trainer:
     """Train ``policy`` on windows drawn by ``sampler``, saving through ``checkpointer``.
 
     The run folder is the checkpointer's (``config.json``, ``metrics.jsonl`` and
     ``checkpoints/`` inside it). ``wandb_cfg``: optional Weights & Biases logging.
+
+    Under ``torchrun`` (``world``, :mod:`mimicd.distributed`) each rank trains on its own
+    ``sampler`` (its share of the global batch, its own generator) through one
+    DistributedDataParallel module over all heads; rank 0 alone writes the folder, and a
+    checkpoint holds every rank's generators.
     """
 
     def __init__(
@@ -133,13 +187,18 @@ class Trainer:
         cfg: TrainConfig,
         checkpointer: Checkpointer,
         wandb_cfg: WandbConfig | None = None,
+        world: World = SINGLE,
     ):
-        self.cfg, self.checkpointer = cfg, checkpointer
+        self.cfg, self.checkpointer, self.world = cfg, checkpointer, world
         self.out = checkpointer.run_dir
         self.stopped_by: str | None = None  # the signal that ended the last train(), if any
         self.wandb_cfg = wandb_cfg or WandbConfig()
         self.device = resolve_device(cfg.device)
-        torch.set_num_threads(cfg.num_threads or available_cores())
+        if world.distributed and self.device.type == "cuda":
+            self.device = torch.device("cuda", world.local_rank)  # one GPU per process
+            torch.cuda.set_device(self.device)
+        # processes on one machine share its cores
+        torch.set_num_threads(cfg.num_threads or max(available_cores() // world.local_size, 1))
         self.amp = resolve_amp(cfg.amp, self.device)  # "auto" -> what this hardware runs fastest
         self.compiled = resolve_compile(cfg.compile, self.device, "train", cfg.steps)
         torch.manual_seed(cfg.seed)  # dropout and anything else on the global RNG
@@ -148,8 +207,19 @@ class Trainer:
             compile_networks(policy)
         self.n_agents = len(policy.agents)
         self.sampler = sampler
-        self.noise_gen = torch.Generator(self.device).manual_seed(cfg.seed + 1)
+        noise_seed = distributed.rank_seed(cfg.seed + 1, world.rank)
+        self.noise_gen = torch.Generator(self.device).manual_seed(noise_seed)
         self.params = [p for p in policy.parameters() if p.requires_grad]
+        self.ddp = None
+        if world.distributed:  # after compiling: DDP wraps the compiled networks
+            from torch.nn.parallel import DistributedDataParallel
+
+            ids = [self.device.index] if self.device.type == "cuda" else None
+            # find_unused_parameters: a head's null token, say, gets no gradient in a step
+            # without condition dropout
+            self.ddp = DistributedDataParallel(
+                JointLoss(self.policy), device_ids=ids, find_unused_parameters=True
+            )
         self.optimizer = torch.optim.AdamW(
             self.params, lr=cfg.lr, weight_decay=cfg.weight_decay, betas=cfg.betas, fused=True
         )
@@ -162,11 +232,15 @@ class Trainer:
         self.step = 0
         self.state = {"step": 0, "run_id": uuid.uuid4().hex[:8]}
         gens = {"sampler": sampler.generator, "noise": self.noise_gen}
+        if world.distributed:
+            self.generators = rank_generators(gens, world)
+        else:
+            self.generators = generators_state(gens)
         checkpointer.attach(
             policy=self.policy,
             optimizer=self.optimizer,
             scheduler=self.scheduler,
-            generators=generators_state(gens),
+            generators=self.generators,
             trainer=self.state,
             **({"ema": self.ema} if self.ema is not None else {}),
         )
@@ -191,7 +265,10 @@ class Trainer:
             else nullcontext()
         )
         with amp:
-            out = self.policy(batch, generator=self.noise_gen)
+            if self.ddp is not None:  # the gradients are averaged over the ranks in backward
+                out = TensorDict(self.ddp(batch, self.noise_gen), batch_size=[])
+            else:
+                out = self.policy(batch, generator=self.noise_gen)
         self.optimizer.zero_grad(set_to_none=True)
         out["loss"].backward()
         clip = self.cfg.grad_clip if self.cfg.grad_clip > 0 else float("inf")
@@ -207,7 +284,9 @@ class Trainer:
         """Restore the newest good checkpoint of the output folder; returns its path."""
         path = self.checkpointer.load_latest()
         self.step = int(self.state["step"])
-        self._truncate_metrics()
+        if self.world.main:
+            self._truncate_metrics()
+        distributed.barrier(self.world)
         return path
 
     def init_weights(self, path: str | Path) -> Path:
@@ -217,45 +296,63 @@ class Trainer:
         load_weights(path, self.policy, self.ema)
         return path
 
-    def save(self) -> Path:
+    def save(self) -> Path | None:
+        """Checkpoint the step reached (every rank takes part; rank 0 writes): its path, on
+        rank 0."""
         self.state["step"] = self.step
-        seconds = training_seconds(self.out, self.step)
-        for module in (self.policy, self.ema.module if self.ema is not None else None):
-            if getattr(module, "origin", None) is not None:  # what save_pretrained records
-                module.origin.at_step(self.step, seconds)
-        return self.checkpointer.save(self.step)
+        if self.world.distributed:
+            self.generators.gather()
+        path = None
+        if self.world.main:
+            seconds = training_seconds(self.out, self.step)
+            for module in (self.policy, self.ema.module if self.ema is not None else None):
+                if getattr(module, "origin", None) is not None:  # what save_pretrained records
+                    module.origin.at_step(self.step, seconds)
+            path = self.checkpointer.save(self.step)
+        distributed.barrier(self.world)  # no rank runs ahead of a checkpoint being written
+        return path
 
     def train(self, stop_after: int | None = None) -> dict:
         """Train to ``cfg.steps`` (or stop after ``stop_after`` steps, for tests of resume).
 
-        Returns the last logged record.
+        Returns the last logged record (the losses averaged over the ranks).
         """
-        cfg = self.cfg
+        cfg, main = self.cfg, self.world.main
         self.out.mkdir(parents=True, exist_ok=True)
-        (self.out / "config.json").write_text(
-            json.dumps(self.checkpointer.run_config, indent=2) + "\n"
-        )
+        if main:
+            (self.out / "config.json").write_text(
+                json.dumps(self.checkpointer.run_config, indent=2) + "\n"
+            )
         end = cfg.steps if stop_after is None else min(cfg.steps, stop_after)
-        run = self._wandb()
-        bar = tqdm(total=cfg.steps, initial=self.step, disable=not cfg.progress, desc="train")
+        run = self._wandb() if main else None
+        show = cfg.progress and main
+        bar = tqdm(total=cfg.steps, initial=self.step, disable=not show, desc="train")
         sums: dict[str, float] = {}
         count, t0, record = 0, time.perf_counter(), {}
         stop = StopRequest()
-        with stop, open(self.out / "metrics.jsonl", "a") as log:
-            while self.step < end and not stop.signal:
+        with stop, open(self.out / "metrics.jsonl", "a") if main else nullcontext() as log:
+            signal_now = None
+            while self.step < end and not signal_now:
                 out, grad_norm = self.train_step()
                 for k, v in out.items():
                     sums[k] = sums.get(k, 0.0) + float(v)
                 sums["grad_norm"] = sums.get("grad_norm", 0.0) + float(grad_norm)
                 count += 1
                 bar.update(1)
-                last = self.step == end or stop.signal is not None
+                # every rank stops at the same step, whichever got the signal
+                if distributed.any_rank(stop.signal is not None, self.world):
+                    signal_now = stop.signal or "SIGTERM"
+                last = self.step == end or signal_now is not None
                 if self.step % cfg.log_every == 0 or last:
-                    record = {"step": self.step, **{k: v / count for k, v in sums.items()}}
+                    mean = distributed.mean_over_ranks(
+                        {k: v / count for k, v in sums.items()}, self.world
+                    )
+                    record = {"step": self.step, **mean}
                     record["lr"] = self.optimizer.param_groups[0]["lr"]
                     record["steps_per_s"] = count / (time.perf_counter() - t0)
-                    log.write(json.dumps(record) + "\n")
-                    log.flush()
+                    if main:
+                        log.write(json.dumps(record) + "\n")
+                        log.flush()
                     if run is not None:
                         run.log(record, step=self.step)
                     bar.set_postfix({k: f"{v:.4g}" for k, v in record.items() if "loss" in k})
@@ -265,14 +362,15 @@ class Trainer:
         bar.close()
         if run is not None:
             run.finish()
-        losses = ", ".join(f"{k} {v:.4f}" for k, v in record.items() if k.startswith("loss"))
-        print(f"step {self.step}: {losses}; checkpoints in {self.checkpoint_dir}")
-        self.stopped_by = stop.signal
-        if stop.signal:
-            print(
-                f"stopped by {stop.signal} at step {self.step} of {cfg.steps}, saved; continue "
-                f"with --resume true --output_dir {self.out}"
-            )
+        self.stopped_by = signal_now
+        if main:
+            losses = ", ".join(f"{k} {v:.4f}" for k, v in record.items() if k.startswith("loss"))
+            print(f"step {self.step}: {losses}; checkpoints in {self.checkpoint_dir}")
+            if signal_now:
+                print(
+                    f"stopped by {signal_now} at step {self.step} of {cfg.steps}, saved; "
+                    f"continue with --resume true --output_dir {self.out}"
+                )
         return record
 
     def _truncate_metrics(self) -> None:

@@ -10,6 +10,9 @@
     uv run python recipes/train.py --config_path=recipes/configs/smoke.yaml --dataset=DIR
     # continue an interrupted run from its newest good checkpoint
     uv run python recipes/train.py --config_path=... --output_dir=DIR --resume=true
+    # data-parallel over 2 processes (gloo on CPUs, NCCL on GPUs); --train.batch_size stays
+    # the global batch. README "More than one machine" has the multi-node and SLURM lines
+    uv run torchrun --standalone --nproc_per_node=2 recipes/train.py --config_path=...
     # fine-tune a trained run: its weights and EMA, a fresh optimizer, schedule and step count;
     # only the loss and execution settings (policy.diffusion.loss.*, ...) may differ from it
     uv run python recipes/train.py --config_path=RUN/config.yaml --init_from=RUN --output_dir=NEW
@@ -26,15 +29,24 @@ import sys
 
 import draccus
 
+from mimicd import distributed
 from mimicd.config import TrainRunConfig
 from mimicd.factory import make_policy
-from mimicd.run import make_dataset, make_trainer, prepare_output
+from mimicd.run import make_dataset, make_trainer, output_dir, prepare_output
+from mimicd.trainer import resolve_device
 
 
-def main(cfg: TrainRunConfig):
+def write_config(cfg: TrainRunConfig) -> None:
     out = prepare_output(cfg)
     with open(out / "config.yaml", "w") as f:  # reusable as --config_path
         draccus.dump(cfg, f)
+
+
+def main(cfg: TrainRunConfig):
+    # under torchrun: rank 0 checks and creates the run folder, the others wait for it
+    world = distributed.init(cfg.train.dist_backend, resolve_device(cfg.train.device))
+    distributed.on_main_first(lambda: write_config(cfg), world)
+    out = output_dir(cfg)
     data = make_dataset(cfg)
     policy = make_policy(cfg.policy, data.spec, data.stats, data.frames, seed=cfg.train.seed)
     trainer = make_trainer(cfg, policy, data, out)

@@ -40,6 +40,9 @@ class TrainConfig:
     seed: int = 0
     device: str = "auto"  # "auto" (CUDA when present), "cpu", "cuda", "cuda:1", …
     num_threads: int | None = None  # torch CPU threads (None: the cores this process may use)
+    # under torchrun: the process-group backend, "auto" (NCCL on CUDA, gloo on CPUs), "gloo"
+    # or "nccl"; batch_size stays the global batch, split evenly over the processes
+    dist_backend: str = "auto"
     log_every: int = 100  # steps between metric records
     checkpoint_every: int = 5_000  # steps between checkpoints (the last step always saves)
     keep_last: int = 3  # checkpoints kept
@@ -50,6 +53,7 @@ class TrainConfig:
         _choice(self, "batching", ("paired", "independent"))
         _choice(self, "lr_schedule", ("constant", "cosine"))
         _choice(self, "amp", AMP_CHOICES)
+        _choice(self, "dist_backend", ("auto", "gloo", "nccl"))
         self.compile = compile_setting(self.compile)
         if self.num_threads is not None and self.num_threads < 1:
             raise ValueError(f"TrainConfig.num_threads must be >= 1, got {self.num_threads}")

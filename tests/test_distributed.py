@@ -1,0 +1,190 @@
+"""Data-parallel training under torchrun: 2 gloo processes on this machine, against one."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+import torch
+from conftest import REPO, make_spec, write_dataset
+
+from mimicd import distributed
+from mimicd.config import BCConfig, PolicyConfig, TrainConfig, TrainRunConfig
+
+STEPS, BATCH = 5, 8
+STEPS_KILLED = 300
+
+
+def _config(ds, out, **train) -> TrainRunConfig:
+    fields = dict(
+        steps=STEPS,
+        batch_size=BATCH,
+        batching="paired",
+        log_every=1,
+        checkpoint_every=STEPS,
+        progress=False,
+        amp="none",
+        compile="false",
+        num_threads=1,
+    )
+    return TrainRunConfig(
+        dataset=str(ds),
+        output_dir=str(out),
+        policy=PolicyConfig(method="bc", bc=BCConfig(hidden=(32, 32))),
+        train=TrainConfig(**(fields | train)),
+    )
+
+
+def _fixed_windows(seed: int = 3) -> torch.Tensor:
+    """``[STEPS, BATCH]`` window starts, away from the episode ends (no padding)."""
+    g = torch.Generator().manual_seed(seed)
+    return torch.randint(0, 12, (STEPS, BATCH), generator=g)  # episode 0: frames 0..19
+
+
+TRAIN = textwrap.dedent("""
+    import sys, torch
+    sys.path.insert(0, {tests!r})
+    from test_distributed import _config, _fixed_windows
+    from mimicd import distributed, run
+    cfg = _config({ds!r}, {out!r})
+    world = distributed.init("gloo")
+    distributed.on_main_first(lambda: run.prepare_output(cfg), world)
+    data = run.make_dataset(cfg)
+    policy = run.make_policy(cfg.policy, data.spec, data.stats, data.frames, seed=0)
+    trainer = run.make_trainer(cfg, policy, data, run.output_dir(cfg), echo=lambda _: None)
+    assert trainer.sampler.batch_size == {batch} // world.size
+    starts = _fixed_windows()
+    # this rank's half of the fixed windows of each step
+    trainer.next_batch = lambda: trainer.sampler.sample(
+        starts[trainer.step].chunk(world.size)[world.rank]
+    )
+    trainer.train()
+""")
+
+
+def _torchrun(*args, **kw) -> subprocess.Popen:
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "torch.distributed.run",
+            "--standalone",
+            "--nproc_per_node=2",
+            *args,
+        ],
+        cwd=REPO,
+        env={**os.environ, "OMP_NUM_THREADS": "1", "HF_HUB_OFFLINE": "1"},
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        **kw,
+    )
+
+
+def test_two_ranks_with_half_batches_match_one_process(tmp_path):
+    """The same windows split over 2 gloo ranks (half the per-rank batch) give the parameters
+    of one process on the whole batch after 5 steps (DDP averages the gradients of the summed
+    loss; one AdamW step; the EMA follows)."""
+    from mimicd import run
+
+    ds = tmp_path / "ds"
+    write_dataset(ds, make_spec(2), [20, 25])
+    script = TRAIN.format(
+        tests=str(REPO / "tests"), ds=str(ds), out=str(tmp_path / "ddp"), batch=BATCH
+    )
+    proc = _torchrun("--no-python", sys.executable, "-c", script)
+    out, _ = proc.communicate(timeout=300)
+    assert proc.returncode == 0, out
+
+    cfg = _config(ds, tmp_path / "one")
+    run.prepare_output(cfg)
+    data = run.make_dataset(cfg)
+    policy = run.make_policy(cfg.policy, data.spec, data.stats, data.frames, seed=0)
+    trainer = run.make_trainer(cfg, policy, data, run.output_dir(cfg), echo=lambda _: None)
+    starts = _fixed_windows()
+    trainer.next_batch = lambda: trainer.sampler.sample(starts[trainer.step])
+    trainer.train()
+
+    for ema in (False, True):
+        two, _ = run.load_policy(tmp_path / "ddp", ema=ema)
+        one, _ = run.load_policy(tmp_path / "one", ema=ema)
+        for (name, a), b in zip(two.state_dict().items(), one.state_dict().values(), strict=True):
+            if a.is_floating_point():
+                rel = (a - b).norm() / b.norm().clamp_min(1e-12)
+                assert rel <= 1e-6, f"{name} (ema={ema}): relative difference {rel:.2e}"
+    # rank 0 alone wrote the metrics: one record per step
+    lines = (tmp_path / "ddp/metrics.jsonl").read_text().splitlines()
+    assert len(lines) == STEPS
+
+
+def test_a_killed_rank_resumes_from_the_last_good_checkpoint(tmp_path):
+    """A 2-rank smoke training: SIGKILL one rank mid-run (torchrun ends the other), then
+    ``--resume true`` continues from the last checkpoint to the end; every rank's generators
+    come back (a checkpoint holds both)."""
+    ds = tmp_path / "ds"
+    write_dataset(ds, make_spec(2), [20, 25])
+    out = tmp_path / "run"
+    args = [
+        "recipes/train.py",
+        "--config_path",
+        "recipes/configs/smoke.yaml",
+        "--dataset",
+        ds,
+        "--output_dir",
+        out,
+        "--train.steps",
+        STEPS_KILLED,
+        "--train.checkpoint_every",
+        50,
+        "--train.log_every",
+        50,
+        "--train.progress",
+        "false",
+        "--train.compile",
+        "false",
+        "--train.num_threads",
+        1,
+    ]
+    proc = _torchrun(*map(str, args))
+    deadline = time.time() + 240
+    ckpts = out / "checkpoints"
+    while not (ckpts.exists() and len(list(ckpts.glob("checkpoint-*"))) >= 2):
+        assert proc.poll() is None, proc.stdout.read()
+        assert time.time() < deadline, "no checkpoint in time"
+        time.sleep(0.2)
+    ranks = subprocess.run(
+        ["pgrep", "-f", "-P", str(proc.pid), "recipes/train.py"], capture_output=True, text=True
+    ).stdout.split()
+    assert len(ranks) == 2, ranks
+    os.kill(int(ranks[-1]), signal.SIGKILL)
+    proc.communicate(timeout=120)
+    assert proc.returncode != 0
+    saved = sorted(int(p.name.split("-")[1].split(".")[0]) for p in ckpts.glob("checkpoint-*"))
+    assert saved[-1] < STEPS_KILLED
+
+    proc = _torchrun(*map(str, args), "--resume", "true")
+    text, _ = proc.communicate(timeout=300)
+    assert proc.returncode == 0, text
+    assert f"(step {saved[-1]})" in text  # the newest good checkpoint
+    lines = (out / "metrics.jsonl").read_text().splitlines()
+    steps = [json.loads(line)["step"] for line in lines]
+    assert steps == sorted(set(steps)) and steps[-1] == STEPS_KILLED  # no step twice
+
+
+def test_rank_seeds_and_batch_split():
+    assert distributed.rank_seed(7, 0) == 7  # one rank reproduces the single-process draws
+    assert len({distributed.rank_seed(7, r) for r in range(4)}) == 4
+    world = distributed.World(rank=1, size=4)
+    assert distributed.split_batch(32, world) == 8
+    with pytest.raises(ValueError, match="does not split over 4 processes"):
+        distributed.split_batch(30, world)
+    with pytest.raises(ValueError, match="nccl needs CUDA"):
+        distributed.resolve_backend("nccl", torch.device("cpu"))
+    assert distributed.resolve_backend("auto", torch.device("cpu")) == "gloo"
+    assert distributed.any_rank(True, distributed.SINGLE) is True
