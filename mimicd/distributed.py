@@ -151,6 +151,23 @@ def mean_over_ranks(values: dict[str, float], world: World) -> dict[str, float]:
     return {k: float(v) / world.size for k, v in zip(names, t.tolist(), strict=True)}
 
 
+def shard(items: list, world: World) -> list:
+    """This rank's share of independent work items (round robin: rank r takes r, r + K, ...)."""
+    return list(items)[world.rank :: world.size]
+
+
+def gather_shards(results: list, world: World) -> list | None:
+    """On rank 0: every rank's ``results`` of :func:`shard` put back in the items' order (what
+    one process would have produced); None on the other ranks."""
+    parts = all_gather(results, world)
+    if not world.main:
+        return None
+    out = [None] * sum(len(p) for p in parts)
+    for r, part in enumerate(parts):
+        out[r :: world.size] = part
+    return out
+
+
 def barrier(world: World) -> None:
     if world.distributed:
         dist.barrier()

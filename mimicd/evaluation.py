@@ -30,7 +30,9 @@ from pathlib import Path
 
 import numpy as np
 
+from mimicd import distributed
 from mimicd.config import RolloutConfig
+from mimicd.distributed import SINGLE, World
 from mimicd.envs.tasks import task_config
 from mimicd.hardware import resolve_amp, resolve_compile
 from mimicd.metrics import (
@@ -175,25 +177,36 @@ def evaluate_policy(
     reference: np.ndarray | None,
     label: str,
     echo=print,
-) -> Evaluation:
+    world: World = SINGLE,
+) -> Evaluation | None:
     """Roll ``policy`` out decentralized in ``env`` for each seed (``rollout_cfg.n_episodes``
     episodes at once) and score each seed against the expert ``reference``. Precision and
     compilation ``"auto"`` are resolved here, for the policy's device and this many rollouts,
-    and recorded in the evaluation's ``info``."""
+    and recorded in the evaluation's ``info``.
+
+    Under torchrun (``world``) the seeds are shared out over the ranks (a seed's episodes run
+    batched in one process, so each seed's rollouts are those one process makes); rank 0
+    gathers them and returns the evaluation, the others None."""
     device = policy.device
     compiled = resolve_compile(rollout_cfg.compile, device, "plan", rollouts=len(seeds))
     amp = resolve_amp(rollout_cfg.amp, device)
     rollout_cfg = dataclasses.replace(rollout_cfg, amp=amp, compile="true" if compiled else "false")
-    echo(f"planning: amp {amp}, compiled planner {compiled} ({len(seeds)} seeds on {device})")
-    runs, seconds = [], 0.0
-    for s in seeds:
+    if world.main:
+        echo(f"planning: amp {amp}, compiled planner {compiled} ({len(seeds)} seeds on {device})")
+    runs = []
+    for s in distributed.shard(list(seeds), world):
         res = rollout(policy, env, s, rollout_cfg)
-        seconds += float(res["seconds"])
+        where = f" (rank {world.rank})" if world.distributed else ""
         echo(
-            f"{label} seed {s}: {rollout_cfg.n_episodes} episodes in {float(res['seconds']):.1f} s"
+            f"{label} seed {s}: {rollout_cfg.n_episodes} episodes in "
+            f"{float(res['seconds']):.1f} s{where}"
         )
-        runs.append((s, res["trajs"]))
-    ev = score_runs(env, {label: runs}, reference, seconds)
+        runs.append((s, res["trajs"], float(res["seconds"])))
+    runs = distributed.gather_shards(runs, world)
+    if runs is None:
+        return None
+    seconds = sum(r[2] for r in runs)
+    ev = score_runs(env, {label: [(s, t) for s, t, _ in runs]}, reference, seconds)
     ev.info["rollout"] = dataclasses.asdict(rollout_cfg)
     return ev
 

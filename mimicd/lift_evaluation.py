@@ -33,8 +33,9 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from mimicd import keys
+from mimicd import distributed, keys
 from mimicd.config import LiftEvalConfig, RolloutConfig, TrainRunConfig
+from mimicd.distributed import SINGLE, World
 from mimicd.hardware import resolve_amp
 from mimicd.tables import SIDES, table
 
@@ -224,10 +225,15 @@ def evaluate_lift(
     execution: dict | None = None,
     out: Path | None = None,
     echo=print,
-) -> LiftEvaluation:
+    world: World = SINGLE,
+) -> LiftEvaluation | None:
     """Roll the lift policy at ``checkpoint`` out over ``cfg.placements`` held-out placements ×
     ``seeds``, ``cfg.workers`` episodes at a time; films the first ``cfg.videos`` placements of
-    the first seed into ``out/videos``."""
+    the first seed into ``out/videos``.
+
+    Under torchrun (``world``) the episodes are shared out over the ranks (each a pure
+    function of its placement and seed); rank 0 gathers them and returns the evaluation, the
+    others None."""
     from mimicd.run import load_policy
 
     _, run = load_policy(checkpoint, ema=ema, execution=execution or None)  # checks it loads
@@ -246,11 +252,14 @@ def evaluate_lift(
             filmed = out is not None and s == seeds[0] and k < cfg.videos
             video = str(out / "videos" / f"placement{p}_seed{s}.mp4") if filmed else None
             jobs.append((p, s, film if filmed else None, video))
-    echo(
-        f"lift: {len(placements)} placements (seeds {placements[0]}..{placements[-1]}) x "
-        f"{len(seeds)} noise seeds, {cfg.workers} workers, planning amp {amp}, each action "
-        f"held {stride} control steps ({scene.steps} per episode)"
-    )
+    ranks = f" on each of {world.size} processes" if world.distributed else ""
+    if world.main:
+        echo(
+            f"lift: {len(placements)} placements (seeds {placements[0]}..{placements[-1]}) x "
+            f"{len(seeds)} noise seeds, {cfg.workers} workers{ranks}, planning amp {amp}, each "
+            f"action held {stride} control steps ({scene.steps} per episode)"
+        )
+    jobs = distributed.shard(jobs, world)
     args = (str(checkpoint), ema, execution or {}, dataclasses.asdict(scene), amp)
     t0 = time.perf_counter()
     episodes = []
@@ -278,6 +287,9 @@ def evaluate_lift(
             _WORKER["env"].close()
         _WORKER.clear()
     seconds = time.perf_counter() - t0
+    episodes = distributed.gather_shards(episodes, world)  # in the jobs' order, on rank 0
+    if episodes is None:
+        return None
     label = run.policy.label
     ev = LiftEvaluation("lift", {label: [summarize(episodes, s) for s in seeds]}, episodes, seconds)
     ev.info["rollout"] = {"amp": amp, "compile": "false"}

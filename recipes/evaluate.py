@@ -34,6 +34,7 @@ from pathlib import Path
 
 import torch
 
+from mimicd import distributed
 from mimicd.checkpoint import read_run, resolve_checkpoint
 from mimicd.config import (
     EXECUTION_SETTINGS,
@@ -58,8 +59,10 @@ from mimicd.run import load_policy
 def main(cfg: EvaluateConfig, given: set[str] = frozenset()) -> Path:
     """``given``: the execution settings named on the command line (they replace the run's)."""
     t0 = time.time()
-    torch.set_num_threads(cfg.threads or available_cores())
-    print(describe())
+    world = distributed.init()  # under torchrun: the seeds are shared out over the processes
+    torch.set_num_threads(cfg.threads or max(available_cores() // world.local_size, 1))
+    if world.main:
+        print(describe())
     if cfg.card and not is_pretrained(cfg.checkpoint):
         raise ValueError(
             f"--card true writes into a pretrained-policy folder, and {cfg.checkpoint} is not "
@@ -67,15 +70,18 @@ def main(cfg: EvaluateConfig, given: set[str] = frozenset()) -> Path:
         )
     execution = {k: getattr(cfg.execution, k) for k in given}
     if cfg.checkpoint and (cfg.env or policy_env(cfg.checkpoint)) == "lift":
-        ev, out, text = lift(cfg, execution)
-        return report(cfg, ev, execution, out, text, t0)
+        ev, out, text = lift(cfg, execution, world)
+        return report(cfg, ev, execution, out, text, t0) if world.main else out
     if cfg.checkpoint:
         policy, run = load_policy(cfg.checkpoint, ema=cfg.ema, execution=execution)
         env = cfg.env or policy_env(cfg.checkpoint, run.dataset)
         name = Path(cfg.checkpoint).name
         reference, _ = expert_set(cfg.reference, env)
         seeds = parse_seeds(cfg.seeds)
-        ev = evaluate_policy(policy, env, seeds, cfg.rollout, reference, run.policy.label)
+        label = run.policy.label
+        ev = evaluate_policy(policy, env, seeds, cfg.rollout, reference, label, world=world)
+        if ev is None:  # another rank: rank 0 writes the results
+            return Path(cfg.out or f"outputs/eval/{name}")
         if run.policy.method in ("diffusion", "centralized"):
             ev.info["execution"] = dataclasses.asdict(run.policy.diffusion.execution)
     else:
@@ -87,14 +93,16 @@ def main(cfg: EvaluateConfig, given: set[str] = frozenset()) -> Path:
     return report(cfg, ev, execution, out, text, t0)
 
 
-def lift(cfg: EvaluateConfig, execution: dict):
+def lift(cfg: EvaluateConfig, execution: dict, world):
     """``--env lift``: held-out placements × seeds in parallel processes, the success table."""
     from mimicd.lift_evaluation import evaluate_lift, save_lift_evaluation
 
     out = Path(cfg.out or f"outputs/eval/{Path(cfg.checkpoint).name}")
     seeds = parse_seeds(cfg.seeds)
-    ev = evaluate_lift(cfg.checkpoint, seeds, cfg.lift, cfg.rollout, cfg.ema, execution, out)
-    return ev, out, save_lift_evaluation(out, ev)
+    ev = evaluate_lift(
+        cfg.checkpoint, seeds, cfg.lift, cfg.rollout, cfg.ema, execution, out, world=world
+    )
+    return ev, out, (save_lift_evaluation(out, ev) if ev is not None else None)
 
 
 def report(cfg: EvaluateConfig, ev, execution: dict, out: Path, text: str, t0: float) -> Path:

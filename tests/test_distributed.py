@@ -18,7 +18,7 @@ from mimicd import distributed
 from mimicd.config import BCConfig, PolicyConfig, TrainConfig, TrainRunConfig
 
 STEPS, BATCH = 5, 8
-STEPS_KILLED = 300
+STEPS_KILLED = 150
 
 
 def _config(ds, out, **train) -> TrainRunConfig:
@@ -141,9 +141,9 @@ def test_a_killed_rank_resumes_from_the_last_good_checkpoint(tmp_path):
         "--train.steps",
         STEPS_KILLED,
         "--train.checkpoint_every",
-        50,
+        25,
         "--train.log_every",
-        50,
+        25,
         "--train.progress",
         "false",
         "--train.compile",
@@ -188,3 +188,31 @@ def test_rank_seeds_and_batch_split():
         distributed.resolve_backend("nccl", torch.device("cpu"))
     assert distributed.resolve_backend("auto", torch.device("cpu")) == "gloo"
     assert distributed.any_rank(True, distributed.SINGLE) is True
+
+
+def test_two_rank_evaluation_equals_one_process(tmp_path, trained):
+    """``torchrun recipes/evaluate.py`` shares the seeds out; rank 0 writes the same
+    trajectories (bit for bit) and metrics as one process."""
+    import draccus
+    import numpy as np
+    from conftest import recipe
+
+    from mimicd.config import EvaluateConfig
+
+    common = ["--checkpoint", trained.output_dir, "--env", "swap", "--seeds", "0,1"]
+    common += ["--rollout.n_episodes", "4"]
+    common += ["--rollout.amp", "none", "--rollout.compile", "false", "--threads", "1"]
+    common += ["--rollout.progress", "false"]
+    cfg = draccus.parse(EvaluateConfig, args=[*common, "--out", str(tmp_path / "one")])
+    recipe("recipes/evaluate.py")["main"](cfg)
+    proc = _torchrun("recipes/evaluate.py", *common, "--out", str(tmp_path / "two"))
+    text, _ = proc.communicate(timeout=300)
+    assert proc.returncode == 0, text
+    assert "(rank 1)" in text  # the second process rolled out a seed
+
+    one, two = (np.load(tmp_path / d / "trajectories.npz") for d in ("one", "two"))
+    assert sorted(one.files) == sorted(two.files) == ["mimicd_seed0", "mimicd_seed1"]
+    for name in one.files:
+        np.testing.assert_array_equal(one[name], two[name])
+    metrics = [json.loads((tmp_path / d / "metrics.json").read_text()) for d in ("one", "two")]
+    assert metrics[0]["results"] == metrics[1]["results"]
