@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
+import shutil
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -24,9 +25,12 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
+from mimicd import distributed
+from mimicd.data.lerobot_io import CARD_META_PATH
 from mimicd.data.official import position_episode
 from mimicd.data.reader import read_info
 from mimicd.data.writer import MultiAgentDatasetWriter
+from mimicd.distributed import SINGLE, World
 from mimicd.envs.experts import ExpertFailure, make_expert
 
 LOG_PATH = "meta/mimicd_collect.jsonl"
@@ -104,23 +108,115 @@ def collect(
     command: str | None = None,
     camera: str | None = None,
     image_size: int = 128,
+    world: World = SINGLE,
 ) -> CollectSummary:
     """Collect ``n_episodes`` expert demos of ``env`` into the dataset folder ``out``
-    (``camera``: lift only, also record that camera as a video feature)."""
-    t0, out = time.perf_counter(), Path(out)
-    options = (("camera", camera), ("image_size", image_size)) if camera else ()
-    expert = make_expert(env, **dict(options))
+    (``camera``: lift only, also record that camera as a video feature).
+
+    Under torchrun (``world``) rank r collects its contiguous block of the episodes into its
+    own shard (:func:`shard_folder`; ``resume`` continues the shards), and rank 0 then merges
+    the shards in order into ``out`` (:func:`mimicd.data.merge.merge_datasets`): since episode
+    i's seeds depend only on ``seed`` and i, the result is the one-process collection, frame
+    for frame. The summary returned is the whole dataset's on rank 0, the rank's own shard's
+    on the others."""
     if n_episodes < 1 or workers < 1:
         raise ValueError(f"need n_episodes >= 1 and workers >= 1, got {n_episodes}, {workers}")
+    args = (env, seed, workers, max_attempts, progress, command, camera, image_size)
+    if not world.distributed:
+        return _collect(range(n_episodes), Path(out), resume, *args)
+    out = Path(out)
+    if out.exists():  # every rank sees the same folder, so every rank stops here
+        raise FileExistsError(f"{out} already exists: a sharded collection writes a new folder")
+    block = shard_range(n_episodes, world)
+    error, summary = None, None
+    try:
+        summary = _collect(block, shard_folder(out, world), resume, *args)
+    except Exception as e:  # raised on every rank below, so none waits at the gather
+        error = e
+    reports = distributed.all_gather(None if error is None else repr(error), world)
+    if error is not None:
+        raise error
+    if any(reports):
+        raise RuntimeError(f"another rank failed: {next(r for r in reports if r)}")
+    failures = distributed.all_gather(summary.failure_reasons, world)
+    if world.main:
+        summary = _merge_shards(out, world, summary, failures, command)
+    distributed.barrier(world)
+    return summary
+
+
+def shard_range(n_episodes: int, world: World) -> range:
+    """Rank r's contiguous block of the episode indices 0 .. n − 1 (sizes differ by at most 1)."""
+    edges = [n_episodes * r // world.size for r in range(world.size + 1)]
+    return range(edges[world.rank], edges[world.rank + 1])
+
+
+def shard_folder(out: Path, world: World, rank: int | None = None) -> Path:
+    """Where rank ``rank`` (default this one) of a sharded collection writes its shard."""
+    rank = world.rank if rank is None else rank
+    return out.with_name(out.name + ".shards") / f"rank{rank:03d}-of-{world.size:03d}"
+
+
+def _merge_shards(out, world, summary, failures, command) -> CollectSummary:
+    """Rank 0: the shards merged in rank order into ``out``, under the card one process writes
+    (the first shard's, with the whole collection's counts)."""
+    from mimicd.data.merge import merge_datasets
+
+    t0 = time.perf_counter()
+    shards = [shard_folder(out, world, r) for r in range(world.size)]
+    card = json.loads((shards[0] / CARD_META_PATH).read_text())
+    total: Counter = Counter()
+    for f in failures:
+        total.update(f)
+    tasks = Counter(t for s in shards for t in read_info(s).episode_tasks)
+    card["provenance"]["collect"] |= {
+        "episodes": sum(tasks.values()),
+        "failed_attempts_last_run": dict(total),
+        "task_histogram": dict(sorted(tasks.items())),
+        "command": command,
+        "shards": world.size,
+    }
+    merge_datasets(shards, out, card=card)
+    shutil.rmtree(shards[0].parent)
+    info = read_info(out)
+    return CollectSummary(
+        root=out,
+        episodes=info.num_episodes,
+        written=info.num_episodes,
+        failures=sum(total.values()),
+        failure_reasons=dict(total),
+        tasks=dict(Counter(info.episode_tasks)),
+        wall_s=summary.wall_s + time.perf_counter() - t0,
+    )
+
+
+def _collect(
+    block: range,
+    out: Path,
+    resume: bool,
+    env: str,
+    seed: int,
+    workers: int,
+    max_attempts: int,
+    progress: bool,
+    command: str | None,
+    camera: str | None,
+    image_size: int,
+) -> CollectSummary:
+    """Episodes ``block`` (global indices: their seeds) into the dataset ``out``, whose episode
+    k is episode ``block[k]``."""
+    t0 = time.perf_counter()
+    options = (("camera", camera), ("image_size", image_size)) if camera else ()
+    expert = make_expert(env, **dict(options))
     if out.exists() and not resume:
         raise FileExistsError(f"{out} already exists: pass resume to continue it, or a new folder")
     writer = _open_writer(out, env, seed, expert, resume)
     start = writer.num_episodes
     log_lines = read_log(out, keep_below=start)
     failures: Counter = Counter()
-    todo = [(env, i, seed, max_attempts, options) for i in range(start, n_episodes)]
+    todo = [(env, block[k], seed, max_attempts, options) for k in range(start, len(block))]
     bar = tqdm(
-        total=n_episodes, initial=start, disable=not progress, desc=f"collect {env}", unit="demo"
+        total=len(block), initial=start, disable=not progress, desc=f"collect {env}", unit="demo"
     )
     try:
         with _pool(workers) as pool:
@@ -133,7 +229,8 @@ def collect(
                         f"({Counter(r['failures']).most_common(1)[0][0]})"
                     )
                 demo = r["demo"]
-                line = {k: r[k] for k in ("episode", "seed", "attempts")}
+                line = {k: r[k] for k in ("seed", "attempts")}
+                line = {"episode": r["episode"] - block.start, **line}  # this dataset's index
                 log_lines.append(json.dumps(line | {"task": demo.task, "info": demo.info}))
                 write_log(out, log_lines)  # first: a line past the data is dropped on resume
                 ep = demo.arrays if demo.arrays is not None else position_episode(demo.paths)

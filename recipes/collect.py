@@ -12,6 +12,10 @@ multi-agent LeRobot dataset.
         --workers 2 --camera frontview
     # after an interruption: the same command with --resume true continues where it stopped
     uv run python recipes/collect.py --env swap --n_episodes 300 --out DIR --resume true
+    # K processes (one machine or several: README "More than one machine"), each collecting a
+    # block of the episodes into its own shard; rank 0 merges the shards into --out
+    uv run torchrun --standalone --nproc_per_node=2 recipes/collect.py --env lift \
+        --n_episodes 100 --out DIR
 
 Episode i's seeds depend only on --seed and i, so any number of workers and any number of
 interruptions give the same dataset. Prints a summary (episodes, failed attempts retried, the
@@ -25,6 +29,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+from mimicd import distributed
 from mimicd.collect import collect
 from mimicd.envs.experts import EXPERTS
 
@@ -51,6 +56,7 @@ class CollectConfig:
 
 def main(cfg: CollectConfig):
     command = "uv run python recipes/collect.py " + shlex.join(sys.argv[1:])
+    world = distributed.init()  # under torchrun: a shard per process, merged at the end
     summary = collect(
         cfg.env,
         cfg.n_episodes,
@@ -63,8 +69,10 @@ def main(cfg: CollectConfig):
         command=command,
         camera=cfg.camera,
         image_size=cfg.image_size,
+        world=world,
     )
-    print(summary)
+    if world.main:
+        print(summary)
     return summary
 
 

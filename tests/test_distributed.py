@@ -216,3 +216,26 @@ def test_two_rank_evaluation_equals_one_process(tmp_path, trained):
         np.testing.assert_array_equal(one[name], two[name])
     metrics = [json.loads((tmp_path / d / "metrics.json").read_text()) for d in ("one", "two")]
     assert metrics[0]["results"] == metrics[1]["results"]
+
+
+def test_two_rank_collection_merges_to_the_one_process_dataset(tmp_path):
+    """Each rank collects a block of the episodes into its shard, rank 0 merges them: the
+    dataset one process collects with the same seeds, frame for frame."""
+    from mimicd.collect import collect, collected_seeds
+    from mimicd.data import load, read_info
+
+    one = tmp_path / "one"
+    collect("swap", 4, one, seed=5, progress=False)
+    two = tmp_path / "two"
+    args = ["--env", "swap", "--n_episodes", 4, "--seed", 5, "--out", two, "--progress", "false"]
+    proc = _torchrun("recipes/collect.py", *map(str, args))
+    text, _ = proc.communicate(timeout=300)
+    assert proc.returncode == 0, text
+    assert not two.with_name("two.shards").exists()  # merged, then removed
+
+    a, b = load(one), load(two)
+    assert a.batch_size == b.batch_size
+    for key in a.keys(include_nested=True, leaves_only=True):
+        assert torch.equal(a[key], b[key]), key
+    assert read_info(one).episode_tasks == read_info(two).episode_tasks
+    assert collected_seeds(one) == collected_seeds(two)

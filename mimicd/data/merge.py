@@ -39,8 +39,13 @@ def _same_spec(roots: list[Path]) -> DatasetSpec:
     return spec
 
 
-def merge_datasets(sources: Sequence[str | Path], out: str | Path) -> Path:
+def merge_datasets(
+    sources: Sequence[str | Path], out: str | Path, card: dict | None = None
+) -> Path:
     """Write the episodes of ``sources`` (in that order) as one new dataset ``out``.
+
+    ``card``: the card metadata of the result (description, provenance, license, tags);
+    default, one that names the sources and carries each one's provenance.
 
     Raises :class:`DatasetError` before writing anything when ``out`` exists, a source is not
     a complete mimicd dataset (an interrupted one: recover it first), or the sources' agents,
@@ -70,14 +75,14 @@ def merge_datasets(sources: Sequence[str | Path], out: str | Path) -> Path:
                 rec = json.loads(line)
                 rec = rec | {"episode": rec["episode"] + offset, "source": str(root)}
                 lines.append(json.dumps(rec))
-        card = root / CARD_META_PATH
-        meta = json.loads(card.read_text()) if card.exists() else {}
+        source_card = root / CARD_META_PATH
+        meta = json.loads(source_card.read_text()) if source_card.exists() else {}
         provenance.append({"source": str(root), "episodes": info.num_episodes, **meta})
         offset += info.num_episodes
     if lines:
         (out / LOG_PATH).write_text("".join(x + "\n" for x in lines))
     tags = sorted({t for p in provenance for t in p.get("tags", [])})
-    card = {
+    card = card or {
         "description": "Multi-agent demonstrations merged by mimicd from "
         + ", ".join(f"{p['source']} ({p['episodes']} episodes)" for p in provenance)
         + ".",
