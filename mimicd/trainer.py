@@ -201,7 +201,8 @@ class Trainer:
         torch.set_num_threads(cfg.num_threads or max(available_cores() // world.local_size, 1))
         self.amp = resolve_amp(cfg.amp, self.device)  # "auto" -> what this hardware runs fastest
         self.compiled = resolve_compile(cfg.compile, self.device, "train", cfg.steps)
-        torch.manual_seed(cfg.seed)  # dropout and anything else on the global RNG
+        # dropout and anything else on the global RNG (each rank its own stream)
+        torch.manual_seed(distributed.rank_seed(cfg.seed, world.rank))
         self.policy = policy.to(self.device).train()
         if self.compiled:
             compile_networks(policy)

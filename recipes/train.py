@@ -31,6 +31,7 @@ import draccus
 
 from mimicd import distributed
 from mimicd.config import TrainRunConfig
+from mimicd.data import resolve_dataset
 from mimicd.factory import make_policy
 from mimicd.run import make_dataset, make_trainer, output_dir, prepare_output
 from mimicd.trainer import resolve_device
@@ -40,10 +41,12 @@ def write_config(cfg: TrainRunConfig) -> None:
     out = prepare_output(cfg)
     with open(out / "config.yaml", "w") as f:  # reusable as --config_path
         draccus.dump(cfg, f)
+    resolve_dataset(cfg.dataset)  # an import or download happens once, before the others read
 
 
 def main(cfg: TrainRunConfig):
-    # under torchrun: rank 0 checks and creates the run folder, the others wait for it
+    # under torchrun: rank 0 checks and creates the run folder (and imports or downloads the
+    # dataset), the others wait for it
     world = distributed.init(cfg.train.dist_backend, resolve_device(cfg.train.device))
     distributed.on_main_first(lambda: write_config(cfg), world)
     out = output_dir(cfg)

@@ -204,8 +204,8 @@ class Session:
         return True
 
     def save(self) -> None:
-        if self.driver.count < 1:
-            self.echo("nothing recorded yet: drive, then Enter saves")
+        if self.driver.count < 2:  # a dataset episode has at least 2 frames
+            self.echo("too short to save (2 steps at least): drive, then Enter saves")
             return
         task = self.driver.tasks[self.task]
         score = self.driver.score()
