@@ -167,9 +167,9 @@ def test_swap_sigkill_keeps_saved_episodes_and_resume_continues(display, tmp_pat
     op.proc.send_signal(signal.SIGKILL)
     op.proc.wait()
 
-    assert recover(out) == 2
-    ds = LeRobotDataset("local/swap", root=out)
+    ds = LeRobotDataset("local/swap", root=out)  # as the kill left it: every save is flushed
     assert ds.num_episodes == 2
+    assert recover(out) == 0  # nothing saved was waiting in mimicd's journal
     first, second = _episodes(out)
     x = first["agents", "action"][:, 0, 0].numpy()
     assert (np.diff(x) >= -1e-6).all() and x[-1] - x[0] > 0.5  # +x (right) while held

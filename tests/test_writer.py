@@ -373,3 +373,31 @@ def test_camera_frames_are_video_features_that_resume_and_recovery_keep(tmp_path
         ds = LeRobotDataset("local/ds", root=path)
         assert (ds.num_episodes, ds.num_frames) == (3, 18) and verify(path)
         assert np.abs(decoded(path, 14) - frames[2][3]).mean() < 12
+
+
+def test_flush_makes_saved_episodes_readable_and_writing_goes_on(tmp_path):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    root, spec, rng = tmp_path / "ds", make_spec(), np.random.default_rng(0)
+    w = MultiAgentDatasetWriter.create(root, spec, tasks=["t0"])
+    episodes = [random_episode(spec, n, rng) for n in (6, 7, 8)]
+    for ep in episodes[:2]:
+        w.add_episode(ep["state"], ep["action"], task="t0", goal=ep["goal"])
+    w.flush()
+    assert LeRobotDataset("local/ds", root=root).num_episodes == 2  # complete on disk now
+    ep = episodes[2]
+    w.add_frame(
+        {a: v[0] for a, v in ep["state"].items()},
+        {a: v[0] for a, v in ep["action"].items()},
+        goal={a: v[0] for a, v in ep["goal"].items()},
+    )
+    with pytest.raises(DatasetError, match="between episodes"):
+        w.flush()
+    w.clear_episode()
+    w.add_episode(ep["state"], ep["action"], task="t0", goal=ep["goal"])
+    w.close()
+    td = load(root)
+    assert read_info(root).episode_lengths == (6, 7, 8)
+    np.testing.assert_array_equal(
+        td["agents", "action"][td["episode"] == 2, 0].numpy(), ep["action"]["agent_0"]
+    )

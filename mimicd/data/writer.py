@@ -229,6 +229,22 @@ class MultiAgentDatasetWriter:
         journal.record(self.root, index, arrays, task)
         return index
 
+    def flush(self) -> None:
+        """Make every episode saved so far readable now, by any LeRobot reader: finalize
+        LeRobot's files, the card and the seal as :meth:`close` does, then go on appending
+        (later episodes go to new data files). Between episodes only. A recorder that a person
+        may kill at any moment calls it after each save (``recipes/teleop.py``)."""
+        if self._frames:
+            raise DatasetError(
+                f"{self.root}: flush() goes between episodes; episode {self.num_episodes} has "
+                f"{len(self._frames)} unsaved frames"
+            )
+        repo_id = self._ds.repo_id
+        self.close()
+        self._ds = lerobot_dataset().resume(repo_id, root=self.root)
+        journal.begin(self.root)
+        self._closed = False
+
     # --- closing ------------------------------------------------------------------------------
     def update_card(self, **fields) -> None:
         """Merge ``fields`` into the dataset-card metadata (written to README.md on close)."""

@@ -10,8 +10,10 @@ drawn. So every recorded episode starts at a reset, and its seed and actions rep
 Episode i's scenes are drawn from ``episode_seed(seed, i, r)`` (:mod:`mimicd.collect`), r
 counting the scenes shown for it, and the seed of each saved episode is logged in
 ``meta/mimicd_collect.jsonl`` as the scripted collections log theirs. Frames go through
-:class:`~mimicd.data.MultiAgentDatasetWriter`: a session killed at any point keeps every saved
-episode (recover it, or ``--resume true`` to continue with the next index).
+:class:`~mimicd.data.MultiAgentDatasetWriter`, flushed after every save: a session killed at
+any point leaves every saved episode in a folder the stock ``LeRobotDataset`` opens
+(``--resume true`` continues it with the next index; mimicd's own reader asks for
+``mimicd.data.recover`` first, which completes the interrupted writing session).
 
 With a policy (``policy`` and ``human``), the person drives one agent and the trained
 decentralized policies drive every other agent, each from its own observation
@@ -213,6 +215,7 @@ class Session:
         line = {"episode": index, "seed": self.current_seed, "attempts": 1, "task": task}
         self.log_lines.append(json.dumps(line | {"info": _plain(score)}))
         write_log(self.writer.root, self.log_lines)
+        self.writer.flush()  # complete on disk now: a kill from here on loses nothing saved
         self.summary.saved.append(index)
         self.summary.scores.append(score)
         self.echo(f"saved episode {index} ({self.driver.count} frames, {task}): {score}")
