@@ -41,12 +41,11 @@ class TeleopConfig:
     seed: int = 0  # base seed of the scenes: episode i, scene r is episode_seed(seed, i, r)
     policy: str | None = None  # a trained run, pretrained folder or Hub id: drives all but --human
     human: str | None = None  # with --policy: the agent the person drives (agent_0, ...)
-    amp: str = "auto"  # with --policy: bf16 planning where the CPU has native bf16 | bf16 | none
+    amp: str = "auto"  # with --policy: planning auto (bf16 where native) | bf16 | none
     view: bool = True  # the window: a live plot (swap, road) or the MuJoCo viewer (lift)
     realtime: bool = True  # pace the steps at the control rate (swap, road 10 Hz; lift 20 Hz)
     max_episodes: int | None = None  # stop after saving this many episodes (default: until Esc)
-    speed: float | None = None  # top speed: planar, a fraction of the step limit (default 1);
-    # lift, m/s (default 0.15)
+    speed: float | None = None  # top speed: planar, of the step limit (1); lift, m/s (0.15)
     turn: float = 0.8  # lift: top rotation rate (rad/s)
     camera: str | None = None  # lift: also record this robosuite camera as a video feature
     image_size: int = 128  # lift: camera frame size (pixels, square)
