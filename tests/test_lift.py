@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 import torch
-from conftest import run_recipe
+from conftest import recipe, run_recipe
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from scipy.spatial.transform import Rotation
 from torchrl.envs.utils import check_env_specs
@@ -225,8 +225,9 @@ def test_collected_lift_demo_loads_and_replays_bit_identically(tmp_path):
     )
     assert "largest state difference from the record 0.00e+00" in proc.stdout, proc.stdout
     assert "overall True" in proc.stdout and video.stat().st_size > 10_000
-    bad = run_recipe("recipes/replay.py", "--dataset", out, "--episode", 5, check=False)
-    assert bad.returncode == 2 and "episodes 0..0" in bad.stderr
+    replay = recipe("recipes/replay.py")  # in process: a subprocess costs its imports again
+    with pytest.raises(ValueError, match=r"episodes 0\.\.0"):
+        replay["main"](replay["ReplayConfig"](dataset=str(out), episode=5))
 
 
 @pytest.mark.parametrize("other_states", [True, False])
