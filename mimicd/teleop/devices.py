@@ -163,6 +163,7 @@ def keyboard_class():
 
         def close(self) -> None:
             self.listener.stop()
+            self.listener.join(timeout=5)  # its last X call done before the display goes
 
     return HeldKeyboard
 
