@@ -26,14 +26,12 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from mimicd import distributed
-from mimicd.data.lerobot_io import CARD_META_PATH
+from mimicd.data.lerobot_io import CARD_META_PATH, LOG_PATH, read_log, write_log
 from mimicd.data.official import position_episode
 from mimicd.data.reader import read_info
 from mimicd.data.writer import MultiAgentDatasetWriter
 from mimicd.distributed import SINGLE, World
 from mimicd.envs.experts import ExpertFailure, make_expert
-
-LOG_PATH = "meta/mimicd_collect.jsonl"
 
 
 def episode_seed(seed: int, episode: int, attempt: int) -> int:
@@ -128,16 +126,9 @@ def collect(
     if out.exists():  # every rank sees the same folder, so every rank stops here
         raise FileExistsError(f"{out} already exists: a sharded collection writes a new folder")
     block = shard_range(n_episodes, world)
-    error, summary = None, None
-    try:
-        summary = _collect(block, shard_folder(out, world), resume, *args)
-    except Exception as e:  # raised on every rank below, so none waits at the gather
-        error = e
-    reports = distributed.all_gather(None if error is None else repr(error), world)
-    if error is not None:
-        raise error
-    if any(reports):
-        raise RuntimeError(f"another rank failed: {next(r for r in reports if r)}")
+    summary = distributed.together(
+        lambda: _collect(block, shard_folder(out, world), resume, *args), world
+    )
     failures = distributed.all_gather(summary.failure_reasons, world)
     if world.main:
         summary = _merge_shards(out, world, summary, failures, command)
@@ -298,23 +289,6 @@ def _pool(workers: int):
     if workers == 1:
         return _NoPool()
     return mp.get_context("spawn").Pool(workers)
-
-
-def read_log(root: Path, keep_below: int) -> list[str]:
-    """The per-episode log lines of a dataset (``meta/mimicd_collect.jsonl``), those of the
-    episodes below ``keep_below`` (a line past the data is left by an interrupted write)."""
-    path = root / LOG_PATH
-    if not path.exists():
-        return []
-    lines = [ln for ln in path.read_text().splitlines() if ln.strip()]
-    return [ln for ln in lines if json.loads(ln)["episode"] < keep_below]
-
-
-def write_log(root: Path, lines: list[str]) -> None:
-    """Replace the per-episode log with ``lines`` (atomically)."""
-    tmp = root / (LOG_PATH + ".tmp")
-    tmp.write_text("".join(ln + "\n" for ln in lines))
-    tmp.replace(root / LOG_PATH)
 
 
 def _provenance(env, seed, expert, tasks, failures, command, n) -> dict:

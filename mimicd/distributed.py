@@ -104,22 +104,30 @@ def _on_backend(t: torch.Tensor) -> torch.Tensor:
     return t
 
 
-def on_main_first(fn, world: World):
-    """Run ``fn`` on rank 0 (e.g. checking and creating the run folder), then let the others
-    go on; an error there is raised on every rank, so none waits for it at a collective."""
-    error = None
-    if world.main:
+def together(fn, world: World, main_only: bool = False):
+    """Run ``fn`` on every rank (or on rank 0 alone), and make a failure everyone's: an error
+    on any rank is raised on every rank, so none waits for the failed one at a collective.
+    Returns ``fn``'s result (None where it did not run)."""
+    error, result = None, None
+    if world.main or not main_only:
         try:
             result = fn()
         except Exception as e:  # re-raised below, after the others heard of it
             error = e
     if world.distributed:
-        message = all_gather(None if error is None else f"{type(error).__name__}: {error}", world)
-        if error is None and message[0] is not None:
-            raise RuntimeError(f"rank 0 stopped the run: {message[0]}")
+        reports = all_gather(None if error is None else f"{type(error).__name__}: {error}", world)
+        failed = [(r, m) for r, m in enumerate(reports) if m is not None]
+        if error is None and failed:
+            raise RuntimeError(f"rank {failed[0][0]} stopped the run: {failed[0][1]}")
     if error is not None:
         raise error
-    return result if world.main else None
+    return result
+
+
+def on_main_first(fn, world: World):
+    """Run ``fn`` on rank 0 (e.g. checking and creating the run folder), then let the others
+    go on (:func:`together`)."""
+    return together(fn, world, main_only=True)
 
 
 def all_gather(obj, world: World) -> list:

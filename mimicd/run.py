@@ -182,7 +182,9 @@ def make_trainer(
     restored from the run's newest checkpoint on ``resume``, or from the weights of
     ``init_from``."""
     n_params = sum(p.numel() for p in policy.parameters())
-    if not distributed.from_env().main:
+    # under torchrun: each rank its share of the global batch, from its own generator
+    world = distributed.init(cfg.train.dist_backend, resolve_device(cfg.train.device))
+    if not world.main:
         echo = lambda _: None  # noqa: E731  (rank 0 speaks for the run)
     echo(
         f"{cfg.policy.label} on {data.root}: {data.num_episodes} episodes, "
@@ -191,8 +193,6 @@ def make_trainer(
     )
     cfg = resolved(cfg)  # the run config records the precision and compilation chosen
     run_config = to_dict(cfg) | {"output_dir": str(out)}
-    # under torchrun: each rank its share of the global batch, from its own generator
-    world = distributed.init(cfg.train.dist_backend, resolve_device(cfg.train.device))
     batch = distributed.split_batch(cfg.train.batch_size, world)
     sampler_gen = torch.Generator().manual_seed(distributed.rank_seed(cfg.train.seed, world.rank))
     sampler = WindowSampler(

@@ -38,13 +38,7 @@ from torch.optim.swa_utils import AveragedModel
 from tqdm.auto import tqdm
 
 from mimicd import distributed
-from mimicd.checkpoint import (
-    Checkpointer,
-    StateOf,
-    generators_state,
-    load_weights,
-    resolve_checkpoint,
-)
+from mimicd.checkpoint import Checkpointer, generators_state, load_weights, resolve_checkpoint
 from mimicd.config import TrainConfig, WandbConfig
 from mimicd.data.windows import WindowSampler
 from mimicd.distributed import SINGLE, World
@@ -140,32 +134,31 @@ class JointLoss(torch.nn.Module):
         return dict(self.policy(batch, generator=generator).items())
 
 
-def rank_generators(gens: dict[str, torch.Generator], world: World) -> StateOf:
-    """The generators of every rank, as one checkpoint entry (``rank_<r>`` -> their states);
-    :meth:`Trainer.save` gathers them, and on resume each rank takes its own."""
-    gathered: dict = {}
+class RankGenerators:
+    """The generators of every rank, as one checkpoint entry (``rank_<r>`` -> their states):
+    :meth:`gather` collects them before a save (every rank takes part), and on resume each
+    rank takes its own."""
 
-    def get():
-        return gathered
+    def __init__(self, gens: dict[str, torch.Generator], world: World):
+        self.gens, self.world = gens, world
+        self.gathered: dict = {}
 
-    def set_(state):
-        if len(state) != world.size:
+    def gather(self) -> None:
+        local = {name: g.get_state() for name, g in self.gens.items()}
+        states = distributed.all_gather(local, self.world)
+        self.gathered = {f"rank_{r}": s for r, s in enumerate(states)}
+
+    def state_dict(self) -> dict:
+        return self.gathered
+
+    def load_state_dict(self, state: dict) -> None:
+        if len(state) != self.world.size:
             raise ValueError(
                 f"the checkpoint holds the generators of {len(state)} processes; resume it with "
                 f"the same number (--nproc_per_node x --nnodes = {len(state)})"
             )
-        for name, g in gens.items():
-            g.set_state(state[f"rank_{world.rank}"][name].cpu())
-
-    def gather():
-        local = {name: g.get_state() for name, g in gens.items()}
-        gathered.clear()
-        for r, states in enumerate(distributed.all_gather(local, world)):
-            gathered[f"rank_{r}"] = states
-
-    state = StateOf(get, set_)
-    state.gather = gather
-    return state
+        for name, g in self.gens.items():
+            g.set_state(state[f"rank_{self.world.rank}"][name].cpu())
 
 
 class Trainer:
@@ -234,7 +227,7 @@ class Trainer:
         self.state = {"step": 0, "run_id": uuid.uuid4().hex[:8]}
         gens = {"sampler": sampler.generator, "noise": self.noise_gen}
         if world.distributed:
-            self.generators = rank_generators(gens, world)
+            self.generators = RankGenerators(gens, world)
         else:
             self.generators = generators_state(gens)
         checkpointer.attach(

@@ -22,6 +22,9 @@ from mimicd.data.schema import DatasetError, DatasetSpec
 
 log = logging.getLogger(__name__)
 CARD_META_PATH = "meta/mimicd_card.json"
+# one JSON line per episode (its seed, attempts, task, score), beside the data of a dataset
+# mimicd collected or recorded (mimicd.collect, mimicd.teleop)
+LOG_PATH = "meta/mimicd_collect.jsonl"
 
 
 def lerobot_dataset():
@@ -132,3 +135,20 @@ def write_card(root: Path) -> None:
 
     card = create_lerobot_dataset_card(dataset_info=load_info(root), **card_fields(root))
     card.save(root / "README.md")
+
+
+def read_log(root: Path, keep_below: int) -> list[str]:
+    """The per-episode log lines of a dataset (:data:`LOG_PATH`), those of the episodes below
+    ``keep_below`` (a line past the data is left by an interrupted write)."""
+    path = Path(root) / LOG_PATH
+    if not path.exists():
+        return []
+    lines = [ln for ln in path.read_text().splitlines() if ln.strip()]
+    return [ln for ln in lines if json.loads(ln)["episode"] < keep_below]
+
+
+def write_log(root: Path, lines: list[str]) -> None:
+    """Replace the per-episode log with ``lines`` (atomically)."""
+    tmp = Path(root) / (LOG_PATH + ".tmp")
+    tmp.write_text("".join(ln + "\n" for ln in lines))
+    tmp.replace(Path(root) / LOG_PATH)

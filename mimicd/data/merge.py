@@ -19,11 +19,9 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from mimicd.data import integrity
-from mimicd.data.lerobot_io import CARD_META_PATH, write_card
+from mimicd.data.lerobot_io import CARD_META_PATH, read_log, write_card, write_log
 from mimicd.data.reader import read_info
 from mimicd.data.schema import DatasetError, DatasetSpec
-
-LOG_PATH = "meta/mimicd_collect.jsonl"  # mimicd.collect.LOG_PATH (not imported: no env deps)
 
 
 def _same_spec(roots: list[Path]) -> DatasetSpec:
@@ -69,18 +67,17 @@ def merge_datasets(
     spec.write_meta(out)
     lines, offset, provenance = [], 0, []
     for root, info in zip(roots, infos, strict=True):
-        log = root / LOG_PATH
-        for line in log.read_text().splitlines() if log.exists() else ():
-            if line.strip():
-                rec = json.loads(line)
-                rec = rec | {"episode": rec["episode"] + offset, "source": str(root)}
-                lines.append(json.dumps(rec))
+        for line in read_log(root, keep_below=info.num_episodes):
+            rec = json.loads(line)
+            lines.append(
+                json.dumps(rec | {"episode": rec["episode"] + offset, "source": str(root)})
+            )
         source_card = root / CARD_META_PATH
         meta = json.loads(source_card.read_text()) if source_card.exists() else {}
         provenance.append({"source": str(root), "episodes": info.num_episodes, **meta})
         offset += info.num_episodes
     if lines:
-        (out / LOG_PATH).write_text("".join(x + "\n" for x in lines))
+        write_log(out, lines)
     tags = sorted({t for p in provenance for t in p.get("tags", [])})
     card = card or {
         "description": "Multi-agent demonstrations merged by mimicd from "

@@ -66,19 +66,16 @@ class PlanarDriver:
         """What a policy plans from: the environment's TensorDict, batch ``[1]``."""
         return self.td
 
-    def human_action(self, i: int, command: Command, coupled: bool = False) -> np.ndarray:
-        pos = self.state_array()[i]
+    def human_actions(self, active: int, command: Command, coupled: bool) -> dict[int, np.ndarray]:
+        """The driven agent's waypoint (one agent at a time: ``coupled`` is the lift's)."""
         step = command.translation[:2] * self.speed
         norm = np.linalg.norm(step)
         if norm > self.speed:  # a diagonal moves no faster than a straight line
             step = step * self.speed / norm
-        return (pos + step).astype(np.float32)
+        return {active: (self.state_array()[active] + step).astype(np.float32)}
 
     def hold_action(self, i: int) -> np.ndarray:
         return self.state_array()[i].astype(np.float32)
-
-    def human_actions(self, active: int, command: Command, coupled: bool) -> dict[int, np.ndarray]:
-        return {active: self.human_action(active, command)}
 
     def frame(self) -> dict:
         """The recorded frame's observation part, before this step's actions."""

@@ -32,7 +32,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mimicd.collect import LOG_PATH, collect_provenance, episode_seed, read_log, write_log
+from mimicd.collect import collect_provenance, episode_seed
+from mimicd.data.lerobot_io import read_log, write_log
 from mimicd.data.writer import MultiAgentDatasetWriter
 from mimicd.teleop.devices import Command
 
@@ -213,7 +214,7 @@ class Session:
         score = self.driver.score()
         index = self.writer.save_episode(task=task)
         line = {"episode": index, "seed": self.current_seed, "attempts": 1, "task": task}
-        self.log_lines.append(json.dumps(line | {"info": _plain(score)}))
+        self.log_lines.append(json.dumps(line | {"info": score}))
         write_log(self.writer.root, self.log_lines)
         self.writer.flush()  # complete on disk now: a kill from here on loses nothing saved
         self.summary.saved.append(index)
@@ -273,17 +274,4 @@ class Session:
         return self.summary
 
 
-def _plain(value):
-    """Scores as JSON: numpy and torch scalars to Python numbers."""
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, (np.generic, torch.Tensor)):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    return value
-
-
-__all__ = ["LOG_PATH", "Session", "SessionSummary", "check_pairing", "open_dataset"]
+__all__ = ["Session", "SessionSummary", "check_pairing", "open_dataset"]

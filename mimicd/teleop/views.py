@@ -19,7 +19,7 @@ import numpy as np
 class PlanarView:
     """A live plot of one planar episode: obstacles, goals, each agent and its trail."""
 
-    def __init__(self, driver, every: int = 1):
+    def __init__(self, driver):
         import matplotlib
 
         if matplotlib.get_backend().lower() == "agg":
@@ -28,7 +28,7 @@ class PlanarView:
 
         for name in [k for k in matplotlib.rcParams if k.startswith("keymap.")]:
             matplotlib.rcParams[name] = []
-        self.plt, self.driver, self.every, self.calls = plt, driver, every, 0
+        self.plt, self.driver = plt, driver
         cfg = driver.env.cfg
         self.fig, self.ax = plt.subplots(figsize=(7, 5))
         self.fig.canvas.manager.set_window_title(f"mimicd teleop: {driver.name}")
@@ -50,9 +50,6 @@ class PlanarView:
         plt.show(block=False)
 
     def __call__(self, status: str) -> None:
-        self.calls += 1
-        if self.calls % self.every:
-            return
         from mimicd import keys
 
         d = self.driver
