@@ -10,7 +10,8 @@ recorded seed (``meta/mimicd_collect.jsonl``), filmed by an offscreen camera (OS
 machine; about 50 ms a frame, so ``--fps`` films every k-th state). The simulation is
 deterministic, so the replay must reproduce the recorded states: the
 largest state difference is printed, with the episode's lift/overall success as scored on the
-replay. Swap and road: the recorded paths are animated.
+replay. ``--frames N`` replays only the first N frames: a quick check of a record, scored on
+that prefix. Swap and road: the recorded paths are animated.
 """
 
 from __future__ import annotations
@@ -30,10 +31,13 @@ class ReplayConfig:
     camera: str = "frontview"  # lift: a robosuite camera (frontview, birdview, agentview, ...)
     size: int = 256  # lift: square frame size (pixels)
     fps: float = 10.0  # lift: video frame rate (the demos run at 20 Hz; every k-th state)
+    frames: int | None = None  # lift: replay only the episode's first FRAMES frames (default all)
 
     def __post_init__(self):
         if self.episode < 0 or self.size < 16 or self.fps <= 0:
             raise ValueError("--episode must be >= 0, --size >= 16 and --fps > 0")
+        if self.frames is not None and self.frames < 2:
+            raise ValueError(f"--frames {self.frames}: a replay needs at least 2 frames")
 
 
 def _episode(td, episode: int, num_episodes: int):
@@ -80,6 +84,8 @@ def main(cfg: ReplayConfig):
 
     actions = np.stack([ep[a, "action"].numpy() for a in names], 1)  # [T, N, D]
     states = np.stack([ep[a, "observation", "state"].numpy() for a in names], 1)
+    if cfg.frames is not None:  # a prefix: the simulation is deterministic step by step
+        actions, states = actions[: cfg.frames], states[: cfg.frames]
     every = max(1, round(spec.fps / cfg.fps))
     # frames: every `every` steps
     env = LiftEnv(collected_config(root, steps=len(actions)), offscreen=True)
@@ -95,7 +101,8 @@ def main(cfg: ReplayConfig):
     gap = float(np.abs(replayed - states).max())
     print(
         f"{cfg.out}: episode {cfg.episode} of {root} ({ep['task'][0].item()} task index), "
-        f"{len(frames)} frames; largest state difference from the record {gap:.2e}; "
+        f"{len(states)} states, {len(frames)} filmed; largest state difference from the "
+        f"record {gap:.2e}; "
         f"lift {result['lift']}, overall {result['overall']}, side {result['side']}"
     )
     return cfg.out

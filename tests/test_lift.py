@@ -189,7 +189,7 @@ def test_offscreen_camera_renders_the_scene():
         cam.close()
 
 
-def test_collected_lift_demo_loads_and_replays_bit_identically(tmp_path):
+def test_collected_lift_demo_loads_and_replays_bit_identically(tmp_path, capsys):
     out = tmp_path / "lift"
     summary = collect("lift", 1, out, progress=False)
     assert summary.episodes == 1 and summary.tasks == {"pass near agent_1": 1}
@@ -209,23 +209,15 @@ def test_collected_lift_demo_loads_and_replays_bit_identically(tmp_path):
     assert float(np.degrees(angle.magnitude()).max()) < 10.0
     stock = LeRobotDataset("local/lift", root=out)  # the stock reader, offline
     assert stock.num_episodes == 1 and stock[0]["observation.state.agent_0"].shape == (10,)
+    # the replay of a prefix (in process: a subprocess costs its imports again; the whole
+    # episode would cost another 700 simulated steps)
+    replay = recipe("recipes/replay.py")
     video = tmp_path / "replay.mp4"
-    proc = run_recipe(
-        "recipes/replay.py",
-        "--dataset",
-        out,
-        "--episode",
-        0,
-        "--out",
-        video,
-        "--size",
-        64,
-        "--fps",
-        1,
-    )
-    assert "largest state difference from the record 0.00e+00" in proc.stdout, proc.stdout
-    assert "overall True" in proc.stdout and video.stat().st_size > 10_000
-    replay = recipe("recipes/replay.py")  # in process: a subprocess costs its imports again
+    cfg = replay["ReplayConfig"](dataset=str(out), episode=0, out=video, size=64, fps=1, frames=150)
+    replay["main"](cfg)
+    printed = capsys.readouterr().out
+    assert "150 states, 8 filmed; largest state difference from the record 0.00e+00" in printed
+    assert video.stat().st_size > 5_000
     with pytest.raises(ValueError, match=r"episodes 0\.\.0"):
         replay["main"](replay["ReplayConfig"](dataset=str(out), episode=5))
 
@@ -330,7 +322,7 @@ TINY_LIFT_EVALUATION = ["--lift.placements", 1, "--lift.workers", 1, "--lift.con
 TINY_LIFT_EVALUATION += ["--lift.videos", 0]
 
 
-def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path):
+def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path, capsys):
     """A (barely trained) policy runs the lift evaluation end to end: its placements are checked
     against the demos' seeds, an episode is a pure function of (placement, seed), the worker
     processes give the same episodes as the main process, and the table, records and video are
@@ -350,7 +342,7 @@ def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path):
     from mimicd.run import load_policy
 
     root = Path(__file__).resolve().parents[1] / "datasets/lift_expert"
-    proc = run_recipe(  # trains MIMIC-D and BC on the shipped demos, 5x subsampled, and evaluates
+    run_recipe(  # trains MIMIC-D and BC on the shipped demos, 5x subsampled, and evaluates
         "recipes/reproduce.py",
         "--env",
         "lift",
@@ -409,21 +401,21 @@ def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path):
     from mimicd.pretrained import CARD, check_card, export
 
     folder = export(run_dir, tmp_path / "pretrained")  # a shipped-model folder, and its card
-    proc = run_recipe(
-        "recipes/evaluate.py",
-        "--checkpoint",
-        folder,
-        "--seeds",
-        0,
-        *TINY_LIFT_EVALUATION,
-        "--rollout.progress",
-        "false",
-        "--out",
-        tmp_path / "recipe",
-        "--card",
-        "true",
+    evaluate = recipe("recipes/evaluate.py")  # in process: a subprocess costs its imports again
+    tiny = LiftEvalConfig(placements=1, workers=1, control_steps=10, videos=0)
+    capsys.readouterr()
+    evaluate["main"](
+        evaluate["EvaluateConfig"](
+            checkpoint=str(folder),
+            seeds="0",
+            lift=tiny,
+            rollout=RolloutConfig(progress=False),
+            out=str(tmp_path / "recipe"),
+            card=True,
+        )
     )
-    assert "| mimicd | 1 | 1 |" in proc.stdout, proc.stdout
+    printed = capsys.readouterr().out
+    assert "| mimicd | 1 | 1 |" in printed, printed
     records = (tmp_path / "recipe/episodes.jsonl").read_text().splitlines()
     assert len(records) == 1 and json.loads(records[0])["placement"] == 1_000_000
     card = (folder / CARD).read_text()
