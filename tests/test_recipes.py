@@ -82,6 +82,8 @@ PRESETS = {
     "road_mimicd_w128": ("diffusion", "official:road", 50_000, True, "independent"),
     "lift_mimicd": ("diffusion", "datasets/lift_expert", 500_000, True, "independent"),
     "lift_vanilla": ("diffusion", "datasets/lift_expert", 500_000, False, "independent"),
+    "lift_bc": ("bc", "datasets/lift_expert", 50_000, True, "independent"),
+    "lift_magail": ("magail", "datasets/lift_expert", 50_000, True, "independent"),
     "smoke": ("diffusion", "datasets/swap_expert", 20, True, "independent"),
 }
 
@@ -112,9 +114,13 @@ def test_presets_parse_to_their_documented_values(preset):
         assert d.network.width == (128 if preset.stem.endswith("w128") or lift else 256)
         paper_run = preset.stem.endswith(("paper", "w128"))
         assert d.loss.condition_dropout == (0.0 if paper_run or lift else 0.2)
-    if preset.stem.startswith("lift"):  # 5x subsampled, h = 10 of H = 25, the handles seen
-        assert cfg.policy.frame_stride == 5 and cfg.policy.observation.environment_state
-        assert d.execution.n_action_steps == 10
+    if preset.stem.startswith("lift"):  # 5x subsampled, the handles seen, now and at the start
+        obs = cfg.policy.observation
+        assert cfg.policy.frame_stride == 5 and obs.environment_state and obs.environment_start
+        if method == "diffusion":  # h = 10 of H = 25
+            assert d.execution.n_action_steps == 10
+        else:  # a replan every policy step
+            assert getattr(cfg.policy, method).n_action_steps == 1
     else:
         assert cfg.policy.frame_stride == 1
     assert (cfg.train.amp, cfg.train.compile) == ("auto", "auto")  # chosen from the hardware
