@@ -318,8 +318,8 @@ def test_shipped_lift_demos_lift_and_carry_the_pot_in_both_modes():
 
 
 # one placement of 10 control steps, in the main process, nothing filmed
-TINY_LIFT_EVALUATION = ["--lift.placements", 1, "--lift.workers", 1, "--lift.control_steps", 10]
-TINY_LIFT_EVALUATION += ["--lift.videos", 0]
+TINY_LIFT = {"placements": 1, "workers": 1, "control_steps": 10, "videos": 0}
+TINY_LIFT_EVALUATION = [x for k, v in TINY_LIFT.items() for x in (f"--lift.{k}", v)]  # its flags
 
 
 def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path, capsys):
@@ -402,13 +402,12 @@ def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path, capsys
 
     folder = export(run_dir, tmp_path / "pretrained")  # a shipped-model folder, and its card
     evaluate = recipe("recipes/evaluate.py")  # in process: a subprocess costs its imports again
-    tiny = LiftEvalConfig(placements=1, workers=1, control_steps=10, videos=0)
     capsys.readouterr()
     evaluate["main"](
         evaluate["EvaluateConfig"](
             checkpoint=str(folder),
             seeds="0",
-            lift=tiny,
+            lift=LiftEvalConfig(**TINY_LIFT),
             rollout=RolloutConfig(progress=False),
             out=str(tmp_path / "recipe"),
             card=True,

@@ -117,16 +117,15 @@ def test_presets_parse_to_their_documented_values(preset):
     if preset.stem.startswith("lift"):  # 5x subsampled, the handles seen, now and at the start
         obs = cfg.policy.observation
         assert cfg.policy.frame_stride == 5 and obs.environment_state and obs.environment_start
-        if method == "diffusion":  # h = 10 of H = 25
+        if method == "diffusion":  # h = 10 of H = 25 (BC and MA-GAIL: below)
             assert d.execution.n_action_steps == 10
-        else:  # a replan every policy step
-            assert getattr(cfg.policy, method).n_action_steps == 1
     else:
         assert cfg.policy.frame_stride == 1
     assert (cfg.train.amp, cfg.train.compile) == ("auto", "auto")  # chosen from the hardware
     if method in ("bc", "magail"):
         assert cfg.train.ema_decay == 0.0
-        assert getattr(cfg.policy, method).horizon == 1
+        baseline = getattr(cfg.policy, method)
+        assert (baseline.horizon, baseline.n_action_steps) == (1, 1)  # a replan every step
 
 
 def test_convert_and_inspect(reference, tmp_path, capsys):
