@@ -252,8 +252,13 @@ def _collect(
 def _open_writer(out: Path, env: str, seed: int, expert, resume: bool) -> MultiAgentDatasetWriter:
     """Resume the dataset at ``out`` (collected with the same env and seed), or create it."""
     if resume and out.exists():
-        writer = MultiAgentDatasetWriter.resume(out)
         made_with = collect_provenance(out)
+        if is_teleoperated(made_with):
+            raise ValueError(
+                f"{out} holds teleoperated episodes ({made_with['generator']}); scripted "
+                "episodes go to a dataset of their own (recipes/merge.py combines the two)"
+            )
+        writer = MultiAgentDatasetWriter.resume(out)
         if made_with.get("env") != env or made_with.get("seed") != seed:
             writer.close()
             raise ValueError(
@@ -315,6 +320,12 @@ def collect_provenance(root: str | Path) -> dict:
     card = Path(root) / "meta/mimicd_card.json"
     meta = json.loads(card.read_text()) if card.exists() else {}
     return meta.get("provenance", {}).get("collect", {})
+
+
+def is_teleoperated(provenance: dict) -> bool:
+    """Whether a collection's provenance (:func:`collect_provenance`) is a teleop session's
+    (``recipes/teleop.py``) rather than a scripted expert's."""
+    return str(provenance.get("generator", "")).startswith("teleop")
 
 
 def collected_seeds(root: str | Path) -> set[int]:

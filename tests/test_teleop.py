@@ -300,3 +300,25 @@ def test_coupled_arms_move_as_one_rigid_body():
         assert list(one) == [1]  # one arm at a time: only the active one moves
     finally:
         d.close()
+
+
+def test_scripted_and_teleoperated_episodes_stay_in_their_own_datasets(tmp_path):
+    """Resuming is for more of the same: a teleop session does not append to a scripted
+    collection, nor a scripted collection to a teleop dataset; the folder is left as it was."""
+    from mimicd.collect import collect, collect_provenance
+    from mimicd.teleop.drivers import PlanarDriver
+    from mimicd.teleop.session import open_dataset
+
+    scripted = tmp_path / "scripted"
+    collect("swap", 1, scripted, progress=False)
+    before = sorted(p.relative_to(scripted) for p in scripted.rglob("*"))
+    driver = PlanarDriver("swap")
+    with pytest.raises(ValueError, match=r"holds scripted episodes \(SwapExpert\).*merge"):
+        open_dataset(scripted, driver, "keyboard", 0, resume=True)
+    assert sorted(p.relative_to(scripted) for p in scripted.rglob("*")) == before
+
+    teleop = tmp_path / "teleop"
+    open_dataset(teleop, driver, "keyboard", 0, resume=False).close()
+    assert collect_provenance(teleop)["generator"] == "teleop (keyboard)"
+    with pytest.raises(ValueError, match=r"holds teleoperated episodes \(teleop \(keyboard\)\)"):
+        collect("swap", 1, teleop, resume=True, progress=False)

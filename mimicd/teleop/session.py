@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mimicd.collect import collect_provenance, episode_seed
+from mimicd.collect import collect_provenance, episode_seed, is_teleoperated
 from mimicd.data.lerobot_io import read_log, write_log
 from mimicd.data.writer import MultiAgentDatasetWriter
 from mimicd.teleop.devices import Command
@@ -46,6 +46,11 @@ def open_dataset(out: Path, driver, device: str, seed: int, resume: bool):
         raise FileExistsError(f"{out} already exists: pass --resume true to add to it")
     if resume and out.exists():
         made = collect_provenance(out)
+        if made and not is_teleoperated(made):
+            raise ValueError(
+                f"{out} holds scripted episodes ({made.get('generator')}); teleoperated "
+                "episodes go to a dataset of their own (recipes/merge.py combines the two)"
+            )
         if made.get("env") != driver.name:
             raise ValueError(
                 f"{out} holds {made.get('env')!r} episodes; resume it with --env {made.get('env')}"
