@@ -187,13 +187,21 @@ class LiftEvaluation:
     info: dict = field(default_factory=dict)
 
     def warnings(self) -> list[str]:
+        out = []
+        if self.info.get("demos", "") is None:
+            out.append(
+                f"warning: the training demos ({self.info.get('dataset')}) are not at hand: "
+                "the placements were not checked against their seeds, no nearest_demo is "
+                "recorded, and the scene is LiftConfig's defaults, not the one they were "
+                "collected in. Evaluate where that dataset path resolves"
+            )
         near = [e for e in self.episodes if (e.get("nearest_demo") or 1.0) < 1e-3]
         if near:
-            return [
+            out.append(
                 f"warning: {len(near)} episodes start within 1 mm of a training demo's pot "
                 "placement: they are not held out in effect"
-            ]
-        return []
+            )
+        return out
 
 
 def summarize(episodes: list[dict], seed: int) -> dict:
@@ -295,6 +303,8 @@ def evaluate_lift(
     ev.info["rollout"] = {"amp": amp, "compile": "false"}
     ev.info["lift"] = dataclasses.asdict(cfg)
     ev.info["frame_stride"] = stride
+    ev.info["dataset"] = run.dataset
+    ev.info["demos"] = None if root is None else str(root)  # held-out check and scene from it
     plans = [e["plan_seconds"] for e in episodes]
     ev.info["plan_seconds_per_episode"] = {"median": float(np.median(plans)), "max": max(plans)}
     return ev

@@ -322,7 +322,7 @@ TINY_LIFT = {"placements": 1, "workers": 1, "control_steps": 10, "videos": 0}
 TINY_LIFT_EVALUATION = [x for k, v in TINY_LIFT.items() for x in (f"--lift.{k}", v)]  # its flags
 
 
-def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path, capsys):
+def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path, capsys, monkeypatch):
     """A (barely trained) policy runs the lift evaluation end to end: its placements are checked
     against the demos' seeds, an episode is a pure function of (placement, seed), the worker
     processes give the same episodes as the main process, and the table, records and video are
@@ -395,6 +395,7 @@ def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path, capsys
     first = next(e for e in ev.episodes if e["placement"] == a["placement"] and e["seed"] == 1)
     assert first["start"] == a["start"] and first["goal_distance"] == a["goal_distance"]
     assert all(e["nearest_demo"] > 0 for e in ev.episodes)  # a held-out start
+    assert Path(ev.info["demos"]).resolve() == root and ev.warnings() == []
     assert (out / "videos" / f"placement{cfg.first_placement}_seed1.mp4").stat().st_size > 1000
     assert len(list((out / "videos").iterdir())) == 1
 
@@ -420,3 +421,12 @@ def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path, capsys
     card = (folder / CARD).read_text()
     assert "1 held-out pot placements" in card and "--lift.control_steps 10" in card
     assert check_card(folder, echo=lambda *_: None) == []  # the card's episodes, again
+
+    # the folder evaluated where its training demos' path does not resolve: said, not silent
+    monkeypatch.chdir(tmp_path)
+    away = evaluate_lift(
+        str(folder), [0], LiftEvalConfig(**TINY_LIFT), RolloutConfig(progress=False)
+    )
+    assert away.info["demos"] is None and "nearest_demo" not in away.episodes[0]
+    (said,) = away.warnings()
+    assert f"training demos ({run.dataset}) are not at hand" in said and "not checked" in said
