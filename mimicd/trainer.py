@@ -137,16 +137,34 @@ class JointLoss(torch.nn.Module):
 class RankGenerators:
     """The generators of every rank, as one checkpoint entry (``rank_<r>`` -> their states):
     :meth:`gather` collects them before a save (every rank takes part), and on resume each
-    rank takes its own."""
+    rank takes its own.
+
+    Each rank's process-global torch RNG (``GLOBAL``: dropout draws from it) is kept beside
+    them. The checkpoint's own ``rng`` entry holds rank 0's only, so after the whole checkpoint
+    is loaded :meth:`restore_global` gives every rank back its own."""
+
+    GLOBAL, CUDA = "torch_global", "cuda_global"  # the CPU's, and the current GPU's
 
     def __init__(self, gens: dict[str, torch.Generator], world: World):
         self.gens, self.world = gens, world
         self.gathered: dict = {}
+        self.loaded_global: dict[str, torch.Tensor] = {}
 
     def gather(self) -> None:
         local = {name: g.get_state() for name, g in self.gens.items()}
+        local[self.GLOBAL] = torch.get_rng_state()
+        if torch.cuda.is_available() and torch.cuda.is_initialized():
+            local[self.CUDA] = torch.cuda.get_rng_state()
         states = distributed.all_gather(local, self.world)
         self.gathered = {f"rank_{r}": s for r, s in enumerate(states)}
+
+    def restore_global(self) -> None:
+        """Set this rank's global torch RNG to the state its checkpoint holds for it (run after
+        the checkpoint's ``rng`` entry, which holds rank 0's, was loaded)."""
+        if self.GLOBAL in self.loaded_global:
+            torch.set_rng_state(self.loaded_global[self.GLOBAL])
+        if self.CUDA in self.loaded_global and torch.cuda.is_available():
+            torch.cuda.set_rng_state(self.loaded_global[self.CUDA])
 
     def state_dict(self) -> dict:
         return self.gathered
@@ -157,8 +175,11 @@ class RankGenerators:
                 f"the checkpoint holds the generators of {len(state)} processes; resume it with "
                 f"the same number (--nproc_per_node x --nnodes = {len(state)})"
             )
+        mine = state[f"rank_{self.world.rank}"]
         for name, g in self.gens.items():
-            g.set_state(state[f"rank_{self.world.rank}"][name].cpu())
+            g.set_state(mine[name].cpu())
+        # absent from checkpoints written before they were kept: rank 0's global state then
+        self.loaded_global = {k: mine[k].cpu() for k in (self.GLOBAL, self.CUDA) if k in mine}
 
 
 class Trainer:
@@ -277,6 +298,8 @@ class Trainer:
     def resume(self) -> Path:
         """Restore the newest good checkpoint of the output folder; returns its path."""
         path = self.checkpointer.load_latest()
+        if self.world.distributed:
+            self.generators.restore_global()
         self.step = int(self.state["step"])
         if self.world.main:
             self._truncate_metrics()

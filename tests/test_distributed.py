@@ -21,7 +21,7 @@ STEPS, BATCH = 5, 8
 STEPS_KILLED = 150
 
 
-def _config(ds, out, **train) -> TrainRunConfig:
+def _config(ds, out, dropout: float = 0.0, **train) -> TrainRunConfig:
     fields = dict(
         steps=STEPS,
         batch_size=BATCH,
@@ -36,7 +36,7 @@ def _config(ds, out, **train) -> TrainRunConfig:
     return TrainRunConfig(
         dataset=str(ds),
         output_dir=str(out),
-        policy=PolicyConfig(method="bc", bc=BCConfig(hidden=(32, 32))),
+        policy=PolicyConfig(method="bc", bc=BCConfig(hidden=(32, 32), dropout=dropout)),
         train=TrainConfig(**(fields | train)),
     )
 
@@ -65,6 +65,26 @@ TRAIN = textwrap.dedent("""
         starts[trainer.step].chunk(world.size)[world.rank]
     )
     trainer.train()
+""")
+
+
+RESUME = textwrap.dedent("""
+    import dataclasses, sys
+    sys.path.insert(0, {tests!r})
+    from test_distributed import _config
+    from mimicd import distributed, run
+    world = distributed.init("gloo")
+
+    def train(cfg):  # as recipes/train.py does; a new trainer seeds every rank afresh
+        distributed.on_main_first(lambda: run.prepare_output(cfg), world)
+        data = run.make_dataset(cfg)
+        policy = run.make_policy(cfg.policy, data.spec, data.stats, data.frames, seed=0)
+        run.make_trainer(cfg, policy, data, run.output_dir(cfg), echo=lambda _: None).train()
+
+    train(_config({ds!r}, {out!r} + "/whole", 0.5, steps=10, checkpoint_every=10))
+    half = _config({ds!r}, {out!r} + "/halves", 0.5, steps=5, checkpoint_every=5)
+    train(half)
+    train(dataclasses.replace(half, resume=True, train=dataclasses.replace(half.train, steps=10)))
 """)
 
 
@@ -121,6 +141,25 @@ def test_two_ranks_with_half_batches_match_one_process(tmp_path):
     # rank 0 alone wrote the metrics: one record per step
     lines = (tmp_path / "ddp/metrics.jsonl").read_text().splitlines()
     assert len(lines) == STEPS
+
+
+def test_a_resumed_two_rank_run_is_the_uninterrupted_one(tmp_path):
+    """10 steps in one go, or 5, a restart and 5 more, on 2 ranks with dropout: the same
+    parameters, bit for bit. Each rank's sampler, noise and global (dropout) RNG come back as
+    its own, not rank 0's."""
+    from mimicd import run
+
+    ds = tmp_path / "ds"
+    write_dataset(ds, make_spec(2), [20, 25])
+    script = RESUME.format(tests=str(REPO / "tests"), ds=str(ds), out=str(tmp_path))
+    proc = _torchrun("--no-python", sys.executable, "-c", script)
+    out, _ = proc.communicate(timeout=300)
+    assert proc.returncode == 0, out
+    for ema in (False, True):
+        whole, _ = run.load_policy(tmp_path / "whole", ema=ema)
+        halves, _ = run.load_policy(tmp_path / "halves", ema=ema)
+        for name, a in whole.state_dict().items():
+            torch.testing.assert_close(halves.state_dict()[name], a, rtol=0, atol=0, msg=name)
 
 
 def test_a_killed_rank_resumes_from_the_last_good_checkpoint(tmp_path):
