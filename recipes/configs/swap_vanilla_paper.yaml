@@ -1,6 +1,6 @@
 # Vanilla diffusion at the settings of swap_mimicd_paper.yaml (benchmarks/results/swap.md):
-# the paper size on the official demos; each agent observes only itself. The recorded run
-# stopped at 42,500 of the 50,000 steps.
+# the paper size on the official demos; each agent observes only itself. The shipped
+# models/swap_vanilla is this preset's 50,000 steps.
 dataset: official:swap
 policy:
   method: diffusion
