@@ -253,11 +253,7 @@ def _open_writer(out: Path, env: str, seed: int, expert, resume: bool) -> MultiA
     """Resume the dataset at ``out`` (collected with the same env and seed), or create it."""
     if resume and out.exists():
         made_with = collect_provenance(out)
-        if is_teleoperated(made_with):
-            raise ValueError(
-                f"{out} holds teleoperated episodes ({made_with['generator']}); scripted "
-                "episodes go to a dataset of their own (recipes/merge.py combines the two)"
-            )
+        check_resumed_kind(out, made_with, teleoperated=False)
         writer = MultiAgentDatasetWriter.resume(out)
         if made_with.get("env") != env or made_with.get("seed") != seed:
             writer.close()
@@ -322,10 +318,25 @@ def collect_provenance(root: str | Path) -> dict:
     return meta.get("provenance", {}).get("collect", {})
 
 
+TELEOP_GENERATOR = "teleop"  # a teleop session's generator: "teleop (<device>)"
+
+
 def is_teleoperated(provenance: dict) -> bool:
     """Whether a collection's provenance (:func:`collect_provenance`) is a teleop session's
     (``recipes/teleop.py``) rather than a scripted expert's."""
-    return str(provenance.get("generator", "")).startswith("teleop")
+    return str(provenance.get("generator", "")).startswith(TELEOP_GENERATOR)
+
+
+def check_resumed_kind(out: Path, provenance: dict, teleoperated: bool) -> None:
+    """Refuse to resume a collection of the other kind: teleoperated and scripted episodes
+    stay in datasets of their own. A dataset mimicd did not collect (no provenance) passes."""
+    if not provenance or is_teleoperated(provenance) == teleoperated:
+        return
+    held, adding = ("scripted", "teleoperated") if teleoperated else ("teleoperated", "scripted")
+    raise ValueError(
+        f"{out} holds {held} episodes ({provenance.get('generator')}); {adding} episodes go "
+        "to a dataset of their own (recipes/merge.py combines the two)"
+    )
 
 
 def collected_seeds(root: str | Path) -> set[int]:

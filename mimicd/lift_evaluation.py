@@ -188,7 +188,7 @@ class LiftEvaluation:
 
     def warnings(self) -> list[str]:
         out = []
-        if self.info.get("demos", "") is None:
+        if "demos" in self.info and self.info["demos"] is None:  # recorded, and missing
             out.append(
                 f"warning: the training demos ({self.info.get('dataset')}) are not at hand: "
                 "the placements were not checked against their seeds, no nearest_demo is "

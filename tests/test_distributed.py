@@ -41,6 +41,17 @@ def _config(ds, out, dropout: float = 0.0, **train) -> TrainRunConfig:
     )
 
 
+def _trainer(cfg: TrainRunConfig, world: distributed.World = distributed.SINGLE):
+    """The run's trainer, built as ``recipes/train.py`` builds it (rank 0 prepares the folder;
+    a new trainer seeds every rank afresh)."""
+    from mimicd import run
+
+    distributed.on_main_first(lambda: run.prepare_output(cfg), world)
+    data = run.make_dataset(cfg)
+    policy = run.make_policy(cfg.policy, data.spec, data.stats, data.frames, seed=0)
+    return run.make_trainer(cfg, policy, data, run.output_dir(cfg), echo=lambda _: None)
+
+
 def _fixed_windows(seed: int = 3) -> torch.Tensor:
     """``[STEPS, BATCH]`` window starts, away from the episode ends (no padding)."""
     g = torch.Generator().manual_seed(seed)
@@ -50,14 +61,10 @@ def _fixed_windows(seed: int = 3) -> torch.Tensor:
 TRAIN = textwrap.dedent("""
     import sys, torch
     sys.path.insert(0, {tests!r})
-    from test_distributed import _config, _fixed_windows
-    from mimicd import distributed, run
-    cfg = _config({ds!r}, {out!r})
+    from test_distributed import _config, _fixed_windows, _trainer
+    from mimicd import distributed
     world = distributed.init("gloo")
-    distributed.on_main_first(lambda: run.prepare_output(cfg), world)
-    data = run.make_dataset(cfg)
-    policy = run.make_policy(cfg.policy, data.spec, data.stats, data.frames, seed=0)
-    trainer = run.make_trainer(cfg, policy, data, run.output_dir(cfg), echo=lambda _: None)
+    trainer = _trainer(_config({ds!r}, {out!r}), world)
     assert trainer.sampler.batch_size == {batch} // world.size
     starts = _fixed_windows()
     # this rank's half of the fixed windows of each step
@@ -71,20 +78,14 @@ TRAIN = textwrap.dedent("""
 RESUME = textwrap.dedent("""
     import dataclasses, sys
     sys.path.insert(0, {tests!r})
-    from test_distributed import _config
-    from mimicd import distributed, run
+    from test_distributed import _config, _trainer
+    from mimicd import distributed
     world = distributed.init("gloo")
-
-    def train(cfg):  # as recipes/train.py does; a new trainer seeds every rank afresh
-        distributed.on_main_first(lambda: run.prepare_output(cfg), world)
-        data = run.make_dataset(cfg)
-        policy = run.make_policy(cfg.policy, data.spec, data.stats, data.frames, seed=0)
-        run.make_trainer(cfg, policy, data, run.output_dir(cfg), echo=lambda _: None).train()
-
-    train(_config({ds!r}, {out!r} + "/whole", 0.5, steps=10, checkpoint_every=10))
+    _trainer(_config({ds!r}, {out!r} + "/whole", 0.5, steps=10, checkpoint_every=10), world).train()
     half = _config({ds!r}, {out!r} + "/halves", 0.5, steps=5, checkpoint_every=5)
-    train(half)
-    train(dataclasses.replace(half, resume=True, train=dataclasses.replace(half.train, steps=10)))
+    _trainer(half, world).train()
+    rest = dataclasses.replace(half, resume=True, train=dataclasses.replace(half.train, steps=10))
+    _trainer(rest, world).train()
 """)
 
 
@@ -122,11 +123,7 @@ def test_two_ranks_with_half_batches_match_one_process(tmp_path):
     out, _ = proc.communicate(timeout=300)
     assert proc.returncode == 0, out
 
-    cfg = _config(ds, tmp_path / "one")
-    run.prepare_output(cfg)
-    data = run.make_dataset(cfg)
-    policy = run.make_policy(cfg.policy, data.spec, data.stats, data.frames, seed=0)
-    trainer = run.make_trainer(cfg, policy, data, run.output_dir(cfg), echo=lambda _: None)
+    trainer = _trainer(_config(ds, tmp_path / "one"))
     starts = _fixed_windows()
     trainer.next_batch = lambda: trainer.sampler.sample(starts[trainer.step])
     trainer.train()

@@ -32,7 +32,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mimicd.collect import collect_provenance, episode_seed, is_teleoperated
+from mimicd.collect import (
+    TELEOP_GENERATOR,
+    check_resumed_kind,
+    collect_provenance,
+    episode_seed,
+)
 from mimicd.data.lerobot_io import read_log, write_log
 from mimicd.data.writer import MultiAgentDatasetWriter
 from mimicd.teleop.devices import Command
@@ -46,11 +51,7 @@ def open_dataset(out: Path, driver, device: str, seed: int, resume: bool):
         raise FileExistsError(f"{out} already exists: pass --resume true to add to it")
     if resume and out.exists():
         made = collect_provenance(out)
-        if made and not is_teleoperated(made):
-            raise ValueError(
-                f"{out} holds scripted episodes ({made.get('generator')}); teleoperated "
-                "episodes go to a dataset of their own (recipes/merge.py combines the two)"
-            )
+        check_resumed_kind(out, made, teleoperated=True)
         if made.get("env") != driver.name:
             raise ValueError(
                 f"{out} holds {made.get('env')!r} episodes; resume it with --env {made.get('env')}"
@@ -68,7 +69,7 @@ def open_dataset(out: Path, driver, device: str, seed: int, resume: bool):
             "collect": {
                 "env": driver.name,
                 "seed": seed,
-                "generator": f"teleop ({device})",
+                "generator": f"{TELEOP_GENERATOR} ({device})",
                 "episode_seeds": "mimicd.collect.episode_seed(seed, episode, scene); each "
                 "episode's seed is in meta/mimicd_collect.jsonl",
                 "config": driver.config(),
