@@ -80,6 +80,7 @@ PRESETS = {
     "road_magail": ("magail", "datasets/road_expert", 250_000, True, "independent"),
     "road_centralized": ("centralized", "datasets/road_expert", 250_000, True, "paired"),
     "road_mimicd_w128": ("diffusion", "official:road", 50_000, True, "independent"),
+    "road_vanilla_w128": ("diffusion", "official:road", 250_000, False, "independent"),
     "lift_mimicd": ("diffusion", "datasets/lift_expert", 500_000, True, "independent"),
     "lift_vanilla": ("diffusion", "datasets/lift_expert", 500_000, False, "independent"),
     "lift_bc": ("bc", "datasets/lift_expert", 50_000, True, "independent"),
