@@ -10,6 +10,9 @@ multi-agent LeRobot dataset.
     # the same demos with a camera stream (a LeRobot video feature; ~35 s more per demo)
     uv run python recipes/collect.py --env lift --n_episodes 100 --out outputs/lift_expert_video \
         --workers 2 --camera frontview
+    # demos with a leader's cue of the side (agent_0 leans first), 800 states (40 s) each
+    uv run python recipes/collect.py --env lift --n_episodes 100 --out outputs/lift_lead \
+        --workers 2 --lead_nudge 0.05 --episode_steps 800
     # after an interruption: the same command with --resume true continues where it stopped
     uv run python recipes/collect.py --env swap --n_episodes 300 --out DIR --resume true
     # K processes (one machine or several: README "More than one machine"), each collecting a
@@ -46,12 +49,18 @@ class CollectConfig:
     progress: bool = True
     camera: str | None = None  # lift: also record this robosuite camera (e.g. frontview) as video
     image_size: int = 128  # lift: camera frame size (pixels, square)
+    episode_steps: int | None = None  # lift: states per episode at 20 Hz (default 700: 35 s)
+    # lift: the leader's cue of the side (m): while the pot rises, agent_0 alone leans this far
+    # the way the mode swings, so agent_1 can read the side before it moves (0: no cue)
+    lead_nudge: float = 0.0
 
     def __post_init__(self):
         if self.env not in EXPERTS:
             raise ValueError(f"--env must be one of {EXPERTS}, got {self.env!r}")
         if self.n_episodes < 1 or self.workers < 1 or self.max_attempts < 1:
             raise ValueError("--n_episodes, --workers and --max_attempts must be >= 1")
+        if self.lead_nudge < 0:
+            raise ValueError(f"--lead_nudge must be >= 0 (m), got {self.lead_nudge}")
 
 
 def main(cfg: CollectConfig):
@@ -70,6 +79,8 @@ def main(cfg: CollectConfig):
         camera=cfg.camera,
         image_size=cfg.image_size,
         world=world,
+        episode_steps=cfg.episode_steps,
+        lead_nudge=cfg.lead_nudge,
     )
     if world.main:
         print(summary)

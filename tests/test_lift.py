@@ -14,6 +14,7 @@ from torchrl.envs.utils import check_env_specs
 
 from mimicd.collect import collect
 from mimicd.data import load
+from mimicd.envs.experts import make_expert
 from mimicd.envs.lift import (
     GRASP_ORIENTATION,
     LiftConfig,
@@ -21,7 +22,7 @@ from mimicd.envs.lift import (
     matrix_from_rot6d,
     rot6d_from_matrix,
 )
-from mimicd.envs.lift_expert import MODES
+from mimicd.envs.lift_expert import MODES, ExpertConfig, LiftExpert
 from mimicd.metrics import LiftRules, lift_success
 
 
@@ -112,6 +113,39 @@ def _episode(t=120, side=+1.0):
         "eef_pos": eef,
         "grasping": grasp,
     }
+
+
+def test_lead_nudge_leans_the_leader_alone_while_the_pot_rises(env):
+    env.set_seed(3)
+    env.reset()
+    cfg = ExpertConfig(lead_nudge=0.05)
+    rise = range(2, 2 + cfg.rise_waypoints)  # after the reach and the grasp
+    swing_end = rise.stop + cfg.shift_waypoints - 1
+    for mode, (side0, _) in MODES.items():
+        plain, lead = LiftExpert(env, mode), LiftExpert(env, mode, cfg)
+        plain.plan()
+        lead.plan()
+        assert len(lead.waypoints) == len(plain.waypoints)
+        pairs = list(zip(lead.waypoints, plain.waypoints, strict=True))
+        dx = np.array([a.pos[:, 0] - b.pos[:, 0] for a, b in pairs])
+        dyz = [a.pos[:, 1:] - b.pos[:, 1:] for a, b in pairs]
+        assert np.abs(dyz).max() == 0.0  # heights and the carry are the plain expert's
+        assert np.abs(dx[:, 1]).max() == 0.0  # the follower moves as it would without the cue
+        lean = dx[list(rise), 0]  # the leader leans its mode's way, up to the nudge
+        assert np.all(np.sign(lean) == side0) and np.all(np.diff(np.abs(lean)) > 0)
+        assert abs(lean[-1]) == pytest.approx(0.05)
+        assert np.abs(dx[swing_end:, 0]).max() < 1e-12  # the same pass line, the same way back
+    env.set_seed(3)
+    env.reset()
+    plain = LiftExpert(env, "pass near agent_0", ExpertConfig(lead_nudge=0.0))
+    plain.plan()
+    again = LiftExpert(env, "pass near agent_0")
+    again.plan()
+    assert all(
+        np.array_equal(a.pos, b.pos) for a, b in zip(plain.waypoints, again.waypoints, strict=True)
+    )
+    with pytest.raises(ValueError, match="lift settings, not 'swap'"):
+        make_expert("swap", lead_nudge=0.05)
 
 
 def test_success_rules_on_a_clean_episode_and_each_failure():
@@ -220,6 +254,14 @@ def test_collected_lift_demo_loads_and_replays_bit_identically(tmp_path, capsys)
     assert video.stat().st_size > 5_000
     with pytest.raises(ValueError, match=r"episodes 0\.\.0"):
         replay["main"](replay["ReplayConfig"](dataset=str(out), episode=5))
+    # resuming with other settings is refused before anything is written
+    before = sorted(p.relative_to(out) for p in out.rglob("*"))
+    with pytest.raises(
+        ValueError, match=r"lift\.steps 700 -> 800, expert\.lead_nudge 0\.0 -> 0\.05"
+    ):
+        collect("lift", 2, out, resume=True, progress=False, episode_steps=800, lead_nudge=0.05)
+    assert sorted(p.relative_to(out) for p in out.rglob("*")) == before
+    assert load(out)["agents", "action"].shape == (700, 2, 10)
 
 
 @pytest.mark.parametrize("other_states", [True, False])

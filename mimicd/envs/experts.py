@@ -26,7 +26,7 @@ a local solver keeps the guess's homotopy class (side of the obstacle, who passe
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 import numpy as np
@@ -208,18 +208,31 @@ class RoadExpert:
 EXPERTS = ("swap", "road", "lift")
 
 
-def make_expert(env: str, camera: str | None = None, image_size: int = 128) -> Expert:
-    """The scripted expert of ``env``; ``camera`` (lift only) also records that robosuite
-    camera's frames as a video feature."""
+def make_expert(
+    env: str,
+    camera: str | None = None,
+    image_size: int = 128,
+    episode_steps: int | None = None,
+    lead_nudge: float = 0.0,
+) -> Expert:
+    """The scripted expert of ``env``. Lift only: ``camera`` also records that robosuite
+    camera's frames as a video feature, ``episode_steps`` sets the states per episode (default
+    :class:`~mimicd.envs.lift.LiftConfig`'s 700) and ``lead_nudge`` the leader's cue of the side
+    (:class:`~mimicd.envs.lift_expert.ExpertConfig`)."""
     if camera is not None and env != "lift":
         raise ValueError(f"a camera stream is recorded for the lift only, not {env!r}")
+    if (episode_steps is not None or lead_nudge) and env != "lift":
+        raise ValueError(f"episode_steps and lead_nudge are lift settings, not {env!r}'s")
     if env == "swap":
         return SwapExpert()
     if env == "road":
         return RoadExpert()
     if env == "lift":
         from mimicd.envs.lift import LiftConfig
-        from mimicd.envs.lift_expert import LiftDemonstrator  # robosuite: imported on demand
+        from mimicd.envs.lift_expert import ExpertConfig, LiftDemonstrator  # robosuite: on demand
 
-        return LiftDemonstrator(LiftConfig(camera=camera, image_size=image_size))
+        scene = LiftConfig(camera=camera, image_size=image_size)
+        if episode_steps is not None:
+            scene = replace(scene, steps=episode_steps)
+        return LiftDemonstrator(scene, ExpertConfig(lead_nudge=lead_nudge))
     raise ValueError(f"env must be one of {EXPERTS}, got {env!r}")

@@ -6,7 +6,9 @@ Both arms run one waypoint list in lock-step, everything in each arm's base fram
 2. close the gripper, holding still;
 3. rise to the pass height;
 4. move along the arm's x (towards or away from its base) to the pass line of the mode: one arm
-   reaches out while the other draws back, so the pot swings to one side of the box;
+   reaches out while the other draws back, so the pot swings to one side of the box (with
+   ``lead_nudge``, agent_0 has already leaned that way alone during the rise: a cue of the side
+   that agent_1 can see before it moves);
 5. carry the pot across along the arms' y to the mirror image of its start;
 6. move x back to the handle's line, then lower the pot to the table and let it settle;
 7. open the grippers, draw them back off the handles, then up.
@@ -63,6 +65,10 @@ class ExpertConfig:
     tol: float = 0.05  # waypoint reached (pose distance, see the module docstring)
     set_down_tol: float = 0.01  # the same for the lowest waypoint of the set-down
     patience: int = 400  # steps before a waypoint is abandoned
+    # A leader's cue of the side: while the pot rises, agent_0 alone moves up to this far (m)
+    # along its x the way its mode swings; agent_1 holds its x until the swing, so it can read
+    # the side from the pot and the leader before it moves itself. 0: no cue.
+    lead_nudge: float = 0.0
 
 
 @dataclass
@@ -109,12 +115,15 @@ class LiftExpert:
         wps = [Waypoint(start.copy(), -1.0)]  # reach open
         wps.append(Waypoint(start.copy(), 1.0, hold=cfg.gripper_steps))  # close
         up = start.copy()
-        for z in np.linspace(start[:, 2], cfg.pass_height, cfg.rise_waypoints + 1)[1:]:
+        rise = np.linspace(start[:, 2], cfg.pass_height, cfg.rise_waypoints + 1)[1:]
+        cue = np.linspace(0.0, sides[0] * cfg.lead_nudge, cfg.rise_waypoints + 1)[1:]
+        for z, nudge in zip(rise, cue, strict=True):
             up = up.copy()
             up[:, 2] = z
+            up[0, 0] = start[0, 0] + nudge  # the leader's cue (0 without lead_nudge)
             wps.append(Waypoint(up, 1.0))
-        x0 = up[:, 0].copy()
-        for x in np.linspace(x0, x0 + sides * cfg.pass_shift, cfg.shift_waypoints + 1)[1:]:
+        x0 = start[:, 0].copy()  # the handles' line: the swing goes out from it and back to it
+        for x in np.linspace(up[:, 0], x0 + sides * cfg.pass_shift, cfg.shift_waypoints + 1)[1:]:
             p = wps[-1].pos.copy()
             p[:, 0] = x
             wps.append(Waypoint(p, 1.0))
