@@ -55,11 +55,13 @@ def training_dataset(run: TrainRunConfig) -> Path | None:
 def scene_config(run: TrainRunConfig, cfg: LiftEvalConfig, root: Path | None):
     """The scene of the evaluation: the one the training demos at ``root`` were collected in
     (their card; the defaults without them), each planned action held for the policy's frame
-    stride."""
+    stride, and episodes as long as the demos' unless ``cfg.control_steps`` says otherwise."""
     from mimicd.envs.lift import LiftConfig, collected_config
 
+    demos = collected_config(root) if root is not None else LiftConfig()
+    length = cfg.control_steps or demos.steps * demos.control_steps
     stride = run.policy.frame_stride
-    timing = {"steps": cfg.control_steps // stride, "control_steps": stride}
+    timing = {"steps": length // stride, "control_steps": stride}
     return collected_config(root, **timing) if root is not None else LiftConfig(**timing)
 
 
@@ -301,7 +303,8 @@ def evaluate_lift(
     label = run.policy.label
     ev = LiftEvaluation("lift", {label: [summarize(episodes, s) for s in seeds]}, episodes, seconds)
     ev.info["rollout"] = {"amp": amp, "compile": "false"}
-    ev.info["lift"] = dataclasses.asdict(cfg)
+    length = scene.steps * scene.control_steps  # as run (from the demos where not given)
+    ev.info["lift"] = dataclasses.asdict(cfg) | {"control_steps": length}
     ev.info["frame_stride"] = stride
     ev.info["dataset"] = run.dataset
     ev.info["demos"] = None if root is None else str(root)  # held-out check and scene from it

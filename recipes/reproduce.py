@@ -162,11 +162,12 @@ def write_report(path: Path, cfg, results, facts, seeds, wall, reference_name) -
     device = describe(resolve_device("auto"))
     if cfg.env == "lift":
         lift = cfg.lift
+        length = f"{lift.control_steps} control steps" if lift.control_steps else "a demo's length"
         evaluation = (
             f"Evaluation: {lift.placements} held-out pot placements (environment seeds "
             f"{lift.first_placement}…) × noise seeds {seeds}, {lift.workers} worker processes, "
-            f"{lift.control_steps} control steps an episode; success by mimicd.metrics."
-            "lift_success. Every policy step is 5 frames (0.25 s)."
+            f"{length} an episode; success by mimicd.metrics.lift_success. Every policy step "
+            "is 5 frames (0.25 s)."
         )
     else:
         evaluation = (

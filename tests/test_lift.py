@@ -411,6 +411,13 @@ def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path, capsys
     policy, run = load_policy(run_dir)
     scene = scene_config(run, cfg, training_dataset(run))
     assert (scene.steps, scene.control_steps, scene.pot_range) == (6, 5, 0.05)
+    # without --lift.control_steps an episode is as long as the demos' (their card says)
+    longer = tmp_path / "longer_demos/meta"
+    longer.mkdir(parents=True)
+    card = {"provenance": {"collect": {"config": {"lift": {"steps": 800}}}}}
+    (longer / "mimicd_card.json").write_text(json.dumps(card))
+    lengths = [scene_config(run, LiftEvalConfig(), d).steps for d in (root, longer.parent, None)]
+    assert lengths == [700 // 5, 800 // 5, 700 // 5]
     sim = LiftEnv(scene, offscreen=True)
     try:
         a, _ = lift_episode(policy, sim, cfg.first_placement, 1)

@@ -48,7 +48,8 @@ class LiftEvalConfig:
     # policy's dataset is at hand)
     first_placement: int = 1_000_000
     workers: int = 2  # parallel processes (each one torch thread and its own simulator)
-    control_steps: int = 700  # length of an episode at 20 Hz (the demos': 700)
+    # length of an episode at 20 Hz; None: the training demos' (their card; 700 without them)
+    control_steps: int | None = None
     videos: int = 2  # episodes filmed (the first placements, first seed); 0 = none
     camera: str = "frontview"  # the robosuite camera filmed (frontview, birdview, agentview, …)
     video_size: int = 256  # square frames (pixels)
@@ -57,7 +58,9 @@ class LiftEvalConfig:
     video_every: int = 4
 
     def __post_init__(self):
-        _positive(self, "placements", "workers", "control_steps", "video_size", "video_every")
+        _positive(self, "placements", "workers", "video_size", "video_every")
+        if self.control_steps is not None:
+            _positive(self, "control_steps")
         if self.videos < 0 or self.first_placement < 0:
             raise ValueError("--lift.videos and --lift.first_placement must be >= 0")
 
