@@ -26,6 +26,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from mimicd import distributed
+from mimicd.config.checks import flatten, json_ready
 from mimicd.data.lerobot_io import CARD_META_PATH, LOG_PATH, read_log, write_log
 from mimicd.data.official import position_episode
 from mimicd.data.reader import read_info
@@ -295,16 +296,9 @@ def _changed_settings(held: dict | None, expert, env: str) -> str:
     predates counts as its default. Empty when they agree or either has no config."""
     if not held or not hasattr(expert, "config"):
         return ""
-
-    def flat(d: dict, prefix: str = "") -> dict:
-        out = {}
-        for k, v in d.items():
-            out |= flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {f"{prefix}{k}": v}
-        return out
-
-    now = flat(json.loads(json.dumps(expert.config())))
-    default = flat(json.loads(json.dumps(make_expert(env).config())))
-    held = flat(held)
+    now = flatten(json_ready(expert.config()))
+    default = flatten(json_ready(make_expert(env).config()))
+    held = flatten(held)
     diffs = [
         f"{k} {held.get(k, default.get(k))!r} -> {v!r}"
         for k, v in now.items()

@@ -40,6 +40,7 @@ from mimicd.config import (
     ExecutionConfig,
     PolicyConfig,
     TrainRunConfig,
+    flatten,
     from_dict,
     to_dict,
 )
@@ -108,13 +109,6 @@ def differing_settings(
     return next((s for s in sections if runs[0].get(s) != runs[1].get(s)), None)
 
 
-def _flatten(d: dict, prefix: str = "") -> dict:
-    out = {}
-    for k, v in d.items():
-        out |= _flatten(v, f"{prefix}{k}.") if isinstance(v, dict) else {prefix + k: v}
-    return out
-
-
 def init_stats(cfg: TrainRunConfig, spec: DatasetSpec) -> tuple[Path, TensorDict]:
     """The checkpoint ``cfg.init_from`` names, checked to fit ``cfg`` and the dataset ``spec``,
     and its normalisation statistics (a fine-tuned policy keeps the ones it was trained with)."""
@@ -129,7 +123,7 @@ def init_stats(cfg: TrainRunConfig, spec: DatasetSpec) -> tuple[Path, TensorDict
 
     def network(policy: PolicyConfig) -> dict:  # dotted names -> values, free settings dropped
         d = to_dict(policy)
-        d = _flatten({k: d[k] for k in ("method", "observation", policy.settings_field)})
+        d = flatten({k: d[k] for k in ("method", "observation", policy.settings_field)})
         return {k: v for k, v in d.items() if not k.startswith(FINE_TUNE_FREE)}
 
     saved, wanted = network(from_dict(TrainRunConfig, config).policy), network(cfg.policy)

@@ -14,7 +14,7 @@ imports the parser: :func:`to_dict` / :func:`from_dict` convert to and from the 
 every checkpoint.
 """
 
-from mimicd.config.checks import from_dict, json_ready, to_dict
+from mimicd.config.checks import flatten, from_dict, json_ready, to_dict
 from mimicd.config.evaluation import (
     DIAGNOSTICS,
     ENVS,
@@ -74,6 +74,7 @@ __all__ = [
     "TrainConfig",
     "TrainRunConfig",
     "WandbConfig",
+    "flatten",
     "from_dict",
     "json_ready",
     "parse_seeds",

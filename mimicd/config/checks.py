@@ -32,6 +32,14 @@ def to_dict(cfg) -> dict:
     return json_ready(dataclasses.asdict(cfg))
 
 
+def flatten(d: dict, prefix: str = "") -> dict:
+    """A nested dict as one level of dotted keys: ``{"a": {"b": 1}}`` -> ``{"a.b": 1}``."""
+    out = {}
+    for k, v in d.items():
+        out |= flatten(v, f"{prefix}{k}.") if isinstance(v, dict) else {prefix + k: v}
+    return out
+
+
 def json_ready(value):
     """Tuples as lists and paths as strings, as JSON stores them."""
     if isinstance(value, dict):
