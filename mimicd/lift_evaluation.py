@@ -61,8 +61,7 @@ def scene_config(run: TrainRunConfig, cfg: LiftEvalConfig, root: Path | None):
     demos = collected_config(root) if root is not None else LiftConfig()
     length = cfg.control_steps or demos.steps * demos.control_steps
     stride = run.policy.frame_stride
-    timing = {"steps": length // stride, "control_steps": stride}
-    return collected_config(root, **timing) if root is not None else LiftConfig(**timing)
+    return dataclasses.replace(demos, steps=length // stride, control_steps=stride)
 
 
 def placement_seeds(cfg: LiftEvalConfig) -> list[int]:
