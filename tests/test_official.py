@@ -94,3 +94,30 @@ def test_missing_or_bad_official_files(reference, tmp_path):
     assert not (tmp_path / "out").exists()
     with pytest.raises(ValueError, match="env must be one of"):
         import_official("maze", tmp_path / "src", tmp_path / "out")
+
+
+def test_official_prefix_imports_once_into_one_cache_whatever_the_directory(
+    reference, tmp_path, monkeypatch
+):
+    from mimicd.data import official_cache, resolve_dataset
+    from mimicd.reference import ENV_VAR
+
+    monkeypatch.setenv("MIMICD_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv(ENV_VAR, str(reference))
+    assert official_cache() == tmp_path / "cache" / "official"
+    (tmp_path / "a").mkdir(), (tmp_path / "b").mkdir()
+    monkeypatch.chdir(tmp_path / "a")
+    first = resolve_dataset("official:road100")
+    assert first == tmp_path / "cache/official/road100" and read_info(first).num_episodes == 100
+    stamp = (first / "meta/info.json").stat().st_mtime_ns
+    monkeypatch.chdir(tmp_path / "b")  # another directory, and no reference data: the cache serves
+    monkeypatch.setenv(ENV_VAR, str(tmp_path / "no_reference_here"))
+    assert resolve_dataset("official:road100") == first
+    assert (first / "meta/info.json").stat().st_mtime_ns == stamp
+    assert not list((tmp_path / "cache/official").glob(".*importing*"))  # no half import left
+    with pytest.raises(ValueError, match="official:swap"):
+        resolve_dataset("official:nope")
+
+    monkeypatch.delenv("MIMICD_CACHE")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert official_cache() == tmp_path / "xdg/mimicd/official"

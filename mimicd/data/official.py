@@ -225,15 +225,28 @@ def _read_lift_hardware(src: Path):
 
 
 OFFICIAL_PREFIX = "official:"
-OFFICIAL_CACHE = Path("outputs/official")
+CACHE_VAR = "MIMICD_CACHE"
 
 
-def resolve_dataset(name: str | Path, cache_dir: str | Path = OFFICIAL_CACHE) -> Path:
+def official_cache() -> Path:
+    """Where ``official:<env>`` datasets are imported to: ``$MIMICD_CACHE/official``, else
+    ``$XDG_CACHE_HOME/mimicd/official`` (``~/.cache/mimicd/official``). One place for the user,
+    whatever the current directory, so a run, its export and its evaluation share one import."""
+    if os.environ.get(CACHE_VAR):
+        root = Path(os.environ[CACHE_VAR]).expanduser()
+    else:
+        root = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache").expanduser()
+        root = root / "mimicd"
+    return root / "official"
+
+
+def resolve_dataset(name: str | Path, cache_dir: str | Path | None = None) -> Path:
     """A dataset folder from a path, ``hf:USER/NAME`` for one on the Hugging Face Hub (pulled
     into the HF cache and verified), or ``official:<env>`` for the official MIMIC-D demos.
 
     ``official:swap`` (or ``road``, ``road100``, ``lift``, ``lift_hardware``) imports the files of
-    the reference folder (``$MIMICD_REFERENCE``) once into ``cache_dir/<env>`` and reuses it.
+    the reference folder (``$MIMICD_REFERENCE``) once into ``cache_dir/<env>`` (default
+    :func:`official_cache`) and reuses it.
     """
     from mimicd.hub import hub_repo, pull_dataset
 
@@ -246,11 +259,13 @@ def resolve_dataset(name: str | Path, cache_dir: str | Path = OFFICIAL_CACHE) ->
     env = text[len(OFFICIAL_PREFIX) :]
     if env not in ENVS:
         raise ValueError(f"{text!r}: the official datasets are {[f'official:{e}' for e in ENVS]}")
-    dst = Path(cache_dir) / env
+    cache_dir = Path(cache_dir) if cache_dir is not None else official_cache()
+    dst = cache_dir / env
     if not (dst / "meta/info.json").exists():
         from mimicd.reference import ENV_FOLDERS, require_reference_dir
 
-        tmp = Path(cache_dir) / f".{env}.importing-{os.getpid()}"
+        cache_dir.mkdir(parents=True, exist_ok=True)
+        tmp = cache_dir / f".{env}.importing-{os.getpid()}"
         shutil.rmtree(tmp, ignore_errors=True)
         import_official(env, require_reference_dir() / ENV_FOLDERS[env], tmp)
         tmp.replace(dst)  # atomic: a half-imported cache is never used
