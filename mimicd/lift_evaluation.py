@@ -64,8 +64,35 @@ def scene_config(run: TrainRunConfig, cfg: LiftEvalConfig, root: Path | None):
     return dataclasses.replace(demos, steps=length // stride, control_steps=stride)
 
 
-def placement_seeds(cfg: LiftEvalConfig) -> list[int]:
-    return list(range(cfg.first_placement, cfg.first_placement + cfg.placements))
+def placement_seeds(cfg: LiftEvalConfig, root: Path | None = None) -> list[int]:
+    """The environment seeds of the pot placements: held out (``first_placement`` on), or with
+    ``demo_placements`` those of the first ``placements`` training demos in ``root``."""
+    if not cfg.demo_placements:
+        return list(range(cfg.first_placement, cfg.first_placement + cfg.placements))
+    demos = demo_sides(root)
+    if len(demos) < cfg.placements:
+        raise ValueError(
+            f"--lift.demo_placements: {cfg.placements} placements asked for, and the training "
+            f"demos ({root}) record the seeds of {len(demos)}"
+        )
+    return list(demos)[: cfg.placements]
+
+
+def demo_sides(root: Path | None) -> dict[int, str | None]:
+    """Each training demo's environment seed -> the side its expert took (agent_0 | agent_1),
+    in collection order, from ``meta/mimicd_collect.jsonl``."""
+    from mimicd.data import read_info
+    from mimicd.data.lerobot_io import LOG_PATH, read_log
+
+    path = None if root is None else Path(root) / LOG_PATH
+    if path is None or not path.exists():
+        raise ValueError(
+            f"--lift.demo_placements needs the training demos' collection record, and "
+            f"{path or 'the run names no dataset at hand'} does not exist"
+        )
+    lines = read_log(Path(root), keep_below=read_info(root).num_episodes)
+    records = sorted((json.loads(line) for line in lines), key=lambda r: r["episode"])
+    return {int(r["seed"]): (r.get("info") or {}).get("side") for r in records}
 
 
 def check_held_out(placements: list[int], root: Path | None) -> None:
@@ -196,6 +223,14 @@ class LiftEvaluation:
                 "recorded, and the scene is LiftConfig's defaults, not the one they were "
                 "collected in. Evaluate where that dataset path resolves"
             )
+        if self.info.get("lift", {}).get("demo_placements"):
+            same = [e for e in self.episodes if e["overall"] and e["side"] == e.get("demo_side")]
+            won = sum(e["overall"] for e in self.episodes)
+            out.append(
+                "warning: these placements are the training demos' own (--lift.demo_placements), "
+                f"not held out; {len(same)} of the {won} successes took the side the demo took"
+            )
+            return out
         near = [e for e in self.episodes if (e.get("nearest_demo") or 1.0) < 1e-3]
         if near:
             out.append(
@@ -249,8 +284,10 @@ def evaluate_lift(
     amp = resolve_amp(rollout_cfg.amp, "cpu")
     root = training_dataset(run)
     scene = scene_config(run, cfg, root)
-    placements = placement_seeds(cfg)
-    check_held_out(placements, root)
+    placements = placement_seeds(cfg, root)
+    sides = demo_sides(root) if cfg.demo_placements else None
+    if sides is None:
+        check_held_out(placements, root)
     starts = demo_starts(root)
     stride = run.policy.frame_stride
     every = max(1, round(cfg.video_every / stride))
@@ -262,9 +299,12 @@ def evaluate_lift(
             video = str(out / "videos" / f"placement{p}_seed{s}.mp4") if filmed else None
             jobs.append((p, s, film if filmed else None, video))
     ranks = f" on each of {world.size} processes" if world.distributed else ""
+    where = f"placements (seeds {placements[0]}..{placements[-1]})"
+    if sides is not None:
+        where = f"placements of the training demos (not held out: {root})"
     if world.main:
         echo(
-            f"lift: {len(placements)} placements (seeds {placements[0]}..{placements[-1]}) x "
+            f"lift: {len(placements)} {where} x "
             f"{len(seeds)} noise seeds, {cfg.workers} workers{ranks}, planning amp {amp}, each "
             f"action held {stride} control steps ({scene.steps} per episode)"
         )
@@ -285,6 +325,8 @@ def evaluate_lift(
             if starts is not None:
                 gap = np.linalg.norm(starts - np.asarray(result["start"]), axis=-1).min()
                 result["nearest_demo"] = round(float(gap), 5)
+            if sides is not None:
+                result["demo_side"] = sides[result["placement"]]
             episodes.append(result)
             bar.update(1)
     finally:

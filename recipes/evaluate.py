@@ -68,6 +68,11 @@ def main(cfg: EvaluateConfig, given: set[str] = frozenset()) -> Path:
             f"--card true writes into a pretrained-policy folder, and {cfg.checkpoint} is not "
             "one (make one with recipes/export.py)"
         )
+    if cfg.card and cfg.lift.demo_placements:
+        raise ValueError(
+            "--card true records held-out results, and --lift.demo_placements evaluates on the "
+            "training demos' own placements: run it without --card"
+        )
     execution = {k: getattr(cfg.execution, k) for k in given}
     if cfg.checkpoint and (cfg.env or policy_env(cfg.checkpoint)) == "lift":
         ev, out, text = lift(cfg, execution, world)

@@ -471,6 +471,34 @@ def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path, capsys
     assert "1 held-out pot placements" in card and "--lift.control_steps 10" in card
     assert check_card(folder, echo=lambda *_: None) == []  # the card's episodes, again
 
+    # the paper's protocol, as a diagnostic: the training demos' own placements, never a card
+    own = evaluate_lift(
+        str(folder),
+        [0],
+        LiftEvalConfig(**TINY_LIFT, demo_placements=True),
+        RolloutConfig(progress=False),
+    )
+    (episode,) = own.episodes
+    assert episode["placement"] == int(demo_seed["seed"]) and episode["nearest_demo"] < 1e-6
+    assert episode["demo_side"] == demo_seed["info"]["side"]
+    (said,) = own.warnings()
+    assert "training demos' own" in said and "not held out" in said
+    with pytest.raises(ValueError, match="--card true records held-out results"):
+        evaluate["main"](
+            evaluate["EvaluateConfig"](
+                checkpoint=str(folder),
+                lift=LiftEvalConfig(**TINY_LIFT, demo_placements=True),
+                card=True,
+            )
+        )
+    with pytest.raises(ValueError, match="record the seeds of 100"):
+        evaluate_lift(
+            str(folder),
+            [0],
+            LiftEvalConfig(placements=101, demo_placements=True),
+            RolloutConfig(progress=False),
+        )
+
     # the folder evaluated where its training demos' path does not resolve: said, not silent
     monkeypatch.chdir(tmp_path)
     away = evaluate_lift(

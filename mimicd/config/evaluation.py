@@ -47,6 +47,11 @@ class LiftEvalConfig:
     # differ from the seeds the training demos were collected with (checked when the
     # policy's dataset is at hand)
     first_placement: int = 1_000_000
+    # instead, the placements of the first `placements` training demos, in collection order (the
+    # paper's protocol: its test placements were demo seeds). A diagnostic of what a policy
+    # memorised per placement (each episode records the demo's side), never a held-out score:
+    # --card refuses it
+    demo_placements: bool = False
     workers: int = 2  # parallel processes (each one torch thread and its own simulator)
     # length of an episode at 20 Hz; None: the training demos' (their card; 700 without them)
     control_steps: int | None = None
