@@ -61,7 +61,9 @@ class Operator:
         for line in self.proc.stdout:
             self.lines.put(line.rstrip("\n"))
 
-    def wait_for(self, text: str) -> str:
+    def wait_for(self, text: str | tuple[str, ...]) -> str:
+        """The next output line that holds ``text`` (or any of several)."""
+        texts = (text,) if isinstance(text, str) else text
         deadline = time.time() + TIMEOUT
         while time.time() < deadline:
             try:
@@ -70,17 +72,16 @@ class Operator:
                 assert self.proc.poll() is None, "teleop exited:\n" + "\n".join(self.seen[-20:])
                 continue
             self.seen.append(line)
-            if text in line:
+            if any(t in line for t in texts):
                 return line
         raise AssertionError(f"no {text!r} in time:\n" + "\n".join(self.seen[-20:]))
 
     def xdotool(self, *args):
         subprocess.run(["xdotool", *args], env=self.env, check=True)
 
-    def key(self, name: str, then: str | None = None):
+    def key(self, name: str, then: str | tuple[str, ...] | None = None) -> str | None:
         self.xdotool("key", name)
-        if then is not None:
-            self.wait_for(then)
+        return self.wait_for(then) if then is not None else None
 
     def hold(self, name: str, seconds: float):
         self.xdotool("keydown", name)
@@ -88,10 +89,20 @@ class Operator:
         self.xdotool("keyup", name)
 
     def record(self, *holds: tuple[str, float], save: bool = True):
+        """Enter, the key holds, then Enter (save) or x (discard). On a loaded machine the
+        simulator may not have stepped twice during the holds; the recipe then refuses to save
+        ("too short"), and the operator drives on and saves again, as a person would."""
         self.key("Return", then="RECORDING")
-        for name, seconds in holds:
-            self.hold(name, seconds)
-        self.key("Return" if save else "x", then="saved episode" if save else "discarded")
+        for _ in range(3):
+            for name, seconds in holds:
+                self.hold(name, seconds)
+            if not save:
+                self.key("x", then="discarded")
+                break
+            if "saved episode" in self.key("Return", then=("saved episode", "too short")):
+                break
+        else:
+            raise AssertionError("three tries, and every one too short to save")
         self.wait_for("ready (Enter records)")
 
     def quit(self) -> str:
