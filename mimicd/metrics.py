@@ -143,7 +143,17 @@ def frechet_matrix(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     B = np.ascontiguousarray(B, dtype=np.float64)
     if A.ndim != 3 or B.ndim != 3 or A.shape[-1] != B.shape[-1]:
         raise ValueError(f"need (n, T, d) and (m, T', d) arrays, got {A.shape} and {B.shape}")
-    return _frechet_all(A, B)
+    import torch
+
+    # numba's OpenMP workers use as many threads as torch does (``--threads``), and numba's first
+    # parallel launch in a process where torch has run resets the shared OpenMP thread count to
+    # every core: torch's is put back, so what follows runs as it was set
+    threads = torch.get_num_threads()
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    try:
+        return _frechet_all(A, B)
+    finally:
+        torch.set_num_threads(threads)
 
 
 def frechet_emd(A: np.ndarray, B: np.ndarray) -> float:

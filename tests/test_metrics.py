@@ -216,3 +216,22 @@ def test_score_gives_the_emd_without_the_episodes_that_left_the_scene(reference)
     assert "| ours | 1.0 |" in text.split("an agent left the scene")[1]
     clean = score(stayed, "swap", ref)
     assert clean["left_scene"] == 0 and "emd_in_scene" not in clean
+
+
+def test_the_frechet_emd_keeps_torch_at_the_threads_it_was_set_to():
+    """numba's first parallel launch after torch has run resets the process's OpenMP threads to
+    every core; an evaluation at ``--threads 1`` must stay at 1 (its card records it)."""
+    import subprocess
+    import sys
+
+    script = (
+        "import numpy as np, torch\n"
+        "torch.set_num_threads(1)\n"
+        "x = torch.randn(256, 256); (x @ x).sum()\n"
+        "from mimicd.metrics import frechet_emd\n"
+        "rng = np.random.default_rng(0)\n"
+        "frechet_emd(rng.random((50, 50, 2)), rng.random((50, 50, 2)))\n"
+        "print(torch.get_num_threads())\n"
+    )
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True)
+    assert out.stdout.split()[-1] == "1", out.stdout + out.stderr
