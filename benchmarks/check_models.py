@@ -33,10 +33,10 @@ def main(argv: list[str]) -> int:
     folders = [Path(a) for a in argv] or sorted(p for p in Path("models").iterdir() if p.is_dir())
     failed = 0
     for folder in folders:
-        if not is_pretrained(folder) or card_evaluation(folder) is None:
+        card = card_evaluation(folder) if is_pretrained(folder) else None
+        if card is None:
             print(f"{folder}: no pretrained policy with an evaluated card, skipped")
             continue
-        card = card_evaluation(folder)
         made_on, here = cpu_kind(card.get("machine", "an unrecorded CPU")), cpu_kind(describe())
         t0 = time.time()
         diffs = check_card(folder, echo=lambda _: None)

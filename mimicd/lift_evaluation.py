@@ -64,18 +64,17 @@ def scene_config(run: TrainRunConfig, cfg: LiftEvalConfig, root: Path | None):
     return dataclasses.replace(demos, steps=length // stride, control_steps=stride)
 
 
-def placement_seeds(cfg: LiftEvalConfig, root: Path | None = None) -> list[int]:
-    """The environment seeds of the pot placements: held out (``first_placement`` on), or with
-    ``demo_placements`` those of the first ``placements`` training demos in ``root``."""
-    if not cfg.demo_placements:
+def placement_seeds(cfg: LiftEvalConfig, sides: dict[int, str | None] | None = None) -> list[int]:
+    """The environment seeds of the pot placements: held out (``first_placement`` on), or, given
+    the training demos' ``sides`` (:func:`demo_sides`), those of the first ``placements`` demos."""
+    if sides is None:
         return list(range(cfg.first_placement, cfg.first_placement + cfg.placements))
-    demos = demo_sides(root)
-    if len(demos) < cfg.placements:
+    if len(sides) < cfg.placements:
         raise ValueError(
             f"--lift.demo_placements: {cfg.placements} placements asked for, and the training "
-            f"demos ({root}) record the seeds of {len(demos)}"
+            f"demos record the seeds of {len(sides)}"
         )
-    return list(demos)[: cfg.placements]
+    return list(sides)[: cfg.placements]
 
 
 def demo_sides(root: Path | None) -> dict[int, str | None]:
@@ -284,8 +283,8 @@ def evaluate_lift(
     amp = resolve_amp(rollout_cfg.amp, "cpu")
     root = training_dataset(run)
     scene = scene_config(run, cfg, root)
-    placements = placement_seeds(cfg, root)
     sides = demo_sides(root) if cfg.demo_placements else None
+    placements = placement_seeds(cfg, sides)
     if sides is None:
         check_held_out(placements, root)
     starts = demo_starts(root)
