@@ -142,14 +142,16 @@ def lift_episode(
     policy, env, placement: int, seed: int, amp: str = "none", film: tuple | None = None
 ) -> tuple[dict, list[np.ndarray]]:
     """One decentralized episode from the pot placement of ``placement`` with the arms' noise
-    drawn from ``episode_seed(seed, placement)``: its success record (plus ``plan_seconds``,
-    ``seconds`` and the ``start`` handle positions) and, with ``film=(camera, size, every)``,
-    every ``every``-th frame."""
-    from mimicd.metrics import LiftRules, lift_success
+    drawn from ``episode_seed(seed, placement)``: its success record (plus the side each arm's
+    commands meant, :func:`~mimicd.metrics.swing_intents`, ``plan_seconds``, ``seconds`` and
+    the ``start`` handle positions) and, with ``film=(camera, size, every)``, every
+    ``every``-th frame."""
+    from mimicd.metrics import LiftRules, lift_success, swing_intents
 
     policy.reset(seed=episode_seed(seed, placement))
     autocast = torch.autocast("cpu", dtype=torch.bfloat16) if amp == "bf16" else nullcontext()
     planning = 0.0
+    commands = []  # per step, each arm's (commanded base-frame x, gripper command)
     t0 = time.perf_counter()
 
     def act(td, _):
@@ -158,11 +160,15 @@ def lift_episode(
         with autocast:
             out = policy.select_action(td.unsqueeze(0))
         planning += time.perf_counter() - t
-        return arm_actions(env, out)
+        actions = arm_actions(env, out)
+        commands.append([(float(a[0]), float(a[-1])) for a in actions])
+        return actions
 
     rollout, frames = env.episode(placement, act, film=film)
     rules = LiftRules(fps=20.0 / env.cfg.control_steps)
     result = lift_success(env.episode_record(rollout), rules, env.cfg.box_half_size)
+    commands = np.asarray(commands)  # [T - 1, 2, 2]
+    result |= swing_intents(commands[..., 0], commands[..., 1], rules.fps)
     start = rollout[0][keys.OBSERVATION, keys.ENVIRONMENT_STATE].numpy().astype(np.float64)
     result |= {
         "placement": placement,

@@ -314,3 +314,50 @@ def lift_success(
         "goal_distance": float(to_goal[-1]),
         "box_tilt": float(box_tilt.max()),
     }
+
+
+# The side of the box an arm's reach sends the pot to (mimicd.envs.lift_expert.MODES): an arm
+# that reaches out along its base x (+) pushes the pot towards the other arm's side.
+REACH_SIDES: tuple[tuple[str, str], ...] = (("agent_1", "agent_0"), ("agent_0", "agent_1"))
+
+
+def swing_intents(
+    x: np.ndarray, grip: np.ndarray, fps: float = 20.0, threshold: float = 0.05
+) -> dict:
+    """Which side of the box each arm's own commands meant, and when: the lift's split, read
+    from the commands rather than from where the pot went.
+
+    ``x`` ``[T, 2]`` is each arm's commanded target x in its base frame (reaching out is +),
+    ``grip`` ``[T, 2]`` its gripper command (> 0 closed), over T policy steps at ``fps``. An
+    arm's line is its commanded x at its first closed-gripper step (the grasp); while it holds
+    (until its gripper next opens) it *intends* a side once its commanded x leaves the line by
+    more than ``threshold`` m (the scripted swing moves 0.20 m): the side :data:`REACH_SIDES`
+    gives for that direction. Per arm:
+    ``intent`` (its first side, None if it never left the line), ``intent_time`` (s) and
+    ``intent_flips`` (how often it then left the line the other way). Two arms whose first
+    intents differ chose different sides of the box: a split decided at the swing."""
+    x = np.asarray(x, dtype=np.float64)
+    grip = np.asarray(grip, dtype=np.float64)
+    if x.ndim != 2 or x.shape[1] != len(REACH_SIDES) or grip.shape != x.shape:
+        raise ValueError(
+            f"swing_intents: x and grip must both be [T, 2], got {x.shape}, {grip.shape}"
+        )
+    out = {"intent": [], "intent_time": [], "intent_flips": []}
+    for k, (out_side, in_side) in enumerate(REACH_SIDES):
+        closed = np.flatnonzero(grip[:, k] > 0)
+        first, time, now, flips = None, None, None, 0
+        if len(closed):
+            start = closed[0]
+            opened = np.flatnonzero(grip[start:, k] <= 0)  # the release ends the hold
+            end = start + (opened[0] if len(opened) else len(grip) - start)
+            offset = x[start:end, k] - x[start, k]
+            for t in np.flatnonzero(np.abs(offset) > threshold):
+                side = out_side if offset[t] > 0 else in_side
+                if first is None:
+                    first, time = side, round(float(start + t) / fps, 3)
+                flips += now is not None and side != now
+                now = side
+        out["intent"].append(first)
+        out["intent_time"].append(time)
+        out["intent_flips"].append(int(flips))
+    return out

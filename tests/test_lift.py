@@ -23,7 +23,7 @@ from mimicd.envs.lift import (
     rot6d_from_matrix,
 )
 from mimicd.envs.lift_expert import MODES, ExpertConfig, LiftExpert
-from mimicd.metrics import LiftRules, lift_success
+from mimicd.metrics import LiftRules, lift_success, swing_intents
 
 
 @pytest.fixture(scope="module")
@@ -357,6 +357,40 @@ def test_shipped_lift_demos_lift_and_carry_the_pot_in_both_modes():
     closes = (grip[:, 1:] > 0) & (grip[:, :-1] < 0)
     opens = (grip[:, 1:] < 0) & (grip[:, :-1] > 0)
     assert bool((closes.sum(1) == 1).all() and (opens.sum(1) == 1).all())  # one grasp each
+    # each arm's own commands mean the mode's side, both at the swing (within 0.1 s), no flip
+    x = td["agents", "action"][..., 0].view(100, 700, 2).numpy()
+    for e in range(100):
+        meant = swing_intents(x[e], grip[e].numpy(), fps=20.0)
+        mine = tasks[int(mode[e])].removeprefix("pass near ")
+        assert meant["intent"] == [mine, mine] and meant["intent_flips"] == [0, 0], (e, meant)
+        assert abs(meant["intent_time"][0] - meant["intent_time"][1]) <= 0.1 + 1e-9
+
+
+def test_swing_intents_tell_a_split_a_flip_and_no_swing():
+    """Constructed commands: the side each arm meant, when, and its changes of mind."""
+    t = np.arange(40)
+    grip = np.where((t >= 5) & (t < 35), 1.0, -1.0)[:, None].repeat(2, 1)  # hold 5..34
+    line = np.array([0.60, 0.62])
+    ramp = np.clip((t - 10) / 10, 0, 1)[:, None] * 0.2  # a 0.2 m swing from step 10 to 20
+    x = line + np.array([1.0, -1.0]) * ramp  # agent_0 out, agent_1 in: agent_1's side, both
+    x[:5] = 0.3  # the reach, before the grasp, is not a swing
+    x[35:] = line - 0.08  # nor is the retreat after the release
+    meant = swing_intents(x, grip, fps=4.0)
+    assert meant["intent"] == ["agent_1", "agent_1"] and meant["intent_flips"] == [0, 0]
+    assert meant["intent_time"] == [3.25, 3.25]  # step 13: 0.06 m > 0.05 out of the line
+    split = line + np.array([1.0, 1.0]) * ramp  # both reach out: each the other's side
+    split[:5] = 0.3
+    assert swing_intents(split, grip, fps=4.0)["intent"] == ["agent_1", "agent_0"]
+    flip = x.copy()
+    flip[25:35, 1] = line[1] + 0.1  # agent_1 turns round: agent_0's side
+    meant = swing_intents(flip, grip, fps=4.0)
+    assert meant["intent"] == ["agent_1", "agent_1"] and meant["intent_flips"] == [0, 1]
+    still = swing_intents(np.full((40, 2), 0.6), grip, fps=4.0)
+    assert still == {"intent": [None, None], "intent_time": [None, None], "intent_flips": [0, 0]}
+    never = swing_intents(x, -np.ones_like(grip))  # never grasped: no line, no intent
+    assert never["intent"] == [None, None]
+    with pytest.raises(ValueError, match=r"\[T, 2\]"):
+        swing_intents(x[:, :1], grip[:, :1])
 
 
 # one placement of 10 control steps, in the main process, nothing filmed
@@ -430,6 +464,7 @@ def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path, capsys
         k: v for k, v in b.items() if k not in timing
     }
     assert a["start"] != c["start"]  # another placement
+    assert len(a["intent"]) == 2 and len(a["intent_flips"]) == 2  # the side each arm meant
     # every episode draws its own noise: per (seed, placement), not per seed
     drawn = {
         episode_seed(s, p)
