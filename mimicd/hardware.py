@@ -11,8 +11,9 @@ and to ``none`` (fp32) otherwise.
 
 * training: ``torch.compile`` costs about a minute once on a CPU (69 s at width 128) and then
   saves 0–15 % of a step (none at width 128, 2–15 % at the paper's 256). So it compiles only for
-  runs of at least :data:`COMPILE_TRAIN_MIN_STEPS` steps, and only where bf16 is native, the
-  only CPU kind on which it was measured;
+  runs of at least :data:`COMPILE_TRAIN_MIN_STEPS` steps, and only where bf16 is native: on
+  a 2-core AMD EPYC (AVX2, fp32) a compiled width-128 road step was no faster than an eager
+  one (5.1–5.3 against 5.3–5.6 steps/s);
 * the planner: compiling takes 23–35 s and saves 4 s (width 128) to 20 s (width 256) per seed
   of 100 swap episodes in bf16. So it compiles for evaluations of at least
   :data:`COMPILE_PLAN_MIN_ROLLOUTS` seeds (the paper's is 10), on CPUs only;
