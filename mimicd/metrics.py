@@ -345,7 +345,7 @@ def swing_intents(
     out = {"intent": [], "intent_time": [], "intent_flips": []}
     for k, (out_side, in_side) in enumerate(REACH_SIDES):
         closed = np.flatnonzero(grip[:, k] > 0)
-        first, time, now, flips = None, None, None, 0
+        first, when, now, flips = None, None, None, 0
         if len(closed):
             start = closed[0]
             opened = np.flatnonzero(grip[start:, k] <= 0)  # the release ends the hold
@@ -354,10 +354,10 @@ def swing_intents(
             for t in np.flatnonzero(np.abs(offset) > threshold):
                 side = out_side if offset[t] > 0 else in_side
                 if first is None:
-                    first, time = side, round(float(start + t) / fps, 3)
+                    first, when = side, round(float(start + t) / fps, 3)
                 flips += now is not None and side != now
                 now = side
         out["intent"].append(first)
-        out["intent_time"].append(time)
+        out["intent_time"].append(when)
         out["intent_flips"].append(int(flips))
     return out
