@@ -18,6 +18,7 @@ a run, or ``hf:USER/NAME`` for one on the Hugging Face Hub (:mod:`mimicd.hub`);
 from __future__ import annotations
 
 import json
+import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -25,9 +26,13 @@ import torch
 
 from mimicd.checkpoint import CheckpointError, Strict
 
+log = logging.getLogger(__name__)
+
 VERSION = 1
 CONFIG, WEIGHTS, DATASET, CARD = "config.json", "model.safetensors", "dataset.json", "README.md"
 FILES = (CONFIG, WEIGHTS, DATASET, CARD)
+# in a run folder initialised from a pretrained folder: that folder's history at the run's start
+LINEAGE = "init_from.json"
 
 
 @dataclass
@@ -51,13 +56,33 @@ class Origin:
         self.trained_steps = sum(h["steps"] for h in self.history)
 
 
+def record_lineage(run_dir: Path, init_from: str | Path) -> None:
+    """Keep in ``run_dir`` the history of the pretrained folder ``init_from`` as it is when the
+    run starts: exporting the run over that same folder, then continuing and exporting again,
+    must not count the run twice (:func:`run_origin`). A checkpoint file or run folder has no
+    history; nothing is written for it."""
+    if is_pretrained(init_from):
+        lineage = {"init_from": str(init_from), "history": read_pretrained(init_from)[2]["history"]}
+        (Path(run_dir) / LINEAGE).write_text(json.dumps(lineage, indent=2) + "\n")
+
+
 def run_origin(run: dict, dataset: dict, step: int, run_dir: Path | None) -> Origin:
     """The origin of a training run's weights at ``step``: the runs of the pretrained folder it
-    was initialised from (``init_from``), if any, then itself."""
+    was initialised from (``init_from``), as the run found them when it started (its
+    :data:`LINEAGE` file), then itself."""
     init = run.get("init_from")
     history = []
-    if init and is_pretrained(init):
+    if run_dir is not None and (Path(run_dir) / LINEAGE).is_file():
+        history = list(json.loads((Path(run_dir) / LINEAGE).read_text())["history"])
+    elif init and is_pretrained(init):  # a run folder from before LINEAGE files
         history = list(read_pretrained(init)[2]["history"])
+        if history and run_dir is not None and history[-1].get("run") == run.get("output_dir"):
+            dropped = history.pop()  # the folder was last exported from this run: count it once
+            log.warning(
+                "%s was last exported from this run (at %s steps): its history counts the run once",
+                init,
+                dropped.get("steps"),
+            )
     seconds = training_seconds(run_dir, step) if run_dir is not None else None
     entry = {"run": run.get("output_dir"), "steps": step, "seconds": seconds, "init_from": init}
     history.append(entry)

@@ -50,7 +50,7 @@ from mimicd.data.windows import WindowSampler
 from mimicd.factory import make_policy
 from mimicd.hardware import describe, resolve_amp, resolve_compile
 from mimicd.policy import MultiAgentPolicy
-from mimicd.pretrained import Origin, is_pretrained, run_origin
+from mimicd.pretrained import Origin, is_pretrained, record_lineage, run_origin
 from mimicd.trainer import Trainer, resolve_device
 
 # What a fine-tune (``init_from``) may change of the policy settings: how the loss is shaped and
@@ -195,8 +195,10 @@ def make_trainer(
     checkpointer = Checkpointer(
         out / "checkpoints", cfg.train.keep_last, run_config, data.spec, data.stats
     )
+    if data.init_from is not None and world.main:  # a fresh run from a pretrained folder
+        record_lineage(out, data.init_from)
     # what save_pretrained writes; the trainer advances it at every checkpoint
-    policy.origin = run_origin(run_config, checkpointer.dataset, 0, None)
+    policy.origin = run_origin(run_config, checkpointer.dataset, 0, out)
     trainer = Trainer(policy, sampler, cfg.train, checkpointer, cfg.wandb, world)
     if cfg.resume:
         echo(f"resumed from {trainer.resume()} (step {trainer.step})")

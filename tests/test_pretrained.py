@@ -130,8 +130,11 @@ def test_an_unknown_repo_id_offline_is_one_clear_error():
         MultiAgentPolicy.from_pretrained("nobody/no-such-mimicd-policy")
 
 
-def _train(trained, out: Path, method="diffusion", other_states=True, init_from=None, **train):
-    """A 2-step run of ``method`` on the tiny dataset of ``trained``; returns (cfg, trainer)."""
+def _train(
+    trained, out: Path, method="diffusion", other_states=True, init_from=None, resume=False, **train
+):
+    """A 2-step run of ``method`` on the tiny dataset of ``trained`` (or ``resume`` the one in
+    ``out`` to ``train["steps"]``); returns (cfg, trainer)."""
     policy = PolicyConfig(
         method=method,
         observation=ObservationConfig(other_states=other_states),
@@ -147,6 +150,7 @@ def _train(trained, out: Path, method="diffusion", other_states=True, init_from=
         policy=policy,
         train=TrainConfig(**(settings | train), batching=batching, compile="false"),
         init_from=init_from,
+        resume=resume,
     )
     data = run.make_dataset(cfg)
     model = run.make_policy(cfg.policy, data.spec, data.stats, data.frames, seed=1)
@@ -212,6 +216,33 @@ def test_a_continued_folder_counts_every_run_in_its_card(trained, exported, tmp_
     assert config["history"][1]["init_from"] == str(exported)
     card = (folder / "README.md").read_text()
     assert "6 optimizer steps" in card and "Trained in runs" in card
+
+
+def test_a_run_exported_over_the_folder_it_started_from_and_again_counts_itself_once(
+    trained, exported, tmp_path, caplog
+):
+    import shutil
+
+    from mimicd.pretrained import LINEAGE
+
+    folder = shutil.copytree(exported, tmp_path / "model")  # 4 steps
+    export = recipe("recipes/export.py")["main"]
+    cfg, _ = _train(trained, tmp_path / "more", init_from=str(folder))
+    lineage = json.loads((tmp_path / "more" / LINEAGE).read_text())
+    assert [h["steps"] for h in lineage["history"]] == [4]
+    export(ExportConfig(run=cfg.output_dir, out=str(folder), overwrite=True))  # 4 + 2
+    _train(trained, tmp_path / "more", init_from=str(folder), resume=True, steps=4)
+    export(ExportConfig(run=cfg.output_dir, out=str(folder), overwrite=True))
+    config = json.loads((folder / "config.json").read_text())
+    assert [h["steps"] for h in config["history"]] == [4, 4] and config["trained_steps"] == 8
+    assert "8 optimizer steps" in (folder / "README.md").read_text()
+    # a run folder without its lineage file: the folder's last run, this one, is counted once
+    (tmp_path / "more" / LINEAGE).unlink()
+    with caplog.at_level("WARNING", logger="mimicd.pretrained"):
+        export(ExportConfig(run=cfg.output_dir, out=str(folder), overwrite=True))
+    assert "last exported from this run" in caplog.text
+    config = json.loads((folder / "config.json").read_text())
+    assert [h["steps"] for h in config["history"]] == [4, 4]
 
 
 def test_an_evaluation_written_into_the_card_is_reproduced_and_a_changed_one_is_caught(
