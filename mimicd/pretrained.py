@@ -72,8 +72,9 @@ def run_origin(run: dict, dataset: dict, step: int, run_dir: Path | None) -> Ori
     :data:`LINEAGE` file), then itself."""
     init = run.get("init_from")
     history = []
-    if run_dir is not None and (Path(run_dir) / LINEAGE).is_file():
-        history = list(json.loads((Path(run_dir) / LINEAGE).read_text())["history"])
+    lineage = Path(run_dir) / LINEAGE if run_dir is not None else None
+    if lineage is not None and lineage.is_file():
+        history = list(json.loads(lineage.read_text())["history"])
     elif init and is_pretrained(init):  # a run folder from before LINEAGE files
         history = list(read_pretrained(init)[2]["history"])
         if history and run_dir is not None and history[-1].get("run") == run.get("output_dir"):
