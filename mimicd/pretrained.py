@@ -175,7 +175,7 @@ def load_pretrained_weights(path: str | Path, *modules: torch.nn.Module) -> None
 
 def training_seconds(run_dir: Path, up_to: int | None = None) -> float | None:
     """The training wall time of a run folder to step ``up_to`` (default: all of it), from its
-    ``metrics.jsonl`` rates (None if none)."""
+    ``metrics.jsonl`` rates (None if none), which leave out the time the process was stopped."""
     path = run_dir / "metrics.jsonl"
     if not path.is_file():
         return None

@@ -17,7 +17,8 @@ bit for bit.
 Output folder::
 
     config.json            the resolved run config
-    metrics.jsonl          one record per ``log_every`` steps (mean losses per agent, lr, grad norm)
+    metrics.jsonl          one record per ``log_every`` steps (mean losses per agent, lr, grad
+                           norm, steps per second; ``suspended_s`` where the process was stopped)
     checkpoints/checkpoint-<step>.torchrl   the newest ``keep_last``
 """
 
@@ -25,9 +26,11 @@ from __future__ import annotations
 
 import json
 import signal
+import statistics
 import threading
 import time
 import uuid
+from collections import deque
 from contextlib import nullcontext
 from pathlib import Path
 
@@ -119,6 +122,42 @@ class StopRequest:
         for sig, handler in self._saved.items():
             signal.signal(sig, handler)
         self._saved.clear()
+
+
+class Suspensions:
+    """Time the process spent stopped (SIGSTOP, or Ctrl-Z's SIGTSTP) while active, so that it
+    is not counted as training time (the ``steps_per_s`` that a pretrained folder's wall time
+    is summed from). A stopped process runs nothing, but it gets SIGCONT when continued: the
+    handler marks the loop iteration it lands in, and :meth:`excess` counts that iteration's
+    time beyond the median of the recent unmarked ones as suspended. Outside the main thread
+    (where handlers cannot be set) it counts nothing."""
+
+    def __init__(self, window: int = 64):
+        self.continued = False
+        self.recent: deque[float] = deque(maxlen=window)
+        self._saved = None
+
+    def _handle(self, signum, frame):
+        self.continued = True
+
+    def excess(self, seconds: float) -> float:
+        """The suspended part of a loop iteration that took ``seconds`` of wall time."""
+        if not self.continued:
+            self.recent.append(seconds)
+            return 0.0
+        self.continued = False
+        typical = statistics.median(self.recent) if self.recent else 0.0
+        return max(seconds - typical, 0.0)
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            self._saved = signal.signal(signal.SIGCONT, self._handle)
+        return self
+
+    def __exit__(self, *exc):
+        if self._saved is not None:
+            signal.signal(signal.SIGCONT, self._saved)
+            self._saved = None
 
 
 class JointLoss(torch.nn.Module):
@@ -346,10 +385,13 @@ class Trainer:
         bar = tqdm(total=cfg.steps, initial=self.step, disable=not show, desc="train")
         sums: dict[str, float] = {}
         count, t0, record = 0, time.perf_counter(), {}
-        stop = StopRequest()
-        with stop, open(self.out / "metrics.jsonl", "a") if main else nullcontext() as log:
+        stop, stopped = StopRequest(), Suspensions()
+        tick, suspended = t0, 0.0  # the last iteration's end; the window's suspended seconds
+        with stop, stopped, open(self.out / "metrics.jsonl", "a") if main else nullcontext() as log:
             signal_now = None
             while self.step < end and not signal_now:
+                now = time.perf_counter()
+                suspended, tick = suspended + stopped.excess(now - tick), now
                 out, grad_norm = self.train_step()
                 for k, v in out.items():
                     sums[k] = sums.get(k, 0.0) + float(v)
@@ -366,14 +408,18 @@ class Trainer:
                     )
                     record = {"step": self.step, **mean}
                     record["lr"] = self.optimizer.param_groups[0]["lr"]
-                    record["steps_per_s"] = count / (time.perf_counter() - t0)
+                    now = time.perf_counter()
+                    suspended, tick = suspended + stopped.excess(now - tick), now
+                    record["steps_per_s"] = count / max(now - t0 - suspended, 1e-9)
+                    if suspended:
+                        record["suspended_s"] = suspended
                     if main:
                         log.write(json.dumps(record) + "\n")
                         log.flush()
                     if run is not None:
                         run.log(record, step=self.step)
                     bar.set_postfix({k: f"{v:.4g}" for k, v in record.items() if "loss" in k})
-                    sums, count, t0 = {}, 0, time.perf_counter()
+                    sums, count, t0, suspended = {}, 0, tick, 0.0  # windows tile the run
                 if self.step % cfg.checkpoint_every == 0 or last:
                     self.save()
         bar.close()

@@ -160,7 +160,9 @@ def test_errors_are_one_clear_line(tmp_path):
         convert["main"](convert["ConvertConfig"](src=tmp_path, dst=tmp_path / "x"))
 
 
-def test_ctrl_c_stops_after_the_step_in_progress_and_saves_it(tmp_path):
+def test_ctrl_c_stops_after_the_step_in_progress_and_saves_it_and_stopped_time_is_not_training(
+    tmp_path,
+):
     import json
     import os
     import re
@@ -185,8 +187,23 @@ def test_ctrl_c_stops_after_the_step_in_progress_and_saves_it(tmp_path):
     deadline = time.monotonic() + 120
     while not (metrics.exists() and metrics.read_text().strip()) and time.monotonic() < deadline:
         time.sleep(0.2)
+    while len(metrics.read_text().splitlines()) < 4 and time.monotonic() < deadline:
+        time.sleep(0.2)  # past the first, slow steps
+    # Ctrl-Z (SIGTSTP) for 3 s, then fg (SIGCONT): the 3 s are suspended, not training time
+    proc.send_signal(signal.SIGTSTP)
+    time.sleep(3)
+    proc.send_signal(signal.SIGCONT)
+    seen = len(metrics.read_text().splitlines())
+    while len(metrics.read_text().splitlines()) < seen + 3 and time.monotonic() < deadline:
+        time.sleep(0.2)
     proc.send_signal(signal.SIGINT)
     stdout, _ = proc.communicate(timeout=120)
+    records = [json.loads(x) for x in metrics.read_text().splitlines()]
+    suspended = [r for r in records if "suspended_s" in r]
+    rates = sorted(r["steps_per_s"] for r in records[1:-1])  # whole windows past the first
+    step_s = 1 / rates[len(rates) // 2]  # the estimate is good to about a step's time
+    assert len(suspended) == 1 and abs(suspended[0]["suspended_s"] - 3) < 0.5 + 2 * step_s
+    assert suspended[0]["steps_per_s"] > 0.3 * rates[len(rates) // 2], (suspended, rates)
     assert proc.returncode == 130, stdout
     step = int(re.search(r"stopped by SIGINT at step (\d+) of 1000000, saved", stdout)[1])
     assert step >= 5 and f"--resume true --output_dir {out}" in stdout
