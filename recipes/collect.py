@@ -13,6 +13,10 @@ multi-agent LeRobot dataset.
     # demos with a leader's cue of the side (agent_0 leans first), 800 states (40 s) each
     uv run python recipes/collect.py --env lift --n_episodes 100 --out outputs/lift_lead \
         --workers 2 --lead_nudge 0.05 --episode_steps 800
+    # demos in which agent_0 grasps its handle 2.5 cm off centre, one way or the other by the
+    # side it will take: a cue both arms see from the grasp on
+    uv run python recipes/collect.py --env lift --n_episodes 100 --out outputs/lift_grasp_cue \
+        --workers 2 --grasp_cue 0.025
     # after an interruption: the same command with --resume true continues where it stopped
     uv run python recipes/collect.py --env swap --n_episodes 300 --out DIR --resume true
     # K processes (one machine or several: README "More than one machine"), each collecting a
@@ -53,6 +57,9 @@ class CollectConfig:
     # lift: the leader's cue of the side (m): while the pot rises, agent_0 alone leans this far
     # the way the mode swings, so agent_1 can read the side before it moves (0: no cue)
     lead_nudge: float = 0.0
+    # lift: a cue of the side held from the grasp on (m): agent_0 grasps its handle this far off
+    # the bar's centre, one way or the other by the side, and keeps that grasp (0: no cue)
+    grasp_cue: float = 0.0
 
     def __post_init__(self):
         if self.env not in EXPERTS:
@@ -61,6 +68,11 @@ class CollectConfig:
             raise ValueError("--n_episodes, --workers and --max_attempts must be >= 1")
         if self.lead_nudge < 0:
             raise ValueError(f"--lead_nudge must be >= 0 (m), got {self.lead_nudge}")
+        if not 0 <= self.grasp_cue < 0.04:
+            raise ValueError(
+                f"--grasp_cue must be in [0, 0.04) m (the handle bar is 0.09 m long), got "
+                f"{self.grasp_cue}"
+            )
 
 
 def main(cfg: CollectConfig):
@@ -81,6 +93,7 @@ def main(cfg: CollectConfig):
         world=world,
         episode_steps=cfg.episode_steps,
         lead_nudge=cfg.lead_nudge,
+        grasp_cue=cfg.grasp_cue,
     )
     if world.main:
         print(summary)

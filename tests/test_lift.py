@@ -148,6 +148,25 @@ def test_lead_nudge_leans_the_leader_alone_while_the_pot_rises(env):
         make_expert("swap", lead_nudge=0.05)
 
 
+def test_grasp_cue_shifts_the_leaders_whole_path_along_its_handle_by_the_mode(env):
+    env.set_seed(3)
+    env.reset()
+    for mode, (side0, _) in MODES.items():
+        plain, cue = LiftExpert(env, mode), LiftExpert(env, mode, ExpertConfig(grasp_cue=0.025))
+        plain.plan()
+        cue.plan()
+        assert len(cue.waypoints) == len(plain.waypoints)
+        d = np.array([a.pos - b.pos for a, b in zip(cue.waypoints, plain.waypoints, strict=True)])
+        assert np.abs(d[:, 1]).max() == 0.0  # the follower's path is the plain expert's
+        assert np.abs(d[:, 0, [0, 2]]).max() == 0.0  # the leader's x and z too
+        # from the reach to the release, the leader holds its handle 2.5 cm off centre, on the
+        # mode's side: the two modes' grasps are 5 cm apart along the bar
+        assert np.allclose(d[:, 0, 1], side0 * 0.025, rtol=0, atol=1e-12)
+        assert [a.gripper for a in cue.waypoints] == [b.gripper for b in plain.waypoints]
+    with pytest.raises(ValueError, match="grasp_cue are lift settings, not 'road'"):
+        make_expert("road", grasp_cue=0.025)
+
+
 def test_success_rules_on_a_clean_episode_and_each_failure():
     ok = lift_success(_episode())
     assert ok["lift"] and ok["overall"] and ok["side"] == "agent_1" and ok["drops"] == 0

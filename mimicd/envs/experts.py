@@ -214,15 +214,18 @@ def make_expert(
     image_size: int = 128,
     episode_steps: int | None = None,
     lead_nudge: float = 0.0,
+    grasp_cue: float = 0.0,
 ) -> Expert:
     """The scripted expert of ``env``. Lift only: ``camera`` also records that robosuite
     camera's frames as a video feature, ``episode_steps`` sets the states per episode (default
-    :class:`~mimicd.envs.lift.LiftConfig`'s 700) and ``lead_nudge`` the leader's cue of the side
-    (:class:`~mimicd.envs.lift_expert.ExpertConfig`)."""
+    :class:`~mimicd.envs.lift.LiftConfig`'s 700), ``lead_nudge`` and ``grasp_cue`` agent_0's
+    cues of the side (:class:`~mimicd.envs.lift_expert.ExpertConfig`)."""
     if camera is not None and env != "lift":
         raise ValueError(f"a camera stream is recorded for the lift only, not {env!r}")
-    if (episode_steps is not None or lead_nudge) and env != "lift":
-        raise ValueError(f"episode_steps and lead_nudge are lift settings, not {env!r}'s")
+    if (episode_steps is not None or lead_nudge or grasp_cue) and env != "lift":
+        raise ValueError(
+            f"episode_steps, lead_nudge and grasp_cue are lift settings, not {env!r}'s"
+        )
     if env == "swap":
         return SwapExpert()
     if env == "road":
@@ -234,5 +237,5 @@ def make_expert(
         scene = LiftConfig(camera=camera, image_size=image_size)
         if episode_steps is not None:
             scene = replace(scene, steps=episode_steps)
-        return LiftDemonstrator(scene, ExpertConfig(lead_nudge=lead_nudge))
+        return LiftDemonstrator(scene, ExpertConfig(lead_nudge=lead_nudge, grasp_cue=grasp_cue))
     raise ValueError(f"env must be one of {EXPERTS}, got {env!r}")

@@ -8,7 +8,8 @@ Both arms run one waypoint list in lock-step, everything in each arm's base fram
 4. move along the arm's x (towards or away from its base) to the pass line of the mode: one arm
    reaches out while the other draws back, so the pot swings to one side of the box (with
    ``lead_nudge``, agent_0 has already leaned that way alone during the rise: a cue of the side
-   that agent_1 can see before it moves);
+   that agent_1 can see before it moves; with ``grasp_cue``, agent_0 has grasped its handle
+   off its centre, on a side given by the mode, which both arms see from the grasp on);
 5. carry the pot across along the arms' y to the mirror image of its start;
 6. move x back to the handle's line, then lower the pot to the table and let it settle;
 7. open the grippers, draw them back off the handles, then up.
@@ -69,6 +70,12 @@ class ExpertConfig:
     # along its x the way its mode swings; agent_1 holds its x until the swing, so it can read
     # the side from the pot and the leader before it moves itself. 0: no cue.
     lead_nudge: float = 0.0
+    # A cue of the side held from the grasp on: agent_0 grasps its handle this far (m) off the
+    # handle's centre along the bar (its base y), one way or the other by the mode, and keeps
+    # that grasp to the release; both arms observe the handles and agent_0's gripper, so the
+    # side can be read from the grasp before either arm swings. 0: no cue. The handle bar is
+    # 0.09 m long, so a few centimetres leave the fingers on it.
+    grasp_cue: float = 0.0
 
 
 @dataclass
@@ -149,6 +156,9 @@ class LiftExpert:
         off = back.copy()
         off[:, 2] += cfg.retreat
         wps.append(Waypoint(off, -1.0))  # and up
+        shift = np.array([[0.0, sides[0] * cfg.grasp_cue, 0.0], [0.0, 0.0, 0.0]])
+        for wp in wps:  # the grasp cue: agent_0's whole path shifted along its handle's bar
+            wp.pos = wp.pos + shift  # a new array: some waypoints share one
         self.waypoints, self.index, self.count, self.abandoned = wps, 0, 0, []
 
     @property
