@@ -128,26 +128,37 @@ class Suspensions:
     """Time the process spent stopped (SIGSTOP, or Ctrl-Z's SIGTSTP) while active, so that it
     is not counted as training time (the ``steps_per_s`` that a pretrained folder's wall time
     is summed from). A stopped process runs nothing, but it gets SIGCONT when continued: the
-    handler marks the loop iteration it lands in, and :meth:`excess` counts that iteration's
+    handler marks the loop iteration it lands in, and :meth:`lap` counts that iteration's
     time beyond the median of the recent unmarked ones as suspended. Outside the main thread
     (where handlers cannot be set) it counts nothing."""
 
     def __init__(self, window: int = 64):
         self.continued = False
         self.recent: deque[float] = deque(maxlen=window)
+        self.tick = time.perf_counter()  # the end of the last lap
+        self.suspended = 0.0  # seconds suspended since the last :meth:`take`
         self._saved = None
 
     def _handle(self, signum, frame):
         self.continued = True
 
-    def excess(self, seconds: float) -> float:
-        """The suspended part of a loop iteration that took ``seconds`` of wall time."""
+    def lap(self) -> float:
+        """End a lap (a loop iteration, or its part up to a log record): its suspended part is
+        added to :attr:`suspended`. Returns the time now."""
+        now = time.perf_counter()
+        seconds, self.tick = now - self.tick, now
         if not self.continued:
             self.recent.append(seconds)
-            return 0.0
-        self.continued = False
-        typical = statistics.median(self.recent) if self.recent else 0.0
-        return max(seconds - typical, 0.0)
+        else:
+            self.continued = False
+            typical = statistics.median(self.recent) if self.recent else 0.0
+            self.suspended += max(seconds - typical, 0.0)
+        return now
+
+    def take(self) -> float:
+        """The seconds suspended since the last call."""
+        out, self.suspended = self.suspended, 0.0
+        return out
 
     def __enter__(self):
         if threading.current_thread() is threading.main_thread():
@@ -384,14 +395,12 @@ class Trainer:
         show = cfg.progress and main
         bar = tqdm(total=cfg.steps, initial=self.step, disable=not show, desc="train")
         sums: dict[str, float] = {}
-        count, t0, record = 0, time.perf_counter(), {}
         stop, stopped = StopRequest(), Suspensions()
-        tick, suspended = t0, 0.0  # the last iteration's end; the window's suspended seconds
+        count, t0, record = 0, stopped.tick, {}
         with stop, stopped, open(self.out / "metrics.jsonl", "a") if main else nullcontext() as log:
             signal_now = None
             while self.step < end and not signal_now:
-                now = time.perf_counter()
-                suspended, tick = suspended + stopped.excess(now - tick), now
+                stopped.lap()
                 out, grad_norm = self.train_step()
                 for k, v in out.items():
                     sums[k] = sums.get(k, 0.0) + float(v)
@@ -408,8 +417,7 @@ class Trainer:
                     )
                     record = {"step": self.step, **mean}
                     record["lr"] = self.optimizer.param_groups[0]["lr"]
-                    now = time.perf_counter()
-                    suspended, tick = suspended + stopped.excess(now - tick), now
+                    now, suspended = stopped.lap(), stopped.take()
                     record["steps_per_s"] = count / max(now - t0 - suspended, 1e-9)
                     if suspended:
                         record["suspended_s"] = suspended
@@ -419,7 +427,7 @@ class Trainer:
                     if run is not None:
                         run.log(record, step=self.step)
                     bar.set_postfix({k: f"{v:.4g}" for k, v in record.items() if "loss" in k})
-                    sums, count, t0, suspended = {}, 0, tick, 0.0  # windows tile the run
+                    sums, count, t0 = {}, 0, now  # the windows tile the run
                 if self.step % cfg.checkpoint_every == 0 or last:
                     self.save()
         bar.close()
