@@ -94,24 +94,18 @@ def compile_networks(policy: torch.nn.Module) -> None:
             m.compile()
 
 
-class StopRequest:
-    """While active, SIGINT (Ctrl-C) and SIGTERM (e.g. a scheduler's preemption) ask the loop to
-    stop after the step in progress, so the checkpoint saved then is a whole step; a second
-    signal stops at once. Outside the main thread (where handlers cannot be set) it does
-    nothing."""
+class SignalHandlers:
+    """A context manager that, while active, handles :attr:`SIGNALS` with :meth:`_handle` and
+    then restores the handlers it replaced. Outside the main thread (where handlers cannot be
+    set) it installs nothing."""
 
-    SIGNALS = ("SIGINT", "SIGTERM")
+    SIGNALS: tuple[str, ...] = ()
 
-    def __init__(self):
-        self.signal: str | None = None
-        self._saved: dict = {}
-
-    def _handle(self, signum, frame):
-        if self.signal is not None:  # the second one: stop now
-            raise KeyboardInterrupt
-        self.signal = signal.Signals(signum).name
+    def _handle(self, signum, frame) -> None:
+        raise NotImplementedError
 
     def __enter__(self):
+        self._saved = {}
         if threading.current_thread() is threading.main_thread():
             for name in self.SIGNALS:
                 sig = getattr(signal, name)
@@ -121,10 +115,27 @@ class StopRequest:
     def __exit__(self, *exc):
         for sig, handler in self._saved.items():
             signal.signal(sig, handler)
-        self._saved.clear()
+        self._saved = {}
 
 
-class Suspensions:
+class StopRequest(SignalHandlers):
+    """While active, SIGINT (Ctrl-C) and SIGTERM (e.g. a scheduler's preemption) ask the loop to
+    stop after the step in progress, so the checkpoint saved then is a whole step; a second
+    signal stops at once. Outside the main thread (where handlers cannot be set) it does
+    nothing."""
+
+    SIGNALS = ("SIGINT", "SIGTERM")
+
+    def __init__(self):
+        self.signal: str | None = None
+
+    def _handle(self, signum, frame):
+        if self.signal is not None:  # the second one: stop now
+            raise KeyboardInterrupt
+        self.signal = signal.Signals(signum).name
+
+
+class Suspensions(SignalHandlers):
     """Time the process spent stopped (SIGSTOP, or Ctrl-Z's SIGTSTP) while active, so that it
     is not counted as training time (the ``steps_per_s`` that a pretrained folder's wall time
     is summed from). A stopped process runs nothing, but it gets SIGCONT when continued: the
@@ -132,12 +143,13 @@ class Suspensions:
     time beyond the median of the recent unmarked ones as suspended. Outside the main thread
     (where handlers cannot be set) it counts nothing."""
 
+    SIGNALS = ("SIGCONT",)
+
     def __init__(self, window: int = 64):
         self.continued = False
         self.recent: deque[float] = deque(maxlen=window)
         self.tick = time.perf_counter()  # the end of the last lap
         self.suspended = 0.0  # seconds suspended since the last :meth:`take`
-        self._saved = None
 
     def _handle(self, signum, frame):
         self.continued = True
@@ -159,16 +171,6 @@ class Suspensions:
         """The seconds suspended since the last call."""
         out, self.suspended = self.suspended, 0.0
         return out
-
-    def __enter__(self):
-        if threading.current_thread() is threading.main_thread():
-            self._saved = signal.signal(signal.SIGCONT, self._handle)
-        return self
-
-    def __exit__(self, *exc):
-        if self._saved is not None:
-            signal.signal(signal.SIGCONT, self._saved)
-            self._saved = None
 
 
 class JointLoss(torch.nn.Module):

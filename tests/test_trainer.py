@@ -5,7 +5,10 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+import os
 import re
+import signal
+import time
 
 import pytest
 import torch
@@ -29,7 +32,7 @@ from mimicd.config import (
 from mimicd.data import compute_stats, load
 from mimicd.factory import make_policy
 from mimicd.run import init_stats, load_policy, prepare_output, resolved
-from mimicd.trainer import Trainer, ema_update
+from mimicd.trainer import StopRequest, Suspensions, Trainer, ema_update
 
 TINY = DiTConfig(width=32, depth=1, heads=2, obs_token_width=16)
 
@@ -295,3 +298,22 @@ def test_the_trainers_ema_is_the_update_applied_to_every_step(dataset, tmp_path,
                 expected[k] = d * expected.get(k, v) + (1 - d) * v
     for k, v in params(t.ema.module).items():
         torch.testing.assert_close(v, expected[k], rtol=1e-5, atol=1e-7)
+
+
+def test_the_loops_signal_handlers_act_while_active_and_restore_what_they_replaced():
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGCONT)}
+    with StopRequest() as stop, Suspensions() as stopped:
+        assert all(signal.getsignal(s) is not h for s, h in before.items())
+        for _ in range(5):  # typical laps of about 10 ms
+            time.sleep(0.01)
+            stopped.lap()
+        os.kill(os.getpid(), signal.SIGTERM)
+        assert stop.signal == "SIGTERM"
+        time.sleep(0.2)  # a lap that took 0.2 s and in which the process was continued
+        os.kill(os.getpid(), signal.SIGCONT)
+        stopped.lap()
+        assert 0.15 < stopped.take() < 0.2
+        assert stopped.take() == 0.0  # taken once
+        with pytest.raises(KeyboardInterrupt):  # a second stop signal stops at once
+            os.kill(os.getpid(), signal.SIGINT)
+    assert {s: signal.getsignal(s) for s in before} == before
