@@ -354,8 +354,20 @@ def card_evaluation(folder: str | Path) -> dict | None:
     return ModelCard.load(Path(folder) / CARD).data.to_dict().get("mimicd_evaluation")
 
 
-def export(run: str | Path, out: str | Path, ema: bool = True, overwrite: bool = False) -> Path:
-    """Make the pretrained-policy folder ``out`` from a training run (its newest checkpoint)."""
+def export(
+    run: str | Path,
+    out: str | Path,
+    ema: bool = True,
+    overwrite: bool = False,
+    dataset: str | Path | None = None,
+) -> Path:
+    """Make the pretrained-policy folder ``out`` from a training run (its newest checkpoint).
+
+    ``dataset`` names where the run's training data are now, for a run trained on a folder that
+    has since been copied or moved (say from ``outputs/`` into ``datasets/`` to ship it): the
+    folder's dataset spec and normaliser statistics must equal the run's, and the exported run
+    config then names that folder, so that an evaluation of the pretrained folder finds the
+    demos (the lift scene they were collected in, and their placements to hold out)."""
     from mimicd.checkpoint import resolve_checkpoint
     from mimicd.run import load_policy
 
@@ -366,7 +378,34 @@ def export(run: str | Path, out: str | Path, ema: bool = True, overwrite: bool =
             "pretrained policy in it"
         )
     policy, _ = load_policy(resolve_checkpoint(run), ema=ema)
+    if dataset is not None:
+        moved_dataset(policy.origin, dataset)
     return policy.save_pretrained(out)
+
+
+def moved_dataset(origin: Origin, folder: str | Path) -> None:
+    """Point ``origin``'s run config at ``folder``, after checking that it holds the data the run
+    trained on: the same dataset spec (agents, features, scene) and the same normaliser
+    statistics, computed from its frames as training computes them (per-feature means,
+    deviations and ranges over every frame)."""
+    from mimicd.checkpoint import stats_to_json
+    from mimicd.data import DatasetError, compute_stats, load, read_info
+
+    try:
+        spec, stats = read_info(folder).spec.to_json(), stats_to_json(compute_stats(load(folder)))
+    except (DatasetError, OSError) as e:
+        raise ValueError(f"--dataset {folder}: not a readable dataset ({e})") from e
+    as_saved = lambda x: json.loads(json.dumps(x))  # noqa: E731  (tuples -> lists, as stored)
+    for what, here, trained in (
+        ("dataset spec (agents, features, scene)", spec, origin.dataset["spec"]),
+        ("normaliser statistics", stats, origin.dataset["stats"]),
+    ):
+        if as_saved(here) != as_saved(trained):
+            raise ValueError(
+                f"--dataset {folder}: its {what} are not those of the data the run trained on "
+                f"({origin.run.get('dataset')}): not the same demos"
+            )
+    origin.run = origin.run | {"dataset": str(folder)}
 
 
 def check_card(folder: str | Path, echo=print) -> list[str]:

@@ -4,6 +4,8 @@ dataset.json (agents, scene, normaliser statistics) and a README.md model card.
     uv run python recipes/export.py --run outputs/train/swap_mimicd --out models/swap_mimicd
     # replace a shipped model by a longer-trained one, in place
     uv run python recipes/export.py --run RUN --out models/swap_mimicd --overwrite true
+    # a run trained on outputs/demos, whose demos now ship in datasets/demos
+    uv run python recipes/export.py --run RUN --out models/NAME --dataset datasets/demos
 
 The folder is what ``evaluate.py --checkpoint``, ``train.py --init_from`` (weights and EMA, a
 fresh optimizer) and ``MultiAgentPolicy.from_pretrained`` accept; it holds JSON and safetensors
@@ -18,7 +20,7 @@ from mimicd.pretrained import export
 
 
 def main(cfg: ExportConfig):
-    out = export(cfg.run, cfg.out, ema=cfg.ema, overwrite=cfg.overwrite)
+    out = export(cfg.run, cfg.out, ema=cfg.ema, overwrite=cfg.overwrite, dataset=cfg.dataset)
     print(f"wrote {out}: " + ", ".join(sorted(p.name for p in out.iterdir())))
     return out
 

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import shutil
 from pathlib import Path
 
 import pytest
 import torch
-from conftest import recipe
+from conftest import make_spec, recipe, write_dataset
 
 from mimicd import run
 from mimicd.checkpoint import CheckpointError
@@ -49,6 +50,32 @@ def test_a_folder_holds_json_safetensors_and_a_card_and_loads_as_the_runs_ema(tr
     assert all(torch.equal(v, want[k]) for k, v in same.state_dict().items())
     with pytest.raises(FileExistsError, match="overwrite"):
         recipe("recipes/export.py")["main"](ExportConfig(run=trained.output_dir, out=str(exported)))
+
+
+def test_export_can_name_where_the_runs_demos_now_are_and_refuses_other_demos(trained, tmp_path):
+    export = recipe("recipes/export.py")["main"]
+    moved = tmp_path / "datasets" / "shipped"
+    shutil.copytree(trained.dataset, moved)
+    out = export(ExportConfig(run=trained.output_dir, out=str(tmp_path / "m"), dataset=str(moved)))
+    config = json.loads((out / "config.json").read_text())
+    assert config["run"]["dataset"] == str(moved)
+    assert f"`{moved}`" in (out / "README.md").read_text()
+    plain, _ = run.load_policy(trained.output_dir)
+    want = plain.state_dict()
+    assert all(torch.equal(v, want[k]) for k, v in run.load_policy(out)[0].state_dict().items())
+    other = tmp_path / "other"  # the same agents and features, other frames
+    write_dataset(other, make_spec(2), [20, 25], seed=1)
+    with pytest.raises(ValueError, match="normaliser statistics are not those"):
+        export(ExportConfig(run=trained.output_dir, out=str(tmp_path / "m2"), dataset=str(other)))
+    three = tmp_path / "three"
+    write_dataset(three, make_spec(3), [20, 25])
+    with pytest.raises(ValueError, match="dataset spec"):
+        export(ExportConfig(run=trained.output_dir, out=str(tmp_path / "m3"), dataset=str(three)))
+    with pytest.raises(ValueError, match="not a readable dataset"):
+        export(
+            ExportConfig(run=trained.output_dir, out=str(tmp_path / "m4"), dataset=str(tmp_path))
+        )
+    assert not any((tmp_path / m).exists() for m in ("m2", "m3", "m4"))
 
 
 def test_init_from_a_folder_starts_from_its_weights_with_a_fresh_optimizer(

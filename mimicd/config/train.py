@@ -104,6 +104,9 @@ class ExportConfig:
     out: str = ""  # the folder to write, e.g. models/swap_mimicd
     ema: bool = True  # export the EMA weights (what the paper evaluates), where the run kept one
     overwrite: bool = False  # replace the pretrained policy already in --out
+    # where the run's training data are now, if the folder was copied or moved since (e.g. from
+    # outputs/ into datasets/ to ship it); checked to hold the same spec and statistics
+    dataset: str | None = None
 
     def __post_init__(self):
         if not self.run or not self.out:
