@@ -2,7 +2,8 @@
 # 2-core CPU (benchmarks/results/lift.md). Time is subsampled 5x: a policy step is 5 frames
 # (0.25 s), so a plan of H = 25 covers 6.25 s of the 35 s episode and the arms replan every
 # h = 10 steps (2.5 s), 14 times an episode. Each arm observes its own pose and gripper, the
-# other arm's, and both handle positions.
+# other arm's, and both handle positions. The shipped models/lift_mimicd is this preset with
+# --dataset datasets/lift_grasp_cue (demos whose leader shows the side by where it grasps).
 dataset: datasets/lift_expert
 policy:
   method: diffusion
