@@ -189,8 +189,10 @@ def test_ctrl_c_stops_after_the_step_in_progress_and_saves_it_and_stopped_time_i
         time.sleep(0.2)
     while len(metrics.read_text().splitlines()) < 4 and time.monotonic() < deadline:
         time.sleep(0.2)  # past the first, slow steps
-    # Ctrl-Z (SIGTSTP) for 3 s, then fg (SIGCONT): the 3 s are suspended, not training time
-    proc.send_signal(signal.SIGTSTP)
+    # stopped for 3 s (kill -STOP; Ctrl-Z's SIGTSTP stops alike, but the kernel discards it in
+    # an orphaned process group, as a test run detached from its shell can be), then continued
+    # (SIGCONT, as fg does): the 3 s are suspended, not training time
+    proc.send_signal(signal.SIGSTOP)
     time.sleep(3)
     proc.send_signal(signal.SIGCONT)
     seen = len(metrics.read_text().splitlines())
