@@ -2,6 +2,7 @@
 # trained jointly, predicting the next policy step's action from what lift_mimicd.yaml's arm
 # observes (its own pose and gripper, the other arm's, the handles now and at the start). Time
 # is subsampled 5x as for MIMIC-D; BC replans every policy step (0.25 s).
+# The shipped models/lift_bc is this preset with --dataset datasets/lift_grasp_cue.
 dataset: datasets/lift_expert
 policy:
   method: bc
