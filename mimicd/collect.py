@@ -1,7 +1,9 @@
 """Collect expert demonstrations into a multi-agent LeRobot dataset, in parallel and resumably.
 
 Episode i always gets the same seeds, whatever the number of workers and however often the run
-was interrupted: attempt a of episode i uses ``episode_seed(seed, i, a)``. Workers
+was interrupted: attempt a of episode i uses ``episode_seed(seed, i, a)``, or, with paired
+starts, ``episode_seed(seed, i // M, a)`` for an expert that cycles through M modes, so that
+every start is demonstrated once in each mode (as the official lift demos are). Workers
 (``multiprocessing``, spawn) produce episodes; the main process writes them in episode order
 through :class:`~mimicd.data.MultiAgentDatasetWriter` (crash-safe), so a killed run keeps every
 completed episode and ``resume=True`` continues at the first missing one: the result is exactly
@@ -68,14 +70,29 @@ class CollectSummary:
 _EXPERTS: dict = {}  # per process: experts that hold a simulator are built once
 
 
-def _demonstrate(job: tuple[str, int, int, int, tuple]) -> dict:
+def start_group(env: str, expert, paired_starts: bool) -> int:
+    """How many consecutive episodes share their start seeds: 1, or with ``paired_starts`` the
+    number of modes the expert cycles through by episode index (swap: 6, lift: 2), so episodes
+    i·M … i·M + M − 1 start alike and differ in their mode only."""
+    if not paired_starts:
+        return 1
+    cycle = getattr(expert, "modes", None) if env == "swap" else getattr(expert, "tasks", None)
+    if env not in ("swap", "lift") or not cycle:
+        raise ValueError(
+            f"--paired_starts needs an expert that is told its mode (swap, lift); the {env} "
+            "expert's mode follows from the start it is given"
+        )
+    return len(cycle)
+
+
+def _demonstrate(job: tuple[str, int, int, int, tuple, int]) -> dict:
     """Worker: one episode, retried with new seeds until it succeeds (or ``max_attempts``)."""
-    env, episode, seed, max_attempts, options = job
+    env, episode, seed, max_attempts, options, group = job
     key = (env, options)
     expert = _EXPERTS.get(key) or _EXPERTS.setdefault(key, make_expert(env, **dict(options)))
     failures = []
     for attempt in range(max_attempts):
-        s = episode_seed(seed, episode, attempt)
+        s = episode_seed(seed, episode // group, attempt)
         try:
             demo = expert.demonstrate(episode, s)
         except ExpertFailure as e:
@@ -111,11 +128,14 @@ def collect(
     episode_steps: int | None = None,
     lead_nudge: float = 0.0,
     grasp_cue: float = 0.0,
+    paired_starts: bool = False,
 ) -> CollectSummary:
     """Collect ``n_episodes`` expert demos of ``env`` into the dataset folder ``out``. Lift
     only (:func:`mimicd.envs.experts.make_expert`): ``camera`` also records that camera as a
     video feature, ``episode_steps`` sets the episode length, ``lead_nudge`` and ``grasp_cue``
-    agent_0's cues of the side.
+    agent_0's cues of the side. ``paired_starts`` (swap, lift): every start in each of the
+    expert's modes (:func:`start_group`); a failed attempt is retried with the next seed for
+    that episode alone, so a pair whose attempts failed differently starts apart (logged).
 
     Under torchrun (``world``) rank r collects its contiguous block of the episodes into its
     own shard (:func:`shard_folder`; ``resume`` continues the shards), and rank 0 then merges
@@ -128,7 +148,7 @@ def collect(
     lift = {"episode_steps": episode_steps, "lead_nudge": lead_nudge, "grasp_cue": grasp_cue}
     lift |= {"camera": camera, "image_size": image_size} if camera else {}
     options = tuple((k, v) for k, v in lift.items() if v not in (None, 0.0))
-    args = (env, seed, workers, max_attempts, progress, command, options)
+    args = (env, seed, workers, max_attempts, progress, command, options, paired_starts)
     if not world.distributed:
         return _collect(range(n_episodes), Path(out), resume, *args)
     out = Path(out)
@@ -201,18 +221,20 @@ def _collect(
     progress: bool,
     command: str | None,
     options: tuple[tuple[str, object], ...],
+    paired_starts: bool,
 ) -> CollectSummary:
     """Episodes ``block`` (global indices: their seeds) into the dataset ``out``, whose episode
     k is episode ``block[k]``; ``options``: :func:`make_expert`'s keyword arguments."""
     t0 = time.perf_counter()
     expert = make_expert(env, **dict(options))
+    group = start_group(env, expert, paired_starts)
     if out.exists() and not resume:
         raise FileExistsError(f"{out} already exists: pass resume to continue it, or a new folder")
-    writer = _open_writer(out, env, seed, expert, resume)
+    writer = _open_writer(out, env, seed, expert, resume, group)
     start = writer.num_episodes
     log_lines = read_log(out, keep_below=start)
     failures: Counter = Counter()
-    todo = [(env, block[k], seed, max_attempts, options) for k in range(start, len(block))]
+    todo = [(env, block[k], seed, max_attempts, options, group) for k in range(start, len(block))]
     bar = tqdm(
         total=len(block), initial=start, disable=not progress, desc=f"collect {env}", unit="demo"
     )
@@ -241,7 +263,9 @@ def _collect(
         write_log(out, log_lines)
         tasks = Counter(json.loads(x)["task"] for x in log_lines)
         writer.update_card(
-            provenance=_provenance(env, seed, expert, tasks, failures, command, len(log_lines))
+            provenance=_provenance(
+                env, seed, expert, tasks, failures, command, len(log_lines), group
+            )
         )
         writer.close()
     info = read_info(out)
@@ -256,8 +280,11 @@ def _collect(
     )
 
 
-def _open_writer(out: Path, env: str, seed: int, expert, resume: bool) -> MultiAgentDatasetWriter:
-    """Resume the dataset at ``out`` (collected with the same env and seed), or create it."""
+def _open_writer(
+    out: Path, env: str, seed: int, expert, resume: bool, group: int
+) -> MultiAgentDatasetWriter:
+    """Resume the dataset at ``out`` (collected with the same env, seed and start pairing), or
+    create it."""
     if resume and out.exists():
         made_with = collect_provenance(out)
         check_resumed_kind(out, made_with, teleoperated=False)
@@ -275,6 +302,13 @@ def _open_writer(out: Path, env: str, seed: int, expert, resume: bool) -> MultiA
                 f"{out} was collected with cameras {had}; resume with the same --camera and "
                 "--image_size"
             )
+        held = made_with.get("start_group", 1)
+        if held != group:
+            writer.close()
+            raise ValueError(
+                f"{out} was collected with --paired_starts {held > 1} ({held} episodes a start); "
+                "resume with the same --paired_starts"
+            )
         changed = _changed_settings(made_with.get("config"), expert, env)
         if changed:
             writer.close()
@@ -285,7 +319,14 @@ def _open_writer(out: Path, env: str, seed: int, expert, resume: bool) -> MultiA
         return writer
     card = {
         "description": f"Scripted {env} expert demonstrations generated by mimicd.",
-        "provenance": {"collect": {"env": env, "seed": seed, "generator": type(expert).__name__}},
+        "provenance": {
+            "collect": {
+                "env": env,
+                "seed": seed,
+                "generator": type(expert).__name__,
+                "start_group": group,
+            }
+        },
         "license": "apache-2.0",
         "tags": ["mimic-d", env, "scripted-expert"],
     }
@@ -323,14 +364,16 @@ def _pool(workers: int):
     return mp.get_context("spawn").Pool(workers)
 
 
-def _provenance(env, seed, expert, tasks, failures, command, n) -> dict:
+def _provenance(env, seed, expert, tasks, failures, command, n, group) -> dict:
+    which = "episode" if group == 1 else f"episode // {group}"
     return {
         "collect": {
             "env": env,
             "seed": seed,
             "generator": type(expert).__name__,
-            "episode_seeds": "mimicd.collect.episode_seed(seed, episode, attempt); the seed and "
-            "attempts of every episode are in meta/mimicd_collect.jsonl",
+            "start_group": group,  # consecutive episodes that share their start seeds
+            "episode_seeds": f"mimicd.collect.episode_seed(seed, {which}, attempt); the seed "
+            "and attempts of every episode are in meta/mimicd_collect.jsonl",
             "episodes": n,
             "failed_attempts_last_run": dict(failures),
             "task_histogram": dict(sorted(tasks.items())),
@@ -378,7 +421,8 @@ def collected_seeds(root: str | Path) -> set[int]:
     path = root / LOG_PATH
     if not path.exists():
         return set()
-    base = collect_provenance(root).get("seed")
+    made_with = collect_provenance(root)
+    base, group = made_with.get("seed"), made_with.get("start_group", 1)
     seeds = set()
     for line in path.read_text().splitlines():
         if not line.strip():
@@ -386,5 +430,6 @@ def collected_seeds(root: str | Path) -> set[int]:
         rec = json.loads(line)
         seeds.add(int(rec["seed"]))
         if base is not None:
-            seeds.update(episode_seed(base, rec["episode"], a) for a in range(rec["attempts"]))
+            start = rec["episode"] // group
+            seeds.update(episode_seed(base, start, a) for a in range(rec["attempts"]))
     return seeds

@@ -78,8 +78,9 @@ def placement_seeds(cfg: LiftEvalConfig, sides: dict[int, str | None] | None = N
 
 
 def demo_sides(root: Path | None) -> dict[int, str | None]:
-    """Each training demo's environment seed -> the side its expert took (agent_0 | agent_1),
-    in collection order, from ``meta/mimicd_collect.jsonl``."""
+    """Each training demo's environment seed -> the side its expert took (agent_0 | agent_1;
+    ``both`` for a start demonstrated on each side, ``--paired_starts``), in collection order,
+    from ``meta/mimicd_collect.jsonl``."""
     from mimicd.data import read_info
     from mimicd.data.lerobot_io import LOG_PATH, read_log
 
@@ -91,7 +92,11 @@ def demo_sides(root: Path | None) -> dict[int, str | None]:
         )
     lines = read_log(Path(root), keep_below=read_info(root).num_episodes)
     records = sorted((json.loads(line) for line in lines), key=lambda r: r["episode"])
-    return {int(r["seed"]): (r.get("info") or {}).get("side") for r in records}
+    sides: dict[int, str | None] = {}
+    for r in records:
+        seed, side = int(r["seed"]), (r.get("info") or {}).get("side")
+        sides[seed] = side if sides.get(seed, side) == side else "both"
+    return sides
 
 
 def check_held_out(placements: list[int], root: Path | None) -> None:

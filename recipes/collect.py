@@ -17,6 +17,10 @@ multi-agent LeRobot dataset.
     # side it will take: a cue both arms see from the grasp on
     uv run python recipes/collect.py --env lift --n_episodes 100 --out outputs/lift_grasp_cue \
         --workers 2 --grasp_cue 0.025
+    # the same, with every pot placement demonstrated once on each side (50 placements x 2),
+    # as in the official lift demos: a start then says nothing of the side
+    uv run python recipes/collect.py --env lift --n_episodes 100 --out outputs/lift_paired \
+        --workers 2 --grasp_cue 0.025 --paired_starts true
     # after an interruption: the same command with --resume true continues where it stopped
     uv run python recipes/collect.py --env swap --n_episodes 300 --out DIR --resume true
     # K processes (one machine or several: README "More than one machine"), each collecting a
@@ -24,9 +28,9 @@ multi-agent LeRobot dataset.
     uv run torchrun --standalone --nproc_per_node=2 recipes/collect.py --env lift \
         --n_episodes 100 --out DIR
 
-Episode i's seeds depend only on --seed and i, so any number of workers and any number of
-interruptions give the same dataset. Prints a summary (episodes, failed attempts retried, the
-task/mode histogram, wall time); the dataset card holds the same facts.
+Episode i's seeds depend only on --seed and i (and --paired_starts), so any number of workers
+and any number of interruptions give the same dataset. Prints a summary (episodes, failed
+attempts retried, the task/mode histogram, wall time); the dataset card holds the same facts.
 """
 
 from __future__ import annotations
@@ -60,6 +64,9 @@ class CollectConfig:
     # lift: a cue of the side held from the grasp on (m): agent_0 grasps its handle this far off
     # the bar's centre, one way or the other by the side, and keeps that grasp (0: no cue)
     grasp_cue: float = 0.0
+    # swap, lift: demonstrate every start in each of the expert's modes (episodes i*M .. i*M+M-1
+    # share their start seeds, M modes: lift 2, swap 6), so the start carries no mode
+    paired_starts: bool = False
 
     def __post_init__(self):
         if self.env not in EXPERTS:
@@ -94,6 +101,7 @@ def main(cfg: CollectConfig):
         episode_steps=cfg.episode_steps,
         lead_nudge=cfg.lead_nudge,
         grasp_cue=cfg.grasp_cue,
+        paired_starts=cfg.paired_starts,
     )
     if world.main:
         print(summary)

@@ -90,6 +90,33 @@ def test_collect_is_deterministic_across_workers(tmp_path):
         collect("swap", 5, tmp_path / "one", seed=1, resume=True, progress=False)
 
 
+def test_paired_starts_demonstrate_every_start_in_each_mode(tmp_path):
+    from mimicd.collect import collected_seeds
+
+    out = tmp_path / "paired"
+    collect("swap", 8, out, progress=False, paired_starts=True, seed=3)
+    log = [json.loads(x) for x in (out / "meta/mimicd_collect.jsonl").read_text().splitlines()]
+    modes = len(SwapExpert().modes)
+    for r in log:  # episodes i*M .. i*M+M-1 draw from the seeds of start i, each its own mode
+        assert r["seed"] == episode_seed(3, r["episode"] // modes, r["attempts"] - 1)
+    assert len({r["task"] for r in log[:modes]}) == modes  # one start, every mode
+    data = load(out)
+    first = data["frame"] == 0
+    start = data["agents", "observation", "state"][first]  # [episodes, 2, 2]
+    goal = data["agents", "observation", "goal"][first]
+    same = [r["episode"] for r in log[:modes] if r["seed"] == log[0]["seed"]]
+    assert len(same) >= 2  # a retried attempt may move one episode of the pair
+    for e in same:
+        assert (start[e] == start[same[0]]).all() and (goal[e] == goal[same[0]]).all()
+    assert not (start[modes] == start[0]).all()  # the next start is another
+    want = {episode_seed(3, r["episode"] // modes, a) for r in log for a in range(r["attempts"])}
+    assert collected_seeds(out) == want  # the held-out check sees the paired seeds
+    with pytest.raises(ValueError, match="resume with the same --paired_starts"):
+        collect("swap", 9, out, resume=True, progress=False, seed=3)
+    with pytest.raises(ValueError, match="expert's mode follows from the start"):
+        collect("road", 2, tmp_path / "road", progress=False, paired_starts=True)
+
+
 def test_killed_collection_resumes_to_exactly_the_requested_episodes(tmp_path):
     out = tmp_path / "killed"
     args = [
