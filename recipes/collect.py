@@ -21,6 +21,9 @@ multi-agent LeRobot dataset.
     # as in the official lift demos: a start then says nothing of the side
     uv run python recipes/collect.py --env lift --n_episodes 100 --out outputs/lift_paired \
         --workers 2 --grasp_cue 0.025 --paired_starts true
+    # a cue the planner can resolve: agent_0 reaches through a point 10 cm to the side first
+    uv run python recipes/collect.py --env lift --n_episodes 100 --out outputs/lift_reach_cue \
+        --workers 2 --grasp_cue 0.025 --reach_cue 0.10 --episode_steps 800 --paired_starts true
     # after an interruption: the same command with --resume true continues where it stopped
     uv run python recipes/collect.py --env swap --n_episodes 300 --out DIR --resume true
     # K processes (one machine or several: README "More than one machine"), each collecting a
@@ -64,6 +67,10 @@ class CollectConfig:
     # lift: a cue of the side held from the grasp on (m): agent_0 grasps its handle this far off
     # the bar's centre, one way or the other by the side, and keeps that grasp (0: no cue)
     grasp_cue: float = 0.0
+    # lift: a cue of the side in the reach (m): agent_0 first goes this far along its handle's
+    # bar, one way or the other by the side, 6 cm short of the handle, then in to the grasp
+    # (it reaches about 4 s later: give it --episode_steps 800). 0: no cue
+    reach_cue: float = 0.0
     # swap, lift: demonstrate every start in each of the expert's modes (episodes i*M .. i*M+M-1
     # share their start seeds, M modes: lift 2, swap 6), so the start carries no mode
     paired_starts: bool = False
@@ -80,6 +87,8 @@ class CollectConfig:
                 f"--grasp_cue must be in [0, 0.04) m (the handle bar is 0.09 m long), got "
                 f"{self.grasp_cue}"
             )
+        if not 0 <= self.reach_cue <= 0.2:
+            raise ValueError(f"--reach_cue must be in [0, 0.2] m, got {self.reach_cue}")
 
 
 def main(cfg: CollectConfig):
@@ -102,6 +111,7 @@ def main(cfg: CollectConfig):
         lead_nudge=cfg.lead_nudge,
         grasp_cue=cfg.grasp_cue,
         paired_starts=cfg.paired_starts,
+        reach_cue=cfg.reach_cue,
     )
     if world.main:
         print(summary)

@@ -163,8 +163,26 @@ def test_grasp_cue_shifts_the_leaders_whole_path_along_its_handle_by_the_mode(en
         # mode's side: the two modes' grasps are 5 cm apart along the bar
         assert np.allclose(d[:, 0, 1], side0 * 0.025, rtol=0, atol=1e-12)
         assert [a.gripper for a in cue.waypoints] == [b.gripper for b in plain.waypoints]
-    with pytest.raises(ValueError, match="grasp_cue are lift settings, not 'road'"):
+    with pytest.raises(ValueError, match="reach_cue are lift settings, not 'road'"):
         make_expert("road", grasp_cue=0.025)
+
+
+def test_reach_cue_sends_the_leader_through_a_point_beside_its_handle_first(env):
+    env.set_seed(3)
+    env.reset()
+    for mode, (side0, _) in MODES.items():
+        plain, cue = LiftExpert(env, mode), LiftExpert(env, mode, ExpertConfig(reach_cue=0.1))
+        plain.plan()
+        cue.plan()
+        assert len(cue.waypoints) == len(plain.waypoints) + 1
+        pre, rest = cue.waypoints[0], cue.waypoints[1:]
+        grasp = plain.waypoints[0].pos
+        # the leader 10 cm along its bar on the mode's side and 6 cm short of the handle; the
+        # follower's first target is its handle already
+        assert np.allclose(pre.pos[0] - grasp[0], (-0.06, side0 * 0.1, 0.0), atol=1e-12)
+        assert np.array_equal(pre.pos[1], grasp[1]) and pre.gripper == -1.0
+        assert all(np.array_equal(a.pos, b.pos) for a, b in zip(rest, plain.waypoints, strict=True))
+        assert rest[0].tol == ExpertConfig().set_down_tol  # all the way in before closing
 
 
 def test_success_rules_on_a_clean_episode_and_each_failure():

@@ -76,6 +76,13 @@ class ExpertConfig:
     # side can be read from the grasp before either arm swings. 0: no cue. The handle bar is
     # 0.09 m long, so a few centimetres leave the fingers on it.
     grasp_cue: float = 0.0
+    # A cue of the side in the reach: agent_0 first goes to a point this far (m) along its
+    # handle's bar (its base y), one way or the other by the mode, and ``reach_cue_back``
+    # short of the handle towards its base, and only then in to the grasp, so its path shows
+    # the side from the first steps on, by a margin a planner resolves (the grasp cue's 5 cm
+    # is a fifth of the demos' spread of plan offsets along y). 0: no cue.
+    reach_cue: float = 0.0
+    reach_cue_back: float = 0.06
 
 
 @dataclass
@@ -119,7 +126,13 @@ class LiftExpert:
         cfg = self.cfg
         start = self.handle_targets()  # [2, 3]
         sides = np.array(MODES[self.mode], dtype=np.float64)
-        wps = [Waypoint(start.copy(), -1.0)]  # reach open
+        wps = []
+        if cfg.reach_cue:  # agent_0 through its pre-grasp point; agent_1 straight to its handle
+            pre = start.copy()
+            pre[0] += (-cfg.reach_cue_back, sides[0] * cfg.reach_cue, 0.0)
+            wps.append(Waypoint(pre, -1.0))
+        # reach open (after a pre-grasp point: all the way in before the fingers close)
+        wps.append(Waypoint(start.copy(), -1.0, tol=cfg.set_down_tol if cfg.reach_cue else None))
         wps.append(Waypoint(start.copy(), 1.0, hold=cfg.gripper_steps))  # close
         up = start.copy()
         rise = np.linspace(start[:, 2], cfg.pass_height, cfg.rise_waypoints + 1)[1:]

@@ -1,0 +1,91 @@
+"""Where the lift's side is chosen: agent_0's first plans, sampled many times from the reset.
+
+    uv run python -m benchmarks.lift_first_plans --checkpoint models/lift_mimicd
+    uv run python -m benchmarks.lift_first_plans --checkpoint RUN --demo_placements true
+
+On the grasp-cue demos (``collect.py --grasp_cue 0.025``) agent_0's whole path, from its first
+action on, is shifted 2.5 cm one way or the other along its handle's bar (its base-frame y) by
+the side it will take, so the demos' reach targets for one start lie at two points 5 cm apart.
+A policy that had learned that two-point distribution at the start would sample plans whose
+reach target falls near one point or the other: the side would be drawn by the first plan's
+noise. This script samples ``--samples`` first plans of agent_0 from the reset observation of
+each placement (the evaluation's held-out placements, or the training demos' own) and prints
+the spread of the planned target along the bar at the plan's last step (the demos have reached
+their target by then), and Sarle's bimodality coefficient of those samples (scipy's skew and
+kurtosis): 1 for two equal points, 0.56 for a uniform spread, 0.33 for a normal one; above
+about 0.56 reads as two modes. No simulation past the reset: about 2 s a placement.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import draccus
+import numpy as np
+import torch
+from scipy import stats
+
+from benchmarks.common import header
+from mimicd.config import LiftEvalConfig
+from mimicd.envs.lift import LiftEnv
+from mimicd.lift_evaluation import demo_sides, scene_config, training_dataset
+from mimicd.run import load_policy
+
+
+@dataclass
+class Config:
+    checkpoint: str = "models/lift_mimicd"
+    samples: int = 64  # first plans per placement
+    placements: int = 20
+    first_placement: int = 1_000_000  # the evaluation's held-out placements by default
+    demo_placements: bool = False  # the training demos' own placements instead
+    threads: int = 2
+    out: Path | None = None  # also write every sample (JSON)
+
+
+def bimodality(x: np.ndarray) -> float:
+    """Sarle's bimodality coefficient (sample-size corrected)."""
+    n = len(x)
+    g, k = stats.skew(x, bias=False), stats.kurtosis(x, bias=False)
+    return float((g**2 + 1) / (k + 3 * (n - 1) ** 2 / ((n - 2) * (n - 3))))
+
+
+@torch.no_grad()
+def main(cfg: Config) -> None:
+    header()
+    torch.set_num_threads(cfg.threads)
+    policy, run = load_policy(cfg.checkpoint, ema=True)
+    root = training_dataset(run)
+    if cfg.demo_placements:
+        placements = list(demo_sides(root))[: cfg.placements]
+    else:
+        placements = list(range(cfg.first_placement, cfg.first_placement + cfg.placements))
+    env = LiftEnv(scene_config(run, LiftEvalConfig(), root))
+    print(f"{cfg.checkpoint}: agent_0's first plan, {cfg.samples} samples per placement")
+    print("placement | target y at the plan's end, 5 / 25 / 50 / 75 / 95 % (m) | 5-95 % | BC")
+    coefficients, spreads, record = [], [], {}
+    for p in placements:
+        env.set_seed(p)
+        obs = env.reset().unsqueeze(0).expand(cfg.samples).clone()
+        plan = policy.plan(0, obs, torch.Generator().manual_seed(p))  # [S, H, D], base frame
+        y = plan[:, -1, 1].double().numpy()
+        q = np.quantile(y, [0.05, 0.25, 0.5, 0.75, 0.95])
+        b = bimodality(y)
+        coefficients.append(b)
+        spreads.append(q[-1] - q[0])
+        record[p] = y.tolist()
+        print(f"{p} | {' / '.join(f'{v:.3f}' for v in q)} | {q[-1] - q[0]:.3f} | {b:.2f}")
+    print(
+        f"mean over {len(placements)} placements: 5-95 % spread {np.mean(spreads):.3f} m, "
+        f"bimodality coefficient {np.mean(coefficients):.2f} (two modes above ~0.56); "
+        f"placements above 0.56: {sum(b > 0.56 for b in coefficients)}"
+    )
+    if cfg.out is not None:
+        cfg.out.parent.mkdir(parents=True, exist_ok=True)
+        cfg.out.write_text(json.dumps(record))
+
+
+if __name__ == "__main__":
+    main(draccus.parse(Config))
