@@ -148,13 +148,19 @@ def test_lead_nudge_leans_the_leader_alone_while_the_pot_rises(env):
         make_expert("swap", lead_nudge=0.05)
 
 
-def test_grasp_cue_shifts_the_leaders_whole_path_along_its_handle_by_the_mode(env):
+def _plain_and_cued(env, cfg: ExpertConfig):
+    """Per mode: the plain expert's and the cued expert's waypoint plans from seed 3's start."""
     env.set_seed(3)
     env.reset()
     for mode, (side0, _) in MODES.items():
-        plain, cue = LiftExpert(env, mode), LiftExpert(env, mode, ExpertConfig(grasp_cue=0.025))
+        plain, cue = LiftExpert(env, mode), LiftExpert(env, mode, cfg)
         plain.plan()
         cue.plan()
+        yield side0, plain, cue
+
+
+def test_grasp_cue_shifts_the_leaders_whole_path_along_its_handle_by_the_mode(env):
+    for side0, plain, cue in _plain_and_cued(env, ExpertConfig(grasp_cue=0.025)):
         assert len(cue.waypoints) == len(plain.waypoints)
         d = np.array([a.pos - b.pos for a, b in zip(cue.waypoints, plain.waypoints, strict=True)])
         assert np.abs(d[:, 1]).max() == 0.0  # the follower's path is the plain expert's
@@ -168,12 +174,7 @@ def test_grasp_cue_shifts_the_leaders_whole_path_along_its_handle_by_the_mode(en
 
 
 def test_reach_cue_sends_the_leader_through_a_point_beside_its_handle_first(env):
-    env.set_seed(3)
-    env.reset()
-    for mode, (side0, _) in MODES.items():
-        plain, cue = LiftExpert(env, mode), LiftExpert(env, mode, ExpertConfig(reach_cue=0.1))
-        plain.plan()
-        cue.plan()
+    for side0, plain, cue in _plain_and_cued(env, ExpertConfig(reach_cue=0.1)):
         assert len(cue.waypoints) == len(plain.waypoints) + 1
         pre, rest = cue.waypoints[0], cue.waypoints[1:]
         grasp = plain.waypoints[0].pos
@@ -579,3 +580,25 @@ def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path, capsys
     assert away.info["demos"] is None and "nearest_demo" not in away.episodes[0]
     (said,) = away.warnings()
     assert f"training demos ({run.dataset}) are not at hand" in said and "not checked" in said
+
+
+def test_demo_sides_marks_a_start_demonstrated_on_both_sides(tmp_path):
+    import shutil
+    from pathlib import Path
+
+    from mimicd.data import seal
+    from mimicd.data.lerobot_io import LOG_PATH
+    from mimicd.lift_evaluation import demo_sides
+
+    root = tmp_path / "demos"
+    shutil.copytree(Path(__file__).resolve().parents[1] / "datasets/lift_expert", root)
+    lines = [json.loads(x) for x in (root / LOG_PATH).read_text().splitlines()]
+    plain = demo_sides(root)
+    assert len(plain) == len(lines) and set(plain.values()) == {"agent_0", "agent_1"}
+    lines[1]["seed"] = lines[0]["seed"]  # a paired start: episodes 0 and 1, one per side
+    assert lines[0]["info"]["side"] != lines[1]["info"]["side"]
+    (root / LOG_PATH).write_text("".join(json.dumps(r) + "\n" for r in lines))
+    seal(root)  # an edit on purpose: the checksums accept it
+    paired = demo_sides(root)
+    assert paired[lines[0]["seed"]] == "both" and len(paired) == len(lines) - 1
+    assert next(iter(paired)) == lines[0]["seed"]  # collection order kept
