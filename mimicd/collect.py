@@ -72,17 +72,17 @@ _EXPERTS: dict = {}  # per process: experts that hold a simulator are built once
 
 def start_group(env: str, expert, paired_starts: bool) -> int:
     """How many consecutive episodes share their start seeds: 1, or with ``paired_starts`` the
-    number of modes the expert cycles through by episode index (swap: 6, lift: 2), so episodes
-    i·M … i·M + M − 1 start alike and differ in their mode only."""
+    number of modes the expert cycles through by episode index (its ``mode_cycle``; swap: 6,
+    lift: 2), so episodes i·M … i·M + M − 1 start alike and differ in their mode only."""
     if not paired_starts:
         return 1
-    cycle = getattr(expert, "modes", None) if env == "swap" else getattr(expert, "tasks", None)
-    if env not in ("swap", "lift") or not cycle:
+    cycle = getattr(expert, "mode_cycle", None)
+    if not cycle:
         raise ValueError(
             f"--paired_starts needs an expert that is told its mode (swap, lift); the {env} "
             "expert's mode follows from the start it is given"
         )
-    return len(cycle)
+    return cycle
 
 
 def _demonstrate(job: tuple[str, int, int, int, tuple, int]) -> dict:

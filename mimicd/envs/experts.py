@@ -89,6 +89,11 @@ class SwapExpert:
         self.spec = _spec(self.cfg)
         self.tasks = [swap_mode_task(m) for m in SWAP_MODES]
 
+    @property
+    def mode_cycle(self) -> int:
+        """Episode i is demonstrated in mode ``i mod mode_cycle`` of :attr:`modes`."""
+        return len(self.modes)
+
     def target_mode(self, episode: int) -> int:
         return self.modes[episode % len(self.modes)]
 

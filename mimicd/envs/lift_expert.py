@@ -272,6 +272,11 @@ class LiftDemonstrator:
             self._env = LiftEnv(self.cfg)
         return self._env
 
+    @property
+    def mode_cycle(self) -> int:
+        """Episode i is demonstrated in mode ``i mod mode_cycle`` of :attr:`tasks`."""
+        return len(self.tasks)
+
     def demonstrate(self, episode: int, seed: int) -> Demo:
         from mimicd.envs.experts import ExpertFailure
         from mimicd.metrics import lift_success
