@@ -71,6 +71,10 @@ class CollectConfig:
     # bar, one way or the other by the side, 6 cm short of the handle, then in to the grasp
     # (it reaches about 4 s later: give it --episode_steps 800). 0: no cue
     reach_cue: float = 0.0
+    # lift: steps both arms first hold still at their reset poses, the same in either mode, so
+    # the demos show the side chosen from many start states, not one (lengthen --episode_steps
+    # by as much). 0: no hold
+    start_hold: int = 0
     # swap, lift: demonstrate every start in each of the expert's modes (episodes i*M .. i*M+M-1
     # share their start seeds, M modes: lift 2, swap 6), so the start carries no mode
     paired_starts: bool = False
@@ -89,6 +93,8 @@ class CollectConfig:
             )
         if not 0 <= self.reach_cue <= 0.2:
             raise ValueError(f"--reach_cue must be in [0, 0.2] m, got {self.reach_cue}")
+        if self.start_hold < 0:
+            raise ValueError(f"--start_hold must be >= 0 (steps), got {self.start_hold}")
 
 
 def main(cfg: CollectConfig):
@@ -112,6 +118,7 @@ def main(cfg: CollectConfig):
         grasp_cue=cfg.grasp_cue,
         paired_starts=cfg.paired_starts,
         reach_cue=cfg.reach_cue,
+        start_hold=cfg.start_hold,
     )
     if world.main:
         print(summary)

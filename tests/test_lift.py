@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -19,6 +20,7 @@ from mimicd.envs.lift import (
     GRASP_ORIENTATION,
     LiftConfig,
     LiftEnv,
+    arm_poses,
     matrix_from_rot6d,
     rot6d_from_matrix,
 )
@@ -169,7 +171,7 @@ def test_grasp_cue_shifts_the_leaders_whole_path_along_its_handle_by_the_mode(en
         # mode's side: the two modes' grasps are 5 cm apart along the bar
         assert np.allclose(d[:, 0, 1], side0 * 0.025, rtol=0, atol=1e-12)
         assert [a.gripper for a in cue.waypoints] == [b.gripper for b in plain.waypoints]
-    with pytest.raises(ValueError, match="reach_cue are lift settings, not 'road'"):
+    with pytest.raises(ValueError, match="start_hold are lift settings, not 'road'"):
         make_expert("road", grasp_cue=0.025)
 
 
@@ -184,6 +186,24 @@ def test_reach_cue_sends_the_leader_through_a_point_beside_its_handle_first(env)
         assert np.array_equal(pre.pos[1], grasp[1]) and pre.gripper == -1.0
         assert all(np.array_equal(a.pos, b.pos) for a, b in zip(rest, plain.waypoints, strict=True))
         assert rest[0].tol == ExpertConfig().set_down_tol  # all the way in before closing
+
+
+def test_start_hold_keeps_both_arms_still_first_and_alike_in_either_mode(env):
+    cued = ExpertConfig(grasp_cue=0.025, reach_cue=0.1)
+    held = replace(cued, start_hold=12)
+    first_actions = []
+    for _, _, hold in _plain_and_cued(env, held):
+        here = np.stack([p for p, _ in arm_poses(env.scene)])  # seed 3's reset
+        cue = LiftExpert(env, hold.mode, cued)
+        cue.plan()
+        first, rest = hold.waypoints[0], hold.waypoints[1:]
+        # the hold is at the reset poses, open, for 12 steps, outside the grasp cue's shift
+        assert np.array_equal(first.pos, here) and first.gripper == -1.0 and first.hold == 12
+        assert all(np.array_equal(a.pos, b.pos) for a, b in zip(rest, cue.waypoints, strict=True))
+        actions = hold.act()
+        assert np.allclose(actions[:, :3], here, atol=1e-12)  # no arm is sent anywhere yet
+        first_actions.append(actions)
+    assert np.array_equal(*first_actions)  # nothing in the first step shows the mode
 
 
 def test_success_rules_on_a_clean_episode_and_each_failure():

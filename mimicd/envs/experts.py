@@ -221,16 +221,20 @@ def make_expert(
     lead_nudge: float = 0.0,
     grasp_cue: float = 0.0,
     reach_cue: float = 0.0,
+    start_hold: int = 0,
 ) -> Expert:
     """The scripted expert of ``env``. Lift only: ``camera`` also records that robosuite
     camera's frames as a video feature, ``episode_steps`` sets the states per episode (default
     :class:`~mimicd.envs.lift.LiftConfig`'s 700), ``lead_nudge``, ``grasp_cue`` and ``reach_cue``
-    agent_0's cues of the side (:class:`~mimicd.envs.lift_expert.ExpertConfig`)."""
+    agent_0's cues of the side, ``start_hold`` the steps both arms hold still first
+    (:class:`~mimicd.envs.lift_expert.ExpertConfig`)."""
     if camera is not None and env != "lift":
         raise ValueError(f"a camera stream is recorded for the lift only, not {env!r}")
-    if (episode_steps is not None or lead_nudge or grasp_cue or reach_cue) and env != "lift":
+    lift_only = episode_steps is not None or lead_nudge or grasp_cue or reach_cue or start_hold
+    if lift_only and env != "lift":
         raise ValueError(
-            f"episode_steps, lead_nudge, grasp_cue and reach_cue are lift settings, not {env!r}'s"
+            "episode_steps, lead_nudge, grasp_cue, reach_cue and start_hold are lift settings, "
+            f"not {env!r}'s"
         )
     if env == "swap":
         return SwapExpert()
@@ -243,6 +247,8 @@ def make_expert(
         scene = LiftConfig(camera=camera, image_size=image_size)
         if episode_steps is not None:
             scene = replace(scene, steps=episode_steps)
-        cues = ExpertConfig(lead_nudge=lead_nudge, grasp_cue=grasp_cue, reach_cue=reach_cue)
+        cues = ExpertConfig(
+            lead_nudge=lead_nudge, grasp_cue=grasp_cue, reach_cue=reach_cue, start_hold=start_hold
+        )
         return LiftDemonstrator(scene, cues)
     raise ValueError(f"env must be one of {EXPERTS}, got {env!r}")

@@ -2,6 +2,7 @@
 
 Both arms run one waypoint list in lock-step, everything in each arm's base frame (DESIGN.md §7):
 
+0. with ``start_hold``, hold still at the reset poses for that many steps;
 1. reach the handle (its site + a small grasp offset) with the gripper open;
 2. close the gripper, holding still;
 3. rise to the pass height;
@@ -83,6 +84,11 @@ class ExpertConfig:
     # is a fifth of the demos' spread of plan offsets along y). 0: no cue.
     reach_cue: float = 0.0
     reach_cue_back: float = 0.06
+    # Steps both arms first hold still at their reset poses (gripper open, turning to the grasp
+    # orientation), the same in either mode: the demos then show many states from which both
+    # modes follow, not one, so a policy learns the side as a choice at the start rather than
+    # as a blend of the two reaches. 0: no hold.
+    start_hold: int = 0
 
 
 @dataclass
@@ -172,6 +178,9 @@ class LiftExpert:
         shift = np.array([[0.0, sides[0] * cfg.grasp_cue, 0.0], [0.0, 0.0, 0.0]])
         for wp in wps:  # the grasp cue: agent_0's whole path shifted along its handle's bar
             wp.pos = wp.pos + shift  # a new array: some waypoints share one
+        if cfg.start_hold:  # before any cue: the hold is the same in both modes
+            here = np.stack([p for p, _ in arm_poses(self.env.scene, self.env._layout)])
+            wps.insert(0, Waypoint(here, -1.0, hold=cfg.start_hold))
         self.waypoints, self.index, self.count, self.abandoned = wps, 0, 0, []
 
     @property
