@@ -24,6 +24,11 @@ multi-agent LeRobot dataset.
     # a cue the planner can resolve: agent_0 reaches through a point 10 cm to the side first
     uv run python recipes/collect.py --env lift --n_episodes 100 --out outputs/lift_reach_cue \
         --workers 2 --grasp_cue 0.025 --reach_cue 0.10 --episode_steps 800 --paired_starts true
+    # the same after both arms hold still for 1 s at the reset, alike on either side, so the
+    # side is chosen from 20 start states of each demo rather than from one
+    uv run python recipes/collect.py --env lift --n_episodes 100 --out outputs/lift_hold \
+        --workers 2 --grasp_cue 0.025 --reach_cue 0.10 --start_hold 20 --episode_steps 820 \
+        --paired_starts true
     # after an interruption: the same command with --resume true continues where it stopped
     uv run python recipes/collect.py --env swap --n_episodes 300 --out DIR --resume true
     # K processes (one machine or several: README "More than one machine"), each collecting a
