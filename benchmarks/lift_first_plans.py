@@ -14,6 +14,14 @@ the spread of the planned target along the bar at the plan's last step (the demo
 their target by then), and Sarle's bimodality coefficient of those samples (scipy's skew and
 kurtosis): 1 for two equal points, 0.56 for a uniform spread, 0.33 for a normal one; above
 about 0.56 reads as two modes. No simulation past the reset: about 2 s a placement.
+
+``--demo_frames 0,5,10`` asks instead how fast a plan follows a side once the demos show it.
+For each start demonstrated on both sides (``collect.py --paired_starts``), agent_0 plans from
+each of the two demos' states at frame k (both arms and the handles, as recorded), and the
+script prints the share of samples whose target lies nearer that demo's own target (its
+action k + H·stride frames on) than its partner's. At frame 0 the two observations are one, so
+the shares add up to 1; a policy that has learned the side as a choice at the start gives
+about 0.5 there, and then 1 for both demos as soon as their states part.
 """
 
 from __future__ import annotations
@@ -43,6 +51,9 @@ class Config:
     demo_placements: bool = False  # the training demos' own placements instead
     threads: int = 2
     out: Path | None = None  # also write every sample (JSON)
+    # frames (comma-separated) at which to plan from both demos of each paired training start
+    # instead of from the reset (the first ``placements`` pairs)
+    demo_frames: str | None = None
 
 
 def bimodality(x: np.ndarray) -> float:
@@ -54,10 +65,12 @@ def bimodality(x: np.ndarray) -> float:
 
 @torch.no_grad()
 def main(cfg: Config) -> None:
-    header()
     torch.set_num_threads(cfg.threads)
+    header()  # after the thread count is set: it prints it
     policy, run = load_policy(cfg.checkpoint, ema=True)
     root = training_dataset(run)
+    if cfg.demo_frames is not None:
+        return follow_demos(cfg, policy, run, root)
     if cfg.demo_placements:
         placements = list(demo_sides(root))[: cfg.placements]
     else:
@@ -85,6 +98,49 @@ def main(cfg: Config) -> None:
     if cfg.out is not None:
         cfg.out.parent.mkdir(parents=True, exist_ok=True)
         cfg.out.write_text(json.dumps(record))
+
+
+def follow_demos(cfg: Config, policy, run, root: Path) -> None:
+    from mimicd import keys
+    from mimicd.data import load
+
+    frames = [int(k) for k in cfg.demo_frames.split(",")]
+    data, stride = load(root), run.policy.frame_stride
+    ahead = (run.policy.diffusion.horizon - 1) * stride  # the plan's last step, in frames
+    seeds = {}  # environment seed -> its episodes, from the collection record
+    for line in (root / "meta/mimicd_collect.jsonl").read_text().splitlines():
+        r = json.loads(line)
+        seeds.setdefault(int(r["seed"]), []).append(int(r["episode"]))
+    pairs = [(s, e) for s, e in seeds.items() if len(e) == 2][: cfg.placements]
+    if not pairs:
+        raise ValueError(f"{root}: no start is demonstrated twice (collect with --paired_starts)")
+    env = LiftEnv(scene_config(run, LiftEvalConfig(), root))
+    state = (keys.AGENTS, keys.OBSERVATION, keys.STATE)
+    env_state = (keys.OBSERVATION, keys.ENVIRONMENT_STATE)
+    print(f"{cfg.checkpoint}: agent_0 planning from both demos of {len(pairs)} paired starts")
+    print("start seed | per frame k: share of samples nearer each demo's own target (demo a / b)")
+    shares = {k: [] for k in frames}
+    for seed, episodes in pairs:
+        env.set_seed(seed)
+        reset = env.reset()
+        demos = [data[data["episode"] == e] for e in episodes]
+        row = []
+        for k in frames:
+            targets = [d[keys.AGENTS, keys.ACTION][k + ahead, 0, 1].item() for d in demos]
+            out = []
+            for j, d in enumerate(demos):
+                obs = reset.clone()
+                obs.set(state, d.get(state)[k].to(obs.get(state).dtype))
+                obs.set(env_state, d.get(env_state)[k])
+                obs = obs.unsqueeze(0).expand(cfg.samples).clone()
+                y = policy.plan(0, obs, torch.Generator().manual_seed(k))[:, -1, 1].double()
+                own = (y - targets[j]).abs() < (y - targets[1 - j]).abs()
+                out.append(own.double().mean().item())
+            shares[k].append(out)
+            row.append(f"k={k}: {out[0]:.2f} / {out[1]:.2f}")
+        print(f"{seed} | " + "  ".join(row), flush=True)
+    means = "  ".join(f"k={k}: {np.mean(v):.2f} (min {np.min(v):.2f})" for k, v in shares.items())
+    print(f"mean share over both demos of {len(pairs)} starts | {means}")
 
 
 if __name__ == "__main__":
