@@ -131,14 +131,16 @@ def collect(
     paired_starts: bool = False,
     reach_cue: float = 0.0,
     start_hold: int = 0,
+    start_signal: bool = False,
 ) -> CollectSummary:
     """Collect ``n_episodes`` expert demos of ``env`` into the dataset folder ``out``. Lift
     only (:func:`mimicd.envs.experts.make_expert`): ``camera`` also records that camera as a
     video feature, ``episode_steps`` sets the episode length, ``lead_nudge``, ``grasp_cue`` and
     ``reach_cue`` agent_0's cues of the side, ``start_hold`` the steps both arms hold still
-    first. ``paired_starts`` (swap, lift): every start in each of the expert's modes
-    (:func:`start_group`); a failed attempt is retried with the next seed for that episode
-    alone, so a pair whose attempts failed differently starts apart (logged).
+    first, ``start_signal`` agent_0's gripper signal of the side meanwhile. ``paired_starts``
+    (swap, lift): every start in each of the expert's modes (:func:`start_group`); a failed
+    attempt is retried with the next seed for that episode alone, so a pair whose attempts
+    failed differently starts apart (logged).
 
     Under torchrun (``world``) rank r collects its contiguous block of the episodes into its
     own shard (:func:`shard_folder`; ``resume`` continues the shards), and rank 0 then merges
@@ -149,7 +151,7 @@ def collect(
     if n_episodes < 1 or workers < 1:
         raise ValueError(f"need n_episodes >= 1 and workers >= 1, got {n_episodes}, {workers}")
     lift = {"episode_steps": episode_steps, "lead_nudge": lead_nudge, "grasp_cue": grasp_cue}
-    lift |= {"reach_cue": reach_cue, "start_hold": start_hold}
+    lift |= {"reach_cue": reach_cue, "start_hold": start_hold, "start_signal": start_signal}
     lift |= {"camera": camera, "image_size": image_size} if camera else {}
     options = tuple((k, v) for k, v in lift.items() if v not in (None, 0.0))
     args = (env, seed, workers, max_attempts, progress, command, options, paired_starts)

@@ -29,6 +29,11 @@ multi-agent LeRobot dataset.
     uv run python recipes/collect.py --env lift --n_episodes 100 --out outputs/lift_hold \
         --workers 2 --grasp_cue 0.025 --reach_cue 0.10 --start_hold 20 --episode_steps 820 \
         --paired_starts true
+    # the same with a signal of the side during the hold: agent_0 closes its empty gripper on
+    # one side and keeps it open on the other
+    uv run python recipes/collect.py --env lift --n_episodes 100 --out outputs/lift_signal \
+        --workers 2 --grasp_cue 0.025 --reach_cue 0.10 --start_hold 20 --start_signal true \
+        --episode_steps 820 --paired_starts true
     # after an interruption: the same command with --resume true continues where it stopped
     uv run python recipes/collect.py --env swap --n_episodes 300 --out DIR --resume true
     # K processes (one machine or several: README "More than one machine"), each collecting a
@@ -80,6 +85,10 @@ class CollectConfig:
     # the demos show the side chosen from many start states, not one (lengthen --episode_steps
     # by as much). 0: no hold
     start_hold: int = 0
+    # lift: during the start hold, agent_0 closes its empty gripper on one side and keeps it
+    # open on the other (it opens on the way to the handle): a signal of the side that is two
+    # units apart on the gripper's scale. Needs --start_hold
+    start_signal: bool = False
     # swap, lift: demonstrate every start in each of the expert's modes (episodes i*M .. i*M+M-1
     # share their start seeds, M modes: lift 2, swap 6), so the start carries no mode
     paired_starts: bool = False
@@ -100,6 +109,8 @@ class CollectConfig:
             raise ValueError(f"--reach_cue must be in [0, 0.2] m, got {self.reach_cue}")
         if self.start_hold < 0:
             raise ValueError(f"--start_hold must be >= 0 (steps), got {self.start_hold}")
+        if self.start_signal and not self.start_hold:
+            raise ValueError("--start_signal is given during the start hold: set --start_hold")
 
 
 def main(cfg: CollectConfig):
@@ -124,6 +135,7 @@ def main(cfg: CollectConfig):
         paired_starts=cfg.paired_starts,
         reach_cue=cfg.reach_cue,
         start_hold=cfg.start_hold,
+        start_signal=cfg.start_signal,
     )
     if world.main:
         print(summary)

@@ -171,7 +171,7 @@ def test_grasp_cue_shifts_the_leaders_whole_path_along_its_handle_by_the_mode(en
         # mode's side: the two modes' grasps are 5 cm apart along the bar
         assert np.allclose(d[:, 0, 1], side0 * 0.025, rtol=0, atol=1e-12)
         assert [a.gripper for a in cue.waypoints] == [b.gripper for b in plain.waypoints]
-    with pytest.raises(ValueError, match="start_hold are lift settings, not 'road'"):
+    with pytest.raises(ValueError, match="start_signal are lift settings, not 'road'"):
         make_expert("road", grasp_cue=0.025)
 
 
@@ -198,12 +198,26 @@ def test_start_hold_keeps_both_arms_still_first_and_alike_in_either_mode(env):
         cue.plan()
         first, rest = hold.waypoints[0], hold.waypoints[1:]
         # the hold is at the reset poses, open, for 12 steps, outside the grasp cue's shift
-        assert np.array_equal(first.pos, here) and first.gripper == -1.0 and first.hold == 12
+        assert np.array_equal(first.pos, here) and first.gripper == (-1.0, -1.0)
+        assert first.hold == 12
         assert all(np.array_equal(a.pos, b.pos) for a, b in zip(rest, cue.waypoints, strict=True))
         actions = hold.act()
         assert np.allclose(actions[:, :3], here, atol=1e-12)  # no arm is sent anywhere yet
         first_actions.append(actions)
     assert np.array_equal(*first_actions)  # nothing in the first step shows the mode
+
+
+def test_start_signal_closes_the_leaders_empty_gripper_in_one_mode_only(env):
+    with pytest.raises(ValueError, match="set start_hold"):
+        ExpertConfig(start_signal=True)
+    signalled = ExpertConfig(reach_cue=0.1, start_hold=12, start_signal=True)
+    for side0, _, hold in _plain_and_cued(env, signalled):
+        first = hold.waypoints[0]
+        assert first.gripper == ((1.0 if side0 > 0 else -1.0), -1.0) and first.hold == 12
+        # the signal is agent_0's gripper alone, and only the first step's target shows it
+        grip = hold.act()[:, -1]
+        assert list(grip) == [1.0 if side0 > 0 else -1.0, -1.0]
+        assert hold.waypoints[1].gripper == -1.0  # open again on the way to the handle
 
 
 def test_success_rules_on_a_clean_episode_and_each_failure():

@@ -222,19 +222,21 @@ def make_expert(
     grasp_cue: float = 0.0,
     reach_cue: float = 0.0,
     start_hold: int = 0,
+    start_signal: bool = False,
 ) -> Expert:
     """The scripted expert of ``env``. Lift only: ``camera`` also records that robosuite
     camera's frames as a video feature, ``episode_steps`` sets the states per episode (default
     :class:`~mimicd.envs.lift.LiftConfig`'s 700), ``lead_nudge``, ``grasp_cue`` and ``reach_cue``
-    agent_0's cues of the side, ``start_hold`` the steps both arms hold still first
+    agent_0's cues of the side, ``start_hold`` the steps both arms hold still first,
+    ``start_signal`` agent_0's gripper signal of the side meanwhile
     (:class:`~mimicd.envs.lift_expert.ExpertConfig`)."""
     if camera is not None and env != "lift":
         raise ValueError(f"a camera stream is recorded for the lift only, not {env!r}")
-    lift_only = episode_steps is not None or lead_nudge or grasp_cue or reach_cue or start_hold
-    if lift_only and env != "lift":
+    cued = lead_nudge or grasp_cue or reach_cue or start_hold or start_signal
+    if (episode_steps is not None or cued) and env != "lift":
         raise ValueError(
-            "episode_steps, lead_nudge, grasp_cue, reach_cue and start_hold are lift settings, "
-            f"not {env!r}'s"
+            "episode_steps, lead_nudge, grasp_cue, reach_cue, start_hold and start_signal are "
+            f"lift settings, not {env!r}'s"
         )
     if env == "swap":
         return SwapExpert()
@@ -248,7 +250,11 @@ def make_expert(
         if episode_steps is not None:
             scene = replace(scene, steps=episode_steps)
         cues = ExpertConfig(
-            lead_nudge=lead_nudge, grasp_cue=grasp_cue, reach_cue=reach_cue, start_hold=start_hold
+            lead_nudge=lead_nudge,
+            grasp_cue=grasp_cue,
+            reach_cue=reach_cue,
+            start_hold=start_hold,
+            start_signal=start_signal,
         )
         return LiftDemonstrator(scene, cues)
     raise ValueError(f"env must be one of {EXPERTS}, got {env!r}")

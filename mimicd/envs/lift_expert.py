@@ -2,7 +2,8 @@
 
 Both arms run one waypoint list in lock-step, everything in each arm's base frame (DESIGN.md §7):
 
-0. with ``start_hold``, hold still at the reset poses for that many steps;
+0. with ``start_hold``, hold still at the reset poses for that many steps (with
+   ``start_signal``, agent_0 closes its empty gripper meanwhile in one of the modes);
 1. reach the handle (its site + a small grasp offset) with the gripper open;
 2. close the gripper, holding still;
 3. rise to the pass height;
@@ -89,12 +90,23 @@ class ExpertConfig:
     # modes follow, not one, so a policy learns the side as a choice at the start rather than
     # as a blend of the two reaches. 0: no hold.
     start_hold: int = 0
+    # During the start hold, agent_0 closes its empty gripper when its mode is "pass near
+    # agent_1" and keeps it open otherwise (it opens again on the way to the handle): a signal
+    # of the side two units apart on the gripper's −1 … +1 scale, where the modes of a reach are
+    # a fraction of the plans' spread. Needs start_hold. False: no signal.
+    start_signal: bool = False
+
+    def __post_init__(self):
+        if self.start_signal and self.start_hold < 1:
+            raise ValueError(
+                "ExpertConfig.start_signal is given during the start hold: set start_hold"
+            )
 
 
 @dataclass
 class Waypoint:
     pos: np.ndarray  # [2, 3] per arm, base frames
-    gripper: float  # −1 open, +1 closed
+    gripper: float | tuple[float, float]  # −1 open, +1 closed (one for both arms, or per arm)
     hold: int = 0  # > 0: a gripper phase of this many steps at the current target
     tol: float | None = None  # reached within this pose distance (None: ExpertConfig.tol)
 
@@ -178,9 +190,10 @@ class LiftExpert:
         shift = np.array([[0.0, sides[0] * cfg.grasp_cue, 0.0], [0.0, 0.0, 0.0]])
         for wp in wps:  # the grasp cue: agent_0's whole path shifted along its handle's bar
             wp.pos = wp.pos + shift  # a new array: some waypoints share one
-        if cfg.start_hold:  # before any cue: the hold is the same in both modes
+        if cfg.start_hold:  # before any cue: the hold is the same in both modes (but a signal)
             here = np.stack([p for p, _ in arm_poses(self.env.scene, self.env._layout)])
-            wps.insert(0, Waypoint(here, -1.0, hold=cfg.start_hold))
+            signal = 1.0 if cfg.start_signal and sides[0] > 0 else -1.0
+            wps.insert(0, Waypoint(here, (signal, -1.0), hold=cfg.start_hold))
         self.waypoints, self.index, self.count, self.abandoned = wps, 0, 0, []
 
     @property
@@ -199,7 +212,8 @@ class LiftExpert:
             delta = (target_rot * step_rot.inv()).as_rotvec()
             cmd_rot = (Rotation.from_rotvec(cfg.gain * delta) * step_rot).as_matrix()
             cmd_pos = p + cfg.gain * (wp.pos[k] - p)
-            actions.append(np.concatenate([cmd_pos, rot6d_from_matrix(cmd_rot), [wp.gripper]]))
+            grip = np.broadcast_to(np.asarray(wp.gripper, dtype=np.float64), 2)[k]
+            actions.append(np.concatenate([cmd_pos, rot6d_from_matrix(cmd_rot), [grip]]))
         if not self.finished:
             self.count += 1
             if wp.hold:
