@@ -14,6 +14,8 @@ the spread of the planned target along the bar at the plan's last step (the demo
 their target by then), and Sarle's bimodality coefficient of those samples (scipy's skew and
 kurtosis): 1 for two equal points, 0.56 for a uniform spread, 0.33 for a normal one; above
 about 0.56 reads as two modes. No simulation past the reset: about 2 s a placement.
+``--dim`` and ``--step`` measure another planned action dim at another plan step instead
+(e.g. ``--dim gripper --step 1`` for the start signal, ``collect.py --start_signal``).
 
 ``--demo_frames 0,5,10`` asks instead how fast a plan follows a side once the demos show it.
 For each start demonstrated on both sides (``collect.py --paired_starts``), agent_0 plans from
@@ -38,6 +40,7 @@ from scipy import stats
 from benchmarks.common import header
 from mimicd.config import LiftEvalConfig
 from mimicd.envs.lift import LiftEnv
+from mimicd.envs.lift_expert import POSE10
 from mimicd.lift_evaluation import demo_sides, scene_config, training_dataset
 from mimicd.run import load_policy
 
@@ -54,6 +57,16 @@ class Config:
     # frames (comma-separated) at which to plan from both demos of each paired training start
     # instead of from the reset (the first ``placements`` pairs)
     demo_frames: str | None = None
+    dim: str = "y"  # the planned action dim measured (x, y, z, r00 … r21, gripper)
+    step: int = -1  # at this plan step (-1: the last)
+
+    def __post_init__(self):
+        if self.dim not in POSE10:
+            raise ValueError(f"--dim must be one of {POSE10}, got {self.dim!r}")
+
+    @property
+    def index(self) -> tuple[int, int]:
+        return self.step, POSE10.index(self.dim)
 
 
 def bimodality(x: np.ndarray) -> float:
@@ -77,13 +90,14 @@ def main(cfg: Config) -> None:
         placements = list(range(cfg.first_placement, cfg.first_placement + cfg.placements))
     env = LiftEnv(scene_config(run, LiftEvalConfig(), root))
     print(f"{cfg.checkpoint}: agent_0's first plan, {cfg.samples} samples per placement")
-    print("placement | target y at the plan's end, 5 / 25 / 50 / 75 / 95 % (m) | 5-95 % | BC")
+    measured = f"planned {cfg.dim} at plan step {cfg.step}"
+    print(f"placement | {measured}, 5 / 25 / 50 / 75 / 95 % | 5-95 % | BC")
     coefficients, spreads, record = [], [], {}
     for p in placements:
         env.set_seed(p)
         obs = env.reset().unsqueeze(0).expand(cfg.samples).clone()
         plan = policy.plan(0, obs, torch.Generator().manual_seed(p))  # [S, H, D], base frame
-        y = plan[:, -1, 1].double().numpy()
+        y = plan[:, cfg.index[0], cfg.index[1]].double().numpy()
         q = np.quantile(y, [0.05, 0.25, 0.5, 0.75, 0.95])
         b = bimodality(y)
         coefficients.append(b)
@@ -91,7 +105,7 @@ def main(cfg: Config) -> None:
         record[p] = y.tolist()
         print(f"{p} | {' / '.join(f'{v:.3f}' for v in q)} | {q[-1] - q[0]:.3f} | {b:.2f}")
     print(
-        f"mean over {len(placements)} placements: 5-95 % spread {np.mean(spreads):.3f} m, "
+        f"mean over {len(placements)} placements: 5-95 % spread {np.mean(spreads):.3f}, "
         f"bimodality coefficient {np.mean(coefficients):.2f} (two modes above ~0.56); "
         f"placements above 0.56: {sum(b > 0.56 for b in coefficients)}"
     )
@@ -126,14 +140,16 @@ def follow_demos(cfg: Config, policy, run, root: Path) -> None:
         demos = [data[data["episode"] == e] for e in episodes]
         row = []
         for k in frames:
-            targets = [d[keys.AGENTS, keys.ACTION][k + ahead, 0, 1].item() for d in demos]
+            at = k + (ahead if cfg.step == -1 else cfg.step * stride)
+            targets = [d[keys.AGENTS, keys.ACTION][at, 0, cfg.index[1]].item() for d in demos]
             out = []
             for j, d in enumerate(demos):
                 obs = reset.clone()
                 obs.set(state, d.get(state)[k].to(obs.get(state).dtype))
                 obs.set(env_state, d.get(env_state)[k])
                 obs = obs.unsqueeze(0).expand(cfg.samples).clone()
-                y = policy.plan(0, obs, torch.Generator().manual_seed(k))[:, -1, 1].double()
+                plan = policy.plan(0, obs, torch.Generator().manual_seed(k))
+                y = plan[:, cfg.index[0], cfg.index[1]].double()
                 own = (y - targets[j]).abs() < (y - targets[1 - j]).abs()
                 out.append(own.double().mean().item())
             shares[k].append(out)
