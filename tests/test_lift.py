@@ -210,6 +210,8 @@ def test_start_hold_keeps_both_arms_still_first_and_alike_in_either_mode(env):
 def test_start_signal_closes_the_leaders_empty_gripper_in_one_mode_only(env):
     with pytest.raises(ValueError, match="set start_hold"):
         ExpertConfig(start_signal=True)
+    with pytest.raises(ValueError, match="start_hold must be >= 0"):
+        ExpertConfig(start_hold=-1)
     signalled = ExpertConfig(reach_cue=0.1, start_hold=12, start_signal=True)
     for side0, _, hold in _plain_and_cued(env, signalled):
         first = hold.waypoints[0]

@@ -97,6 +97,8 @@ class ExpertConfig:
     start_signal: bool = False
 
     def __post_init__(self):
+        if self.start_hold < 0:
+            raise ValueError(f"ExpertConfig.start_hold must be >= 0 steps, got {self.start_hold}")
         if self.start_signal and self.start_hold < 1:
             raise ValueError(
                 "ExpertConfig.start_signal is given during the start hold: set start_hold"
