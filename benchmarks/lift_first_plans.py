@@ -116,13 +116,15 @@ def main(cfg: Config) -> None:
 
 def follow_demos(cfg: Config, policy, run, root: Path) -> None:
     from mimicd import keys
-    from mimicd.data import load
+    from mimicd.data import load, read_info
+    from mimicd.data.lerobot_io import read_log
 
     frames = [int(k) for k in cfg.demo_frames.split(",")]
     data, stride = load(root), run.policy.frame_stride
-    ahead = (run.policy.diffusion.horizon - 1) * stride  # the plan's last step, in frames
+    # the demo action that the measured plan step stands for, in frames after k
+    ahead = (cfg.step % run.policy.diffusion.horizon) * stride
     seeds = {}  # environment seed -> its episodes, from the collection record
-    for line in (root / "meta/mimicd_collect.jsonl").read_text().splitlines():
+    for line in read_log(root, keep_below=read_info(root).num_episodes):
         r = json.loads(line)
         seeds.setdefault(int(r["seed"]), []).append(int(r["episode"]))
     pairs = [(s, e) for s, e in seeds.items() if len(e) == 2][: cfg.placements]
@@ -140,7 +142,7 @@ def follow_demos(cfg: Config, policy, run, root: Path) -> None:
         demos = [data[data["episode"] == e] for e in episodes]
         row = []
         for k in frames:
-            at = k + (ahead if cfg.step == -1 else cfg.step * stride)
+            at = k + ahead
             targets = [d[keys.AGENTS, keys.ACTION][at, 0, cfg.index[1]].item() for d in demos]
             out = []
             for j, d in enumerate(demos):

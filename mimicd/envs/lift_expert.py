@@ -208,14 +208,14 @@ class LiftExpert:
         measured = arm_poses(self.env.scene, self.env._layout)
         wp = self.waypoints[min(self.index, len(self.waypoints) - 1)]
         target_rot = Rotation.from_matrix(self.rot)
+        grips = np.broadcast_to(np.asarray(wp.gripper, dtype=np.float64), len(measured))
         actions = []
         for k, (p, rot) in enumerate(measured):
             step_rot = Rotation.from_matrix(rot)
             delta = (target_rot * step_rot.inv()).as_rotvec()
             cmd_rot = (Rotation.from_rotvec(cfg.gain * delta) * step_rot).as_matrix()
             cmd_pos = p + cfg.gain * (wp.pos[k] - p)
-            grip = np.broadcast_to(np.asarray(wp.gripper, dtype=np.float64), 2)[k]
-            actions.append(np.concatenate([cmd_pos, rot6d_from_matrix(cmd_rot), [grip]]))
+            actions.append(np.concatenate([cmd_pos, rot6d_from_matrix(cmd_rot), [grips[k]]]))
         if not self.finished:
             self.count += 1
             if wp.hold:
