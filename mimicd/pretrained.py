@@ -244,8 +244,17 @@ def model_card(config: dict, out: Path, evaluation: dict | None = None) -> str:
         "",
         f"# {name}, trained with mimicd",
         "",
-        "One policy per agent, each planning from its own local observation only (decentralized):",
-        "no agent sees another's plan or talks to it.",
+        *(
+            [
+                "One policy over all agents' plans, conditioned on their joint state: it needs",
+                "communication at execution, and serves as a reference, not as a deployed policy.",
+            ]
+            if policy["method"] == "centralized"
+            else [
+                "One policy per agent, each planning from its own local observation only",
+                "(decentralized): no agent sees another's plan or talks to it.",
+            ]
+        ),
         "",
         f"- training data: `{run['dataset']}`"
         + (

@@ -217,6 +217,10 @@ def test_from_pretrained_of_save_pretrained_plans_bit_identically(
     assert all(torch.equal(v, want[k]) for k, v in again.state_dict().items())
     config = json.loads((folder / "config.json").read_text())
     assert config["trained_steps"] == 2 and [h["steps"] for h in config["history"]] == [2]
+    # the card says what runs where: only the centralized reference plans from the joint state
+    card = (folder / "README.md").read_text()
+    assert ("(decentralized)" in card) is (method != "centralized")
+    assert ("conditioned on their joint state" in card) is (method == "centralized")
     # the trainer's own averaged weights save the same folder as the run's export
     live = trainer.ema.module.save_pretrained(tmp_path / "live")
     assert torch.equal(_chunk(MultiAgentPolicy.from_pretrained(live), obs), _chunk(again, obs))
