@@ -26,7 +26,7 @@ import torch
 from tensordict import TensorDict
 from torch.optim.swa_utils import AveragedModel
 
-from mimicd import distributed
+from mimicd import distributed, keys
 from mimicd.checkpoint import (
     Checkpointer,
     CheckpointError,
@@ -46,7 +46,7 @@ from mimicd.config import (
 )
 from mimicd.data import compute_stats, load, read_info, resolve_dataset
 from mimicd.data.schema import DatasetSpec
-from mimicd.data.windows import WindowSampler
+from mimicd.data.windows import WindowSampler, start_weights
 from mimicd.factory import make_policy
 from mimicd.hardware import describe, resolve_amp, resolve_compile
 from mimicd.policy import MultiAgentPolicy
@@ -189,8 +189,13 @@ def make_trainer(
     run_config = to_dict(cfg) | {"output_dir": str(out)}
     batch = distributed.split_batch(cfg.train.batch_size, world)
     sampler_gen = torch.Generator().manual_seed(distributed.rank_seed(cfg.train.seed, world.rank))
+    weights = None
+    if cfg.train.start_weight != 1:
+        weights = start_weights(
+            data.frames[keys.EPISODE], cfg.train.start_frames, cfg.train.start_weight
+        )
     sampler = WindowSampler(
-        data.frames, cfg.policy.horizon, batch, sampler_gen, cfg.policy.frame_stride
+        data.frames, cfg.policy.horizon, batch, sampler_gen, cfg.policy.frame_stride, weights
     )
     checkpointer = Checkpointer(
         out / "checkpoints", cfg.train.keep_last, run_config, data.spec, data.stats

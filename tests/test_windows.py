@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import pytest
 import torch
 from conftest import make_spec, write_dataset
 
+from mimicd.config import TrainConfig
 from mimicd.data import WindowSampler, load, window_table
+from mimicd.data.windows import start_weights
 
 
 def test_window_table_pads_with_the_last_frame_of_the_episode():
@@ -75,3 +78,37 @@ def test_heterogeneous_groups_and_reproducible_draws(tmp_path):
     assert a["agent_1", "action"].shape == (8, 5, 3)
     assert a["agent_0", "action_is_pad"].shape == (8, 5)
     assert (a == b).all()
+
+
+def test_start_weights_draw_the_first_frames_of_each_episode_that_much_more_often(tmp_path):
+    write_dataset(tmp_path / "ds", make_spec(n_agents=2), [40, 60])
+    td = load(tmp_path / "ds")
+    weights = start_weights(td["episode"], first_frames=3, weight=20.0)
+    early = (td["frame"] < 3).float()
+    assert torch.equal(weights == 20.0, early.bool()) and int(early.sum()) == 6
+    sampler = WindowSampler(td, 4, 20_000, torch.Generator().manual_seed(0), weights=weights)
+    frames = sampler.sample()["frame"]
+    # 6 windows of weight 20 against 94 of weight 1: 120 / 214 of the draws
+    assert abs(float((frames < 3).float().mean()) - 120 / 214) < 0.01
+    # each early window alike (20 / 214 per episode-first-frames position)
+    counts = torch.bincount(sampler.sample()["index"], minlength=100)[early.bool()]
+    assert counts.min() > 0.8 * 20_000 * 20 / 214
+    # uniform weights keep the plain draw, bit for bit (runs resume on the same stream)
+    plain = WindowSampler(td, 4, 64, torch.Generator().manual_seed(1)).sample()
+    again = WindowSampler(td, 4, 64, torch.Generator().manual_seed(1), weights=None).sample()
+    assert (plain == again).all()
+
+
+def test_bad_start_weights_are_refused(tmp_path):
+    write_dataset(tmp_path / "ds", make_spec(n_agents=2), [5, 5])
+    td = load(tmp_path / "ds")
+    with pytest.raises(ValueError, match="one per frame"):
+        WindowSampler(td, 3, 4, weights=torch.ones(9))
+    with pytest.raises(ValueError, match="not all zero"):
+        WindowSampler(td, 3, 4, weights=torch.zeros(10))
+    with pytest.raises(ValueError, match="weight must be > 0"):
+        start_weights(td["episode"], 2, 0.0)
+    with pytest.raises(ValueError, match="start_frames is 0"):
+        TrainConfig(start_weight=5.0)
+    with pytest.raises(ValueError, match="start_frames must be >= 0"):
+        TrainConfig(start_frames=-1, start_weight=5.0)

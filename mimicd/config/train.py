@@ -20,6 +20,12 @@ class TrainConfig:
     # "independent": each agent draws its own windows (official); "paired": one draw of
     # time-aligned joint windows for all agents (what a centralized, joint plan needs)
     batching: str = "independent"
+    # windows that start in an episode's first start_frames frames are drawn start_weight
+    # times as often as the others (0 / 1: every window equally often, the official sampling).
+    # Where each start state is demonstrated in several modes, these are the windows whose
+    # observation leaves the mode open (mimicd/data/windows.py)
+    start_frames: int = 0
+    start_weight: float = 1.0
     lr: float = 2e-4  # AdamW
     weight_decay: float = 1e-4
     betas: tuple[float, float] = (0.9, 0.999)
@@ -57,6 +63,16 @@ class TrainConfig:
         self.compile = compile_setting(self.compile)
         if self.num_threads is not None and self.num_threads < 1:
             raise ValueError(f"TrainConfig.num_threads must be >= 1, got {self.num_threads}")
+        if self.start_frames < 0 or self.start_weight <= 0:
+            raise ValueError(
+                "TrainConfig.start_frames must be >= 0 and start_weight > 0, got "
+                f"{self.start_frames} and {self.start_weight}"
+            )
+        if self.start_weight != 1 and self.start_frames == 0:
+            raise ValueError(
+                f"TrainConfig.start_weight is {self.start_weight} but start_frames is 0: say "
+                "how many first frames of each episode it weights (--train.start_frames)"
+            )
         if self.lr <= 0:
             raise ValueError(f"TrainConfig.lr must be > 0, got {self.lr}")
         _fraction(self, "ema_decay")

@@ -9,6 +9,11 @@ would run past the end of their episode are end-padded by repeating the episode'
 (as the official MIMIC-D code does), and ``action_is_pad`` marks the padded steps.
 Windows never cross episodes.
 
+By default every window is equally likely (the official sampling). ``start_weights`` gives the
+windows that start in each episode's first frames a larger share: where the demos of one start
+state part into different modes, those few ambiguous windows are what teaches the plan to hold
+more than one mode (``TrainConfig.start_frames`` / ``start_weight``).
+
 Sampling is plain index gathering over the in-memory TensorDict: a precomputed ``[F, H]`` table of
 frame indices turns a batch of start frames into one ``index_select`` per feature. TorchRL's
 ``SliceSampler`` + ``ReplayBuffer`` is several times slower and cannot end-pad short tails
@@ -71,6 +76,19 @@ def window_table(
     return torch.minimum(idx, last.unsqueeze(1)), is_pad
 
 
+def start_weights(episode: torch.Tensor, first_frames: int, weight: float) -> torch.Tensor:
+    """``[F]`` draw weights: ``weight`` for the frames among the first ``first_frames`` of their
+    episode, 1 for the rest."""
+    if first_frames < 0:
+        raise ValueError(f"first_frames must be >= 0, got {first_frames}")
+    if weight <= 0:
+        raise ValueError(f"weight must be > 0, got {weight}")
+    offset = torch.arange(episode.shape[0]) - episode_firsts(episode)
+    w = torch.ones(episode.shape[0], dtype=torch.float64)
+    w[offset < first_frames] = weight
+    return w
+
+
 class WindowSampler:
     """Sample batches of training windows from a dataset TensorDict (see the module doc).
 
@@ -80,6 +98,8 @@ class WindowSampler:
         batch_size: B, windows per batch.
         generator: torch.Generator for reproducible sampling.
         stride: frames per policy step (see the module doc).
+        weights: optional ``[F]`` relative draw weight of the window starting at each frame
+            (:func:`start_weights`); None draws every window equally often.
     """
 
     def __init__(
@@ -89,9 +109,19 @@ class WindowSampler:
         batch_size: int,
         generator: torch.Generator | None = None,
         stride: int = 1,
+        weights: torch.Tensor | None = None,
     ):
         if batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+        n = data[keys.EPISODE].shape[0]
+        if weights is not None and (
+            weights.shape != (n,) or not bool((weights >= 0).all()) or not weights.sum() > 0
+        ):
+            raise ValueError(
+                f"weights must be [{n}] (one per frame), non-negative and not all zero; got "
+                f"shape {tuple(weights.shape)}"
+            )
+        self.weights = weights
         self.data = data
         self.horizon = horizon
         self.batch_size = batch_size
@@ -109,8 +139,12 @@ class WindowSampler:
 
     def sample(self, starts: torch.Tensor | None = None) -> TensorDict:
         """One batch; ``starts`` ([B] frame indices) overrides the random draw."""
-        if starts is None:
+        if starts is None and self.weights is None:
             starts = torch.randint(len(self), (self.batch_size,), generator=self.generator)
+        elif starts is None:
+            starts = torch.multinomial(
+                self.weights, self.batch_size, replacement=True, generator=self.generator
+            )
         rows = self.table[starts]  # [B, H]
         pad = self.is_pad[starts]  # [B, H]
         b, h = rows.shape
