@@ -24,6 +24,15 @@ script prints the share of samples whose target lies nearer that demo's own targ
 action k + H·stride frames on) than its partner's. At frame 0 the two observations are one, so
 the shares add up to 1; a policy that has learned the side as a choice at the start gives
 about 0.5 there, and then 1 for both demos as soon as their states part.
+
+``--denoise_sigmas 0.3,1,2,3,5`` looks inside the sampler at the same paired starts (frame
+``--demo_frames``, default 0). It adds noise of each σ (normalised plan units) to one demo's
+plan, runs agent_0's trained denoiser once on it, and prints how far the result lies from the
+pair's midpoint towards that demo's own plan, along the line between the two: +1 all the way
+to it, 0 at the blend of the two. Beside it is what the ideal denoiser of a two-point
+distribution gives for the same noisy plans, tanh(<x − m, Δ> / σ²). A denoiser that falls
+short of it at the σ where the two modes part (about half their distance, 3 here) pulls
+every sample towards the blend: the first plan comes out as one blob.
 """
 
 from __future__ import annotations
@@ -57,6 +66,8 @@ class Config:
     # frames (comma-separated) at which to plan from both demos of each paired training start
     # instead of from the reset (the first ``placements`` pairs)
     demo_frames: str | None = None
+    # noise levels (comma-separated) at which to test agent_0's denoiser at the paired starts
+    denoise_sigmas: str | None = None
     dim: str = "y"  # the planned action dim measured (x, y, z, r00 … r21, gripper)
     step: int = -1  # at this plan step (-1: the last)
 
@@ -82,6 +93,8 @@ def main(cfg: Config) -> None:
     header()  # after the thread count is set: it prints it
     policy, run = load_policy(cfg.checkpoint, ema=True)
     root = training_dataset(run)
+    if cfg.denoise_sigmas is not None:
+        return denoise_at_start(cfg, policy, run, root)
     if cfg.demo_frames is not None:
         return follow_demos(cfg, policy, run, root)
     if cfg.demo_placements:
@@ -114,22 +127,75 @@ def main(cfg: Config) -> None:
         cfg.out.write_text(json.dumps(record))
 
 
+def paired_starts(root: Path, limit: int) -> list[tuple[int, list[int]]]:
+    """(environment seed, its two episodes) of the first ``limit`` starts demonstrated twice,
+    from the collection record."""
+    from mimicd.data import read_info
+    from mimicd.data.lerobot_io import read_log
+
+    if root is None:
+        raise ValueError("the run's training dataset is not at hand: it holds the paired starts")
+    seeds = {}  # environment seed -> its episodes
+    for line in read_log(root, keep_below=read_info(root).num_episodes):
+        r = json.loads(line)
+        seeds.setdefault(int(r["seed"]), []).append(int(r["episode"]))
+    pairs = [(s, e) for s, e in seeds.items() if len(e) == 2][:limit]
+    if not pairs:
+        raise ValueError(f"{root}: no start is demonstrated twice (collect with --paired_starts)")
+    return pairs
+
+
+def denoise_at_start(cfg: Config, policy, run, root: Path) -> None:
+    from mimicd import edm, keys
+    from mimicd.data import WindowSampler, load
+    from mimicd.policy import STATE_KEY, agent_entry
+
+    if not hasattr(policy, "heads"):
+        raise ValueError(f"--denoise_sigmas needs a diffusion policy; {cfg.checkpoint} is not one")
+    sigmas = [float(v) for v in cfg.denoise_sigmas.split(",")]
+    frame = int(cfg.demo_frames.split(",")[0]) if cfg.demo_frames else 0
+    pairs = paired_starts(root, cfg.placements)
+    data = load(root)
+    windows = WindowSampler(data, run.policy.horizon, 2, stride=run.policy.frame_stride)
+    head, agents = policy.heads[0], policy.agents
+    gen = torch.Generator().manual_seed(0)
+    print(
+        f"{cfg.checkpoint}: agent_0's denoiser at frame {frame} of {len(pairs)} paired starts, "
+        f"{cfg.samples} noisy copies of each demo's plan per σ"
+    )
+    print("σ | denoised: share of the way from the blend to the demo's own plan | ideal")
+    for sigma in sigmas:
+        got, ideal = [], []
+        for _, episodes in pairs:
+            rows = [
+                int(torch.nonzero((data[keys.EPISODE] == e) & (data[keys.FRAME] == frame)))
+                for e in episodes
+            ]
+            batch = windows.sample(torch.tensor(rows))
+            state = agent_entry(batch, agents, 0, STATE_KEY)
+            y = head.clean_plan(agent_entry(batch, agents, 0, (keys.ACTION,)), state)  # [2, H, D]
+            obs = head.obs_norm(policy.obs_fns[0](batch))  # [2, Do]
+            mid, half = (y[0] + y[1]) / 2, (y[0] - y[1]) / 2
+            for j, sign in ((0, 1.0), (1, -1.0)):
+                x = y[j] + sigma * torch.randn(cfg.samples, *y.shape[1:], generator=gen)
+                noise = torch.full((cfg.samples,), sigma)
+                o = obs[j : j + 1].expand(cfg.samples, -1)
+                d = edm.denoise(head.net, x, noise, o, head.sigma_data)
+                got.append(sign * ((d - mid) * half).sum((1, 2)) / half.pow(2).sum())
+                ideal.append(sign * torch.tanh(((x - mid) * half).sum((1, 2)) / sigma**2))
+        got, ideal = torch.cat(got), torch.cat(ideal)
+        print(f"{sigma:g} | {got.mean():+.2f} ± {got.std():.2f} | {ideal.mean():+.2f}", flush=True)
+
+
 def follow_demos(cfg: Config, policy, run, root: Path) -> None:
     from mimicd import keys
-    from mimicd.data import load, read_info
-    from mimicd.data.lerobot_io import read_log
+    from mimicd.data import load
 
     frames = [int(k) for k in cfg.demo_frames.split(",")]
     data, stride = load(root), run.policy.frame_stride
     # the demo action that the measured plan step stands for, in frames after k
     ahead = (cfg.step % run.policy.diffusion.horizon) * stride
-    seeds = {}  # environment seed -> its episodes, from the collection record
-    for line in read_log(root, keep_below=read_info(root).num_episodes):
-        r = json.loads(line)
-        seeds.setdefault(int(r["seed"]), []).append(int(r["episode"]))
-    pairs = [(s, e) for s, e in seeds.items() if len(e) == 2][: cfg.placements]
-    if not pairs:
-        raise ValueError(f"{root}: no start is demonstrated twice (collect with --paired_starts)")
+    pairs = paired_starts(root, cfg.placements)
     env = LiftEnv(scene_config(run, LiftEvalConfig(), root))
     state = (keys.AGENTS, keys.OBSERVATION, keys.STATE)
     env_state = (keys.OBSERVATION, keys.ENVIRONMENT_STATE)
