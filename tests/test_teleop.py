@@ -126,10 +126,12 @@ def test_lift_records_two_episodes_and_drops_the_discarded_one(display, tmp_path
     out = tmp_path / "lift"
     op = Operator(display, "--env", "lift", "--out", out, "--steps", 400)
     op.wait_for("ready (Enter records)")
-    op.record(("Down", 1.2))  # agent_0 reaches out: its base frame's +x
+    # holds of 2 s: once in a CI run the simulator stalled for most of a 1.2 s hold, and the
+    # episode saved two frames without motion
+    op.record(("Down", 2.0))  # agent_0 reaches out: its base frame's +x
     op.record(("semicolon", 1.0), save=False)  # up: discarded
     op.key("equal")  # drive agent_1
-    op.record(("Right", 1.0))  # agent_1's +y
+    op.record(("Right", 2.0))  # agent_1's +y
     text = op.quit()
     assert "2 episodes (2 saved now, 1 discarded)" in text
 
