@@ -163,18 +163,20 @@ def denoise_at_start(cfg: Config, policy, run, root: Path) -> None:
         f"{cfg.checkpoint}: agent_0's denoiser at frame {frame} of {len(pairs)} paired starts, "
         f"{cfg.samples} noisy copies of each demo's plan per σ"
     )
+    starts = []  # per pair: both demos' normalised plans [2, H, D] and observations [2, Do]
+    for _, episodes in pairs:
+        rows = [
+            int(torch.nonzero((data[keys.EPISODE] == e) & (data[keys.FRAME] == frame)))
+            for e in episodes
+        ]
+        batch = windows.sample(torch.tensor(rows))
+        state = agent_entry(batch, agents, 0, STATE_KEY)
+        y = head.clean_plan(agent_entry(batch, agents, 0, (keys.ACTION,)), state)
+        starts.append((y, head.obs_norm(policy.obs_fns[0](batch))))
     print("σ | denoised: share of the way from the blend to the demo's own plan | ideal")
     for sigma in sigmas:
         got, ideal = [], []
-        for _, episodes in pairs:
-            rows = [
-                int(torch.nonzero((data[keys.EPISODE] == e) & (data[keys.FRAME] == frame)))
-                for e in episodes
-            ]
-            batch = windows.sample(torch.tensor(rows))
-            state = agent_entry(batch, agents, 0, STATE_KEY)
-            y = head.clean_plan(agent_entry(batch, agents, 0, (keys.ACTION,)), state)  # [2, H, D]
-            obs = head.obs_norm(policy.obs_fns[0](batch))  # [2, Do]
+        for y, obs in starts:
             mid, half = (y[0] + y[1]) / 2, (y[0] - y[1]) / 2
             for j, sign in ((0, 1.0), (1, -1.0)):
                 x = y[j] + sigma * torch.randn(cfg.samples, *y.shape[1:], generator=gen)
