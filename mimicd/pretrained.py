@@ -120,7 +120,8 @@ def save_pretrained(
     }
     (directory / CONFIG).write_text(json.dumps(config, indent=2) + "\n")
     (directory / DATASET).write_text(json.dumps(origin.dataset) + "\n")
-    (directory / CARD).write_text(model_card(config, directory))
+    env = origin.dataset.get("spec", {}).get("scene", {}).get("env")
+    (directory / CARD).write_text(model_card(config, directory, env=env))
     return directory
 
 
@@ -201,10 +202,13 @@ def label(run: dict) -> str:
     return LABELS.get(policy["method"], policy["method"])
 
 
-def model_card(config: dict, out: Path, evaluation: dict | None = None) -> str:
+def model_card(
+    config: dict, out: Path, evaluation: dict | None = None, env: str | None = None
+) -> str:
     """The README of a pretrained folder (``config``: its config.json): training data, budget,
     wall time and, with ``evaluation`` (:func:`write_evaluation`), the results, both as tables
-    and as Hub ``model-index`` metadata, and the command that reproduces them."""
+    and as Hub ``model-index`` metadata, and the command that reproduces them. Without an
+    evaluation, the command that makes one for ``env`` (the scene the data was recorded in)."""
     from huggingface_hub import EvalResult, ModelCardData
 
     run, history = config["run"], config.get("history", [])
@@ -284,8 +288,14 @@ def model_card(config: dict, out: Path, evaluation: dict | None = None) -> str:
             "",
             "```bash",
             f"uv run python recipes/evaluate.py --checkpoint {out} \\",
-            "    --seeds 0,10,20,30,40,50,60,70,80,90 --card true \\",
-            f"    --reference {'official' if official else run['dataset']}",
+            *(
+                ["    --env lift --seeds 0,1,2 --lift.placements 20 --lift.workers 2 --card true"]
+                if env == "lift"
+                else [
+                    "    --seeds 0,10,20,30,40,50,60,70,80,90 --card true \\",
+                    f"    --reference {'official' if official else run['dataset']}",
+                ]
+            ),
             "```",
             "",
         ]

@@ -52,6 +52,18 @@ def test_a_folder_holds_json_safetensors_and_a_card_and_loads_as_the_runs_ema(tr
         recipe("recipes/export.py")["main"](ExportConfig(run=trained.output_dir, out=str(exported)))
 
 
+def test_an_unevaluated_card_gives_the_evaluation_command_of_its_scene(exported):
+    from mimicd.pretrained import model_card
+
+    config = json.loads((exported / "config.json").read_text())
+    planar = model_card(config, exported, env="swap")
+    assert "--seeds 0,10,20,30,40,50,60,70,80,90 --card true" in planar
+    assert "--reference" in planar and "--env lift" not in planar
+    lift = model_card(config, exported, env="lift")
+    assert "--env lift --seeds 0,1,2 --lift.placements 20" in lift
+    assert "--reference" not in lift and "0,10,20" not in lift
+
+
 def test_export_can_name_where_the_runs_demos_now_are_and_refuses_other_demos(trained, tmp_path):
     export = recipe("recipes/export.py")["main"]
     moved = tmp_path / "datasets" / "shipped"
