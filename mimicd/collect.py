@@ -132,12 +132,14 @@ def collect(
     reach_cue: float = 0.0,
     start_hold: int = 0,
     start_signal: bool = False,
+    pass_shift_near_agent_0: float | None = None,
 ) -> CollectSummary:
     """Collect ``n_episodes`` expert demos of ``env`` into the dataset folder ``out``. Lift
     only (:func:`mimicd.envs.experts.make_expert`): ``camera`` also records that camera as a
     video feature, ``episode_steps`` sets the episode length, ``lead_nudge``, ``grasp_cue`` and
     ``reach_cue`` agent_0's cues of the side, ``start_hold`` the steps both arms hold still
-    first, ``start_signal`` agent_0's gripper signal of the side meanwhile. ``paired_starts``
+    first, ``start_signal`` agent_0's gripper signal of the side meanwhile,
+    ``pass_shift_near_agent_0`` the swing of the "pass near agent_0" mode. ``paired_starts``
     (swap, lift): every start in each of the expert's modes (:func:`start_group`); a failed
     attempt is retried with the next seed for that episode alone, so a pair whose attempts
     failed differently starts apart (logged).
@@ -152,6 +154,7 @@ def collect(
         raise ValueError(f"need n_episodes >= 1 and workers >= 1, got {n_episodes}, {workers}")
     lift = {"episode_steps": episode_steps, "lead_nudge": lead_nudge, "grasp_cue": grasp_cue}
     lift |= {"reach_cue": reach_cue, "start_hold": start_hold, "start_signal": start_signal}
+    lift |= {"pass_shift_near_agent_0": pass_shift_near_agent_0}
     lift |= {"camera": camera, "image_size": image_size} if camera else {}
     options = tuple((k, v) for k, v in lift.items() if v not in (None, 0.0))
     args = (env, seed, workers, max_attempts, progress, command, options, paired_starts)

@@ -29,6 +29,11 @@ multi-agent LeRobot dataset.
     uv run python recipes/collect.py --env lift --n_episodes 100 --out outputs/lift_hold \
         --workers 2 --grasp_cue 0.025 --reach_cue 0.10 --start_hold 20 --episode_steps 820 \
         --paired_starts true
+    # the same with agent_0's side's swing widened to the margin of agent_1's (the shipped
+    # datasets/lift_wide)
+    uv run python recipes/collect.py --env lift --n_episodes 100 --out outputs/lift_wide \
+        --workers 2 --grasp_cue 0.025 --reach_cue 0.10 --start_hold 20 --episode_steps 880 \
+        --paired_starts true --pass_shift_near_agent_0 0.28
     # the same with a signal of the side during the hold: agent_0 closes its empty gripper on
     # one side and keeps it open on the other
     uv run python recipes/collect.py --env lift --n_episodes 100 --out outputs/lift_signal \
@@ -92,6 +97,10 @@ class CollectConfig:
     # swap, lift: demonstrate every start in each of the expert's modes (episodes i*M .. i*M+M-1
     # share their start seeds, M modes: lift 2, swap 6), so the start carries no mode
     paired_starts: bool = False
+    # lift: the swing (m) of "pass near agent_0" alone (default: the 0.20 of both modes, which
+    # passes the box within millimetres on that side; 0.28 matches agent_1's side's margin and
+    # takes about 3 s longer: lengthen --episode_steps by 60)
+    pass_shift_near_agent_0: float | None = None
 
     def __post_init__(self):
         if self.env not in EXPERTS:
@@ -111,6 +120,9 @@ class CollectConfig:
             raise ValueError(f"--start_hold must be >= 0 (steps), got {self.start_hold}")
         if self.start_signal and not self.start_hold:
             raise ValueError("--start_signal is given during the start hold: set --start_hold")
+        shift = self.pass_shift_near_agent_0
+        if shift is not None and not 0 < shift <= 0.4:
+            raise ValueError(f"--pass_shift_near_agent_0 must be in (0, 0.4] m, got {shift}")
 
 
 def main(cfg: CollectConfig):
@@ -136,6 +148,7 @@ def main(cfg: CollectConfig):
         reach_cue=cfg.reach_cue,
         start_hold=cfg.start_hold,
         start_signal=cfg.start_signal,
+        pass_shift_near_agent_0=cfg.pass_shift_near_agent_0,
     )
     if world.main:
         print(summary)

@@ -171,7 +171,7 @@ def test_grasp_cue_shifts_the_leaders_whole_path_along_its_handle_by_the_mode(en
         # mode's side: the two modes' grasps are 5 cm apart along the bar
         assert np.allclose(d[:, 0, 1], side0 * 0.025, rtol=0, atol=1e-12)
         assert [a.gripper for a in cue.waypoints] == [b.gripper for b in plain.waypoints]
-    with pytest.raises(ValueError, match="start_signal are lift settings, not 'road'"):
+    with pytest.raises(ValueError, match="pass_shift_near_agent_0 are lift settings, not 'road'"):
         make_expert("road", grasp_cue=0.025)
 
 
@@ -220,6 +220,26 @@ def test_start_signal_closes_the_leaders_empty_gripper_in_one_mode_only(env):
         grip = hold.act()[:, -1]
         assert list(grip) == [1.0 if side0 > 0 else -1.0, -1.0]
         assert hold.waypoints[1].gripper == -1.0  # open again on the way to the handle
+
+
+def test_pass_shift_near_agent_0_widens_that_modes_swing_alone(env):
+    wide = ExpertConfig(pass_shift_near_agent_0=0.28)
+    for side0, plain, cue in _plain_and_cued(env, wide):
+        d = np.array([a.pos - b.pos for a, b in zip(cue.waypoints, plain.waypoints, strict=True)])
+        if side0 > 0:  # "pass near agent_1": the plain expert's plan, waypoint for waypoint
+            assert np.abs(d).max() == 0.0
+            continue
+        assert np.abs(d[:, :, 1:]).max() == 0.0  # heights and the carry along y are unchanged
+        # both arms swing 8 cm further, each along its own x, so the pot moves one way: the
+        # leader draws back, the follower reaches out; start, way back and set-down unchanged
+        far = np.abs(d[:, 0, 0]).argmax()
+        assert d[far, 0, 0] == pytest.approx(-0.08) and d[far, 1, 0] == pytest.approx(0.08)
+        assert np.allclose(d[:, 0, 0], -d[:, 1, 0], rtol=0, atol=1e-12)
+        assert np.abs(d[0]).max() == 0.0 and np.abs(d[-6:]).max() < 1e-12
+    with pytest.raises(ValueError, match=r"pass_shift_near_agent_0 must be in \(0, 0.4\]"):
+        ExpertConfig(pass_shift_near_agent_0=0.0)
+    with pytest.raises(ValueError, match="pass_shift_near_agent_0 are lift settings"):
+        make_expert("swap", pass_shift_near_agent_0=0.28)
 
 
 def test_success_rules_on_a_clean_episode_and_each_failure():

@@ -223,20 +223,21 @@ def make_expert(
     reach_cue: float = 0.0,
     start_hold: int = 0,
     start_signal: bool = False,
+    pass_shift_near_agent_0: float | None = None,
 ) -> Expert:
     """The scripted expert of ``env``. Lift only: ``camera`` also records that robosuite
     camera's frames as a video feature, ``episode_steps`` sets the states per episode (default
     :class:`~mimicd.envs.lift.LiftConfig`'s 700), ``lead_nudge``, ``grasp_cue`` and ``reach_cue``
     agent_0's cues of the side, ``start_hold`` the steps both arms hold still first,
-    ``start_signal`` agent_0's gripper signal of the side meanwhile
-    (:class:`~mimicd.envs.lift_expert.ExpertConfig`)."""
+    ``start_signal`` agent_0's gripper signal of the side meanwhile, ``pass_shift_near_agent_0``
+    the swing of the "pass near agent_0" mode (:class:`~mimicd.envs.lift_expert.ExpertConfig`)."""
     if camera is not None and env != "lift":
         raise ValueError(f"a camera stream is recorded for the lift only, not {env!r}")
     cued = lead_nudge or grasp_cue or reach_cue or start_hold or start_signal
-    if (episode_steps is not None or cued) and env != "lift":
+    if (episode_steps is not None or pass_shift_near_agent_0 is not None or cued) and env != "lift":
         raise ValueError(
-            "episode_steps, lead_nudge, grasp_cue, reach_cue, start_hold and start_signal are "
-            f"lift settings, not {env!r}'s"
+            "episode_steps, lead_nudge, grasp_cue, reach_cue, start_hold, start_signal and "
+            f"pass_shift_near_agent_0 are lift settings, not {env!r}'s"
         )
     if env == "swap":
         return SwapExpert()
@@ -255,6 +256,7 @@ def make_expert(
             reach_cue=reach_cue,
             start_hold=start_hold,
             start_signal=start_signal,
+            pass_shift_near_agent_0=pass_shift_near_agent_0,
         )
         return LiftDemonstrator(scene, cues)
     raise ValueError(f"env must be one of {EXPERTS}, got {env!r}")

@@ -59,6 +59,11 @@ class ExpertConfig:
     grasp_offset: tuple[float, float, float] = (0.015, 0.0, 0.012)  # handle site -> grasp point
     pass_height: float = 0.40  # base-frame z of the carry
     pass_shift: float = 0.20  # how far each arm moves along its x to swing the pot aside
+    # The swing of "pass near agent_0" alone (m; None: pass_shift). With the same swing on
+    # both sides the pot passes the box closer on agent_0's: measured on the start-hold demos,
+    # 2 mm (median) there against 41 mm on agent_1's side, so policies that copy it knock the
+    # box over; 0.28 gives that side the other's margin.
+    pass_shift_near_agent_0: float | None = None
     rise_waypoints: int = 5
     shift_waypoints: int = 10
     gripper_steps: int = 30  # steps to hold still while the gripper closes / opens
@@ -99,6 +104,11 @@ class ExpertConfig:
     def __post_init__(self):
         if self.start_hold < 0:
             raise ValueError(f"ExpertConfig.start_hold must be >= 0 steps, got {self.start_hold}")
+        if self.pass_shift_near_agent_0 is not None and not 0 < self.pass_shift_near_agent_0 <= 0.4:
+            raise ValueError(
+                "ExpertConfig.pass_shift_near_agent_0 must be in (0, 0.4] m, got "
+                f"{self.pass_shift_near_agent_0}"
+            )
         if self.start_signal and self.start_hold < 1:
             raise ValueError(
                 "ExpertConfig.start_signal is given during the start hold: set start_hold"
@@ -163,7 +173,10 @@ class LiftExpert:
             up[0, 0] = start[0, 0] + nudge  # the leader's cue (0 without lead_nudge)
             wps.append(Waypoint(up, 1.0))
         x0 = start[:, 0].copy()  # the handles' line: the swing goes out from it and back to it
-        for x in np.linspace(up[:, 0], x0 + sides * cfg.pass_shift, cfg.shift_waypoints + 1)[1:]:
+        swing = cfg.pass_shift
+        if self.mode == "pass near agent_0" and cfg.pass_shift_near_agent_0 is not None:
+            swing = cfg.pass_shift_near_agent_0
+        for x in np.linspace(up[:, 0], x0 + sides * swing, cfg.shift_waypoints + 1)[1:]:
             p = wps[-1].pos.copy()
             p[:, 0] = x
             wps.append(Waypoint(p, 1.0))
