@@ -98,8 +98,8 @@ class CollectConfig:
     # share their start seeds, M modes: lift 2, swap 6), so the start carries no mode
     paired_starts: bool = False
     # lift: the swing (m) of "pass near agent_0" alone (default: the 0.20 of both modes, which
-    # passes the box within millimetres on that side; 0.28 matches agent_1's side's margin and
-    # takes about 3 s longer: lengthen --episode_steps by 60)
+    # passes the box 2 mm off on that side, median; 0.28: 75 mm, agent_1's side 41 mm). The
+    # wider swing takes about 3 s longer: lengthen --episode_steps by 60
     pass_shift_near_agent_0: float | None = None
 
     def __post_init__(self):

@@ -60,9 +60,9 @@ class ExpertConfig:
     pass_height: float = 0.40  # base-frame z of the carry
     pass_shift: float = 0.20  # how far each arm moves along its x to swing the pot aside
     # The swing of "pass near agent_0" alone (m; None: pass_shift). With the same swing on
-    # both sides the pot passes the box closer on agent_0's: measured on the start-hold demos,
-    # 2 mm (median) there against 41 mm on agent_1's side, so policies that copy it knock the
-    # box over; 0.28 gives that side the other's margin.
+    # both sides the pot passes the box closer on agent_0's: in the start-hold demos the pot's
+    # closest approach to the box is 2 mm there (median of 50) against 41 mm on agent_1's
+    # side, and policies that copy it knock the box over. 0.28: 75 mm (38 mm at the least).
     pass_shift_near_agent_0: float | None = None
     rise_waypoints: int = 5
     shift_waypoints: int = 10
