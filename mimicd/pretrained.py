@@ -120,7 +120,7 @@ def save_pretrained(
     }
     (directory / CONFIG).write_text(json.dumps(config, indent=2) + "\n")
     (directory / DATASET).write_text(json.dumps(origin.dataset) + "\n")
-    env = origin.dataset.get("spec", {}).get("scene", {}).get("env")
+    env = origin.dataset["spec"].get("scene", {}).get("env")  # as recipes/evaluate.py reads it
     (directory / CARD).write_text(model_card(config, directory, env=env))
     return directory
 
