@@ -45,7 +45,8 @@ class Origin:
     dataset: dict  # {"spec": ..., "stats": ...} of the training data
     trained_steps: int = 0  # in all, over every run of ``history``
     # the training runs that made these weights, oldest first: {"run", "steps", "seconds",
-    # "init_from", "date"} (a run continued from a pretrained folder adds one)
+    # "init_from", "dataset", "amp"} (a run continued from a pretrained folder adds one; folders
+    # exported before the last two were recorded lack them)
     history: list = field(default_factory=list)
 
     def at_step(self, step: int, seconds: float | None = None) -> None:
@@ -85,7 +86,14 @@ def run_origin(run: dict, dataset: dict, step: int, run_dir: Path | None) -> Ori
                 dropped.get("steps"),
             )
     seconds = training_seconds(run_dir, step) if run_dir is not None else None
-    entry = {"run": run.get("output_dir"), "steps": step, "seconds": seconds, "init_from": init}
+    entry = {
+        "run": run.get("output_dir"),
+        "steps": step,
+        "seconds": seconds,
+        "init_from": init,
+        "dataset": run.get("dataset"),  # each run's own demos and precision: a run continued
+        "amp": run.get("train", {}).get("amp"),  # from a folder may change either
+    }
     history.append(entry)
     origin = Origin(run, dataset, 0, history)
     origin.at_step(step)
@@ -215,6 +223,7 @@ def model_card(
     policy, train = run["policy"], run["train"]
     name = label(run)
     seconds = [h["seconds"] for h in history if h.get("seconds")]
+    datasets = {h["dataset"] for h in history if h.get("dataset")}
     wall = f"{sum(seconds) / 3600:.2f} h" if seconds and len(seconds) == len(history) else None
     extra = {}
     results = []
@@ -261,6 +270,7 @@ def model_card(
         ),
         "",
         f"- training data: `{run['dataset']}`"
+        + (" (the last run's; each run's below)" if len(datasets) > 1 else "")
         + (
             " (the official MIMIC-D demonstrations, imported with `recipes/convert.py`)"
             if str(run["dataset"]).startswith("official:")
@@ -268,7 +278,8 @@ def model_card(
         ),
         f"- method: `{policy['method']}`, observing {observed(policy['observation'])}",
         f"- budget: {config.get('trained_steps', 0):,} optimizer steps of batch "
-        f"{train['batch_size']} per agent, seed {train['seed']}, precision {train['amp']}",
+        f"{train['batch_size']} per agent, seed {train['seed']}, precision {train['amp']}"
+        + (" (the last run's)" if len(history) > 1 else ""),
         f"- training wall time: {wall or 'not recorded for every run'}",
         "- weights: the EMA" if train.get("ema_decay", 0) > 0 else "- weights: the trained ones",
     ]
@@ -278,6 +289,8 @@ def model_card(
             f"{i}. {h['steps']:,} steps"
             + (f" in {h['seconds'] / 3600:.2f} h" if h.get("seconds") else "")
             + (f" from `{h['init_from']}`" if h.get("init_from") else "")
+            + (f" on `{h['dataset']}`" if h.get("dataset") else "")
+            + (f", precision {h['amp']}" if h.get("amp") else "")
             for i, h in enumerate(history, 1)
         ]
     lines += ["", "## Results", ""]
@@ -425,6 +438,8 @@ def moved_dataset(origin: Origin, folder: str | Path) -> None:
                 f"({origin.run.get('dataset')}): not the same demos"
             )
     origin.run = origin.run | {"dataset": str(folder)}
+    if origin.history:  # the exported run's own entry names where its demos are now
+        origin.history[-1] = origin.history[-1] | {"dataset": str(folder)}
 
 
 def check_card(folder: str | Path, echo=print) -> list[str]:

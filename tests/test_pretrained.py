@@ -71,6 +71,7 @@ def test_export_can_name_where_the_runs_demos_now_are_and_refuses_other_demos(tr
     out = export(ExportConfig(run=trained.output_dir, out=str(tmp_path / "m"), dataset=str(moved)))
     config = json.loads((out / "config.json").read_text())
     assert config["run"]["dataset"] == str(moved)
+    assert config["history"][-1]["dataset"] == str(moved)  # the run's own entry follows it
     assert f"`{moved}`" in (out / "README.md").read_text()
     plain, _ = run.load_policy(trained.output_dir)
     want = plain.state_dict()
@@ -257,8 +258,14 @@ def test_a_continued_folder_counts_every_run_in_its_card(trained, exported, tmp_
     assert config["trained_steps"] == 4 + 2
     assert [h["steps"] for h in config["history"]] == [4, 2]
     assert config["history"][1]["init_from"] == str(exported)
+    # each run records its own demos and precision, and the card lists them run by run
+    amp = config["run"]["train"]["amp"]  # "auto" resolved on this machine: bf16 or none
+    assert amp in ("bf16", "none")
+    assert [(h["dataset"], h["amp"]) for h in config["history"]] == [(trained.dataset, amp)] * 2
     card = (folder / "README.md").read_text()
     assert "6 optimizer steps" in card and "Trained in runs" in card
+    assert f"from `{exported}` on `{trained.dataset}`, precision {amp}" in card
+    assert f"precision {amp} (the last run's)" in card and "each run's below" not in card
 
 
 def test_a_run_exported_over_the_folder_it_started_from_and_again_counts_itself_once(
