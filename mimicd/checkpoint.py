@@ -356,17 +356,28 @@ class Checkpointer:
         run_config: the resolved run config (JSON data), stored in every checkpoint.
         spec, stats: the dataset's spec and statistics, stored so a checkpoint rebuilds the
             policy without the dataset.
+        demo_stats: for a fine-tune, which keeps the normaliser ``stats`` of the policy it
+            started from, the statistics of its own demos (stored as ``demo_stats``, so that an
+            export can check that a moved dataset holds those demos).
 
     :meth:`attach` registers the trainer's stateful components once; :meth:`save` and
     :meth:`load_latest` then write and restore all of them.
     """
 
     def __init__(
-        self, directory: str | Path, keep_last: int, run_config: dict, spec, stats: TensorDict
+        self,
+        directory: str | Path,
+        keep_last: int,
+        run_config: dict,
+        spec,
+        stats: TensorDict,
+        demo_stats: TensorDict | None = None,
     ):
         self.directory, self.keep_last = Path(directory), keep_last
         self.run_config = run_config
         self.dataset = {"spec": spec.to_json(), "stats": stats_to_json(stats)}
+        if demo_stats is not None:
+            self.dataset["demo_stats"] = stats_to_json(demo_stats)
         self.checkpoint: Checkpoint | None = None  # the torchrl Checkpoint, once attached
 
     @property

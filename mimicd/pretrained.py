@@ -5,7 +5,8 @@ A folder holds exactly::
     config.json         {"mimicd_pretrained": 1, "run": <the run config>, "trained_steps": N,
                          "history": <the training runs that made the weights>}
     model.safetensors   the weights (the EMA where the run kept one), fp32
-    dataset.json        {"spec": <the dataset's agents and scene>, "stats": <normaliser stats>}
+    dataset.json        {"spec": <the dataset's agents and scene>, "stats": <normaliser stats>,
+                         and, from a fine-tune, "demo_stats": <its own demos' statistics>}
     README.md           the model card: data, budget, results, the command that evaluates it
 
 Nothing in it is code or a pickle: JSON and safetensors only, and only these files are read.
@@ -42,7 +43,7 @@ class Origin:
     :func:`mimicd.run.load_policy` and by the trainer (``trained_steps`` at each save)."""
 
     run: dict  # the run config (mimicd.config.to_dict of a TrainRunConfig)
-    dataset: dict  # {"spec": ..., "stats": ...} of the training data
+    dataset: dict  # {"spec": ..., "stats": ...[, "demo_stats": ...]} of the training data
     trained_steps: int = 0  # in all, over every run of ``history``
     # the training runs that made these weights, oldest first: {"run", "steps", "seconds",
     # "init_from", "dataset", "amp"} (a run continued from a pretrained folder adds one; folders
@@ -428,9 +429,19 @@ def moved_dataset(origin: Origin, folder: str | Path) -> None:
     except (DatasetError, OSError) as e:
         raise ValueError(f"--dataset {folder}: not a readable dataset ({e})") from e
     as_saved = lambda x: json.loads(json.dumps(x))  # noqa: E731  (tuples -> lists, as stored)
+    # a fine-tune normalises with the statistics of the policy it started from; its own demos'
+    # are kept beside them (``demo_stats``), in runs that record them
+    init = origin.run.get("init_from")
+    demos = origin.dataset.get("demo_stats", None if init else origin.dataset["stats"])
+    if demos is None:
+        raise ValueError(
+            f"--dataset {folder}: the run is a fine-tune of {init} and records no statistics of "
+            "its own demos (it predates them), so the demos cannot be checked; leave out "
+            "--dataset to export it naming the dataset it trained on"
+        )
     for what, here, trained in (
         ("dataset spec (agents, features, scene)", spec, origin.dataset["spec"]),
-        ("normaliser statistics", stats, origin.dataset["stats"]),
+        ("normaliser statistics", stats, demos),
     ):
         if as_saved(here) != as_saved(trained):
             raise ValueError(

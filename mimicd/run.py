@@ -147,6 +147,8 @@ class TrainingData:
     stats: TensorDict  # per-agent statistics (the normalisers are built from these)
     num_episodes: int
     init_from: Path | None = None  # the checkpoint a fine-tune starts from
+    # a fine-tune's own demos' statistics (its normalisers keep those it started from)
+    demo_stats: TensorDict | None = None
 
 
 def make_dataset(cfg: TrainRunConfig) -> TrainingData:
@@ -161,8 +163,10 @@ def make_dataset(cfg: TrainRunConfig) -> TrainingData:
         stats = stats_from_json(read_run(resolve_checkpoint(output_dir(cfg)))[1]["stats"])
     elif cfg.init_from:
         init, stats = init_stats(cfg, info.spec)
-    stats = compute_stats(frames) if stats is None else stats
-    return TrainingData(root, info.spec, frames, stats, info.num_episodes, init)
+    demo_stats = compute_stats(frames)
+    if stats is None:
+        stats, demo_stats = demo_stats, None
+    return TrainingData(root, info.spec, frames, stats, info.num_episodes, init, demo_stats)
 
 
 def make_trainer(
@@ -198,7 +202,7 @@ def make_trainer(
         data.frames, cfg.policy.horizon, batch, sampler_gen, cfg.policy.frame_stride, weights
     )
     checkpointer = Checkpointer(
-        out / "checkpoints", cfg.train.keep_last, run_config, data.spec, data.stats
+        out / "checkpoints", cfg.train.keep_last, run_config, data.spec, data.stats, data.demo_stats
     )
     if data.init_from is not None and world.main:  # a fresh run from a pretrained folder
         record_lineage(out, data.init_from)

@@ -91,6 +91,34 @@ def test_export_can_name_where_the_runs_demos_now_are_and_refuses_other_demos(tr
     assert not any((tmp_path / m).exists() for m in ("m2", "m3", "m4"))
 
 
+def test_export_checks_a_fine_tunes_moved_demos_against_its_own_not_its_inits(
+    trained, exported, tmp_path
+):
+    from mimicd.pretrained import moved_dataset
+
+    export = recipe("recipes/export.py")["main"]
+    demos = tmp_path / "outputs" / "other"  # the same agents and features, other frames
+    write_dataset(demos, make_spec(2), [20, 25], seed=1)
+    cfg, _ = _train(trained, tmp_path / "tune", init_from=str(exported), dataset=str(demos))
+    moved = shutil.copytree(demos, tmp_path / "datasets" / "other")
+    out = export(ExportConfig(run=cfg.output_dir, out=str(tmp_path / "m"), dataset=str(moved)))
+    config = json.loads((out / "config.json").read_text())
+    assert config["run"]["dataset"] == str(moved)
+    assert [h["dataset"] for h in config["history"]] == [trained.dataset, str(moved)]
+    assert f"on `{moved}`" in (out / "README.md").read_text()
+    dataset = json.loads((out / "dataset.json").read_text())  # normalisers: the init's
+    assert dataset["stats"] == json.loads((exported / "dataset.json").read_text())["stats"]
+    assert dataset["demo_stats"] != dataset["stats"]
+    with pytest.raises(ValueError, match="normaliser statistics are not those"):  # the init's demos
+        export(ExportConfig(run=cfg.output_dir, out=str(tmp_path / "m2"), dataset=trained.dataset))
+    # a fine-tune that predates demo_stats: refused, with the way out named
+    policy, _ = run.load_policy(cfg.output_dir)
+    del policy.origin.dataset["demo_stats"]
+    with pytest.raises(ValueError, match=r"records no statistics of its own demos.*leave out"):
+        moved_dataset(policy.origin, moved)
+    assert not (tmp_path / "m2").exists()
+
+
 def test_init_from_a_folder_starts_from_its_weights_with_a_fresh_optimizer(
     trained, exported, tmp_path
 ):
@@ -171,10 +199,17 @@ def test_an_unknown_repo_id_offline_is_one_clear_error():
 
 
 def _train(
-    trained, out: Path, method="diffusion", other_states=True, init_from=None, resume=False, **train
+    trained,
+    out: Path,
+    method="diffusion",
+    other_states=True,
+    init_from=None,
+    resume=False,
+    dataset=None,
+    **train,
 ):
-    """A 2-step run of ``method`` on the tiny dataset of ``trained`` (or ``resume`` the one in
-    ``out`` to ``train["steps"]``); returns (cfg, trainer)."""
+    """A 2-step run of ``method`` on the tiny dataset of ``trained`` (or on ``dataset``; or
+    ``resume`` the one in ``out`` to ``train["steps"]``); returns (cfg, trainer)."""
     policy = PolicyConfig(
         method=method,
         observation=ObservationConfig(other_states=other_states),
@@ -185,7 +220,7 @@ def _train(
     batching = "paired" if method == "centralized" else "independent"
     settings = dict(steps=2, batch_size=4, checkpoint_every=2, log_every=1, progress=False)
     cfg = TrainRunConfig(
-        dataset=trained.dataset,
+        dataset=dataset or trained.dataset,
         output_dir=str(out),
         policy=policy,
         train=TrainConfig(**(settings | train), batching=batching, compile="false"),
