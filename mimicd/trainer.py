@@ -31,7 +31,7 @@ import threading
 import time
 import uuid
 from collections import deque
-from contextlib import nullcontext
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 
 import torch
@@ -121,18 +121,41 @@ class SignalHandlers:
 class StopRequest(SignalHandlers):
     """While active, SIGINT (Ctrl-C) and SIGTERM (e.g. a scheduler's preemption) ask the loop to
     stop after the step in progress, so the checkpoint saved then is a whole step; a second
-    signal stops at once. Outside the main thread (where handlers cannot be set) it does
-    nothing."""
+    signal stops at once, except inside :meth:`hold` (a checkpoint being written), which it
+    stops as soon as that is done. Outside the main thread (where handlers cannot be set) it
+    does nothing.
+
+    A second signal often comes unasked: ``pkill -INT -f`` with a pattern that matches both
+    ``uv run`` and its python child signals the child twice, since uv forwards what it gets."""
 
     SIGNALS = ("SIGINT", "SIGTERM")
 
     def __init__(self):
         self.signal: str | None = None
+        self._holding = False
+        self._deferred = False
 
     def _handle(self, signum, frame):
-        if self.signal is not None:  # the second one: stop now
+        if self.signal is None:
+            self.signal = signal.Signals(signum).name
+        elif self._holding:  # the second one, while a checkpoint is written: stop after it
+            self._deferred = True
+        else:  # the second one: stop now
             raise KeyboardInterrupt
-        self.signal = signal.Signals(signum).name
+
+    @contextmanager
+    def hold(self, final: bool = False):
+        """Within this block a second signal waits for the block to finish, then stops (raises
+        ``KeyboardInterrupt``); after a ``final`` block, which the loop ends with anyway, it
+        asks for nothing more."""
+        self._holding = True
+        try:
+            yield
+        finally:
+            self._holding = False
+        deferred, self._deferred = self._deferred, False
+        if deferred and not final:
+            raise KeyboardInterrupt
 
 
 class Suspensions(SignalHandlers):
@@ -431,7 +454,8 @@ class Trainer:
                     bar.set_postfix({k: f"{v:.4g}" for k, v in record.items() if "loss" in k})
                     sums, count, t0 = {}, 0, now  # the windows tile the run
                 if self.step % cfg.checkpoint_every == 0 or last:
-                    self.save()
+                    with stop.hold(final=last):  # a second Ctrl-C would lose this save
+                        self.save()
         bar.close()
         if run is not None:
             run.finish()

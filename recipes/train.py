@@ -20,7 +20,8 @@
 Writes ``output_dir``: ``config.yaml`` (reusable as ``--config_path``), ``config.json``,
 ``metrics.jsonl`` and ``checkpoints/``. Load a result with ``mimicd.run.load_policy(DIR)``.
 Ctrl-C (SIGINT) or SIGTERM stops after the step in progress and saves it, so ``--resume true``
-loses nothing; a second one stops at once.
+loses nothing; a second one stops at once, or, while a checkpoint is being written, as soon as
+it is written.
 """
 
 from __future__ import annotations

@@ -316,4 +316,38 @@ def test_the_loops_signal_handlers_act_while_active_and_restore_what_they_replac
         assert stopped.take() == 0.0  # taken once
         with pytest.raises(KeyboardInterrupt):  # a second stop signal stops at once
             os.kill(os.getpid(), signal.SIGINT)
+        written = []
+        with pytest.raises(KeyboardInterrupt):  # ...but a save in progress is finished first
+            with stop.hold():
+                os.kill(os.getpid(), signal.SIGINT)
+                written.append("the rest of the save")
+        assert written == ["the rest of the save"]
+        with stop.hold(final=True):  # the last save: the loop ends after it anyway
+            os.kill(os.getpid(), signal.SIGINT)
+        with pytest.raises(KeyboardInterrupt):  # the deferral ended with its block
+            os.kill(os.getpid(), signal.SIGINT)
     assert {s: signal.getsignal(s) for s in before} == before
+
+
+def test_a_second_signal_during_the_last_save_keeps_the_save_and_the_stop(dataset, tmp_path):
+    """Ctrl-C asks for a stop; one more (``pkill -f`` matching ``uv run`` and its child sends
+    two) arriving while that stop's checkpoint is written must not lose it."""
+    t = make_trainer(dataset, tmp_path, run_cfg(dataset, steps=100, checkpoint_every=50))
+    step, save = t.train_step, t.checkpointer.save
+
+    def train_step():
+        out = step()
+        if t.step == 4:
+            os.kill(os.getpid(), signal.SIGINT)
+        return out
+
+    def save_with_a_second_signal(n):
+        os.kill(os.getpid(), signal.SIGINT)
+        return save(n)
+
+    t.train_step, t.checkpointer.save = train_step, save_with_a_second_signal
+    t.train()
+    assert t.stopped_by == "SIGINT" and t.step == 4
+    names = [p.name for p in checkpoints(tmp_path / "checkpoints")]
+    assert names == ["checkpoint-000000000004.torchrl"]
+    assert make_trainer(dataset, tmp_path, run_cfg(dataset, steps=100)).resume().name == names[0]
