@@ -2,13 +2,18 @@
 
     uv run python -m benchmarks.check_models                      # every folder in models/
     uv run python -m benchmarks.check_models models/swap_mimicd   # one
+    uv run python -m benchmarks.check_models --record models/swap_bc
 
 Each folder is evaluated again exactly as its card records it (seeds, EMD reference, planning
-precision and compilation, threads), and every per-seed score is compared with the card's:
-collision counts, threshold sweep and modes exactly, EMD to 1e-9. Bit-identical episodes need a
-machine of the kind the card names: bf16 planning differs between AMX and other CPUs, and fp32
-kernels differ between AVX-512 and AVX2 ones. Where this CPU is not the card's, each line says so
-before its verdict. Prints one line per model and exits 1 if any card does not hold.
+precision and compilation, threads), and every per-seed score is compared with the card's
+(collision counts, threshold sweep and modes exactly, EMD to 1e-9). Bit-identical episodes need
+a CPU of the kind the results were made on: bf16 planning differs between AMX and other CPUs,
+and fp32 kernels differ between AVX-512 and AVX2 ones. So a card holds its own results (the
+CPU kind that made it) and may hold the same command's results on other kinds (``other_cpus``):
+each evaluation is compared with the results of its own kind. Where the card has none for this
+kind, the line says so before its verdict; ``--record`` then writes this evaluation into the
+card as this kind's results instead of comparing (a later run on this kind checks them).
+Prints one line per model and exits 1 if any card does not hold.
 """
 
 from __future__ import annotations
@@ -18,32 +23,35 @@ import time
 from pathlib import Path
 
 from benchmarks.common import header
-from mimicd.hardware import describe
-from mimicd.pretrained import card_evaluation, check_card, is_pretrained
-
-
-def cpu_kind(machine: str) -> str:
-    """The CPU part of a :func:`mimicd.hardware.describe` line: name, vector flags, native bf16
-    (what decides whether two machines give bit-identical episodes), without cores and threads."""
-    return machine.split("), ", 1)[0] + ")" if "), " in machine else machine
+from mimicd.hardware import cpu_kind, describe
+from mimicd.pretrained import card_evaluation, check_card, is_pretrained, results_for_cpu
 
 
 def main(argv: list[str]) -> int:
+    record = "--record" in argv
+    argv = [a for a in argv if a != "--record"]
     header()
     folders = [Path(a) for a in argv] or sorted(p for p in Path("models").iterdir() if p.is_dir())
     failed = 0
+    here = cpu_kind(describe())
     for folder in folders:
         card = card_evaluation(folder) if is_pretrained(folder) else None
         if card is None:
             print(f"{folder}: no pretrained policy with an evaluated card, skipped")
             continue
-        made_on, here = cpu_kind(card.get("machine", "an unrecorded CPU")), cpu_kind(describe())
+        made_on = cpu_kind(card.get("machine", "an unrecorded CPU"))
+        mine = results_for_cpu(card, describe()) if "machine" in card else None
         t0 = time.time()
-        diffs = check_card(folder, echo=lambda _: None)
-        verdict = "card holds" if not diffs else f"{len(diffs)} differences"
-        if made_on != here:
-            verdict += f" (the card was made on {made_on}; this is {here})"
+        diffs = check_card(folder, echo=lambda _: None, record=record)
         seeds = len(card["results"])
+        if mine is None and record:
+            verdict = f"recorded in its card as the results of {here} (the card's own: {made_on})"
+        else:
+            verdict = "card holds" if not diffs else f"{len(diffs)} differences"
+            if mine is None:
+                verdict += f" (the card was made on {made_on} and has no results for {here})"
+            elif cpu_kind(mine[1]) != made_on:
+                verdict += f" (against the card's results for {here}; its own are {made_on}'s)"
         print(f"{folder}: {seeds} seeds re-evaluated in {time.time() - t0:.0f} s: {verdict}")
         for d in diffs[:20]:
             print(f"  {d}")

@@ -130,6 +130,14 @@ def describe(device: torch.device | str = "cpu") -> str:
     return line
 
 
+def cpu_kind(machine: str) -> str:
+    """The CPU part of a :func:`describe` line: name, vector flags and native bf16, without
+    cores, threads and torch build. Two machines of one kind run the same kernels, so the same
+    seeds give bit-identical episodes on them; across kinds they differ (bf16 on AMX against
+    emulated bf16, fp32 on AVX-512 against AVX2)."""
+    return machine.split("), ", 1)[0] + ")" if "), " in machine else machine
+
+
 def busy_warning() -> str | None:
     """A warning when the last minute's load average exceeds this process's cores: other work
     is running, and timings taken now are unreliable."""

@@ -337,8 +337,39 @@ def model_card(
         evaluation["command"],
         "```",
         "",
+        *other_cpus_section(evaluation),
     ]
     return "\n".join(lines)
+
+
+def other_cpus_section(evaluation: dict) -> list[str]:
+    """The card's lines for the same command's results on other CPU kinds (none without any):
+    a table of the headline numbers on each kind, the card's own first."""
+    others = evaluation.get("other_cpus") or []
+    if not others:
+        return []
+    from mimicd.hardware import cpu_kind
+
+    runs = [evaluation, *others]
+    metrics = [evaluation_metrics(evaluation | {"results": r["results"]}) for r in runs]
+    names = list(metrics[0])
+    lines = [
+        "### The same command on other CPU kinds",
+        "",
+        "Floating-point kernels differ between CPU kinds (bf16 on AMX or AVX-512-BF16 against "
+        "emulated bf16; fp32 on AVX-512 against AVX2), so the same seeds give slightly "
+        "different episodes on another kind, and the same ones again on the same kind. "
+        "`benchmarks.check_models` compares a new evaluation with the results of its own "
+        "CPU kind:",
+        "",
+        "| CPU | seconds | " + " | ".join(names) + " |",
+        "|---" * (len(names) + 2) + "|",
+    ]
+    for i, (run, values) in enumerate(zip(runs, metrics, strict=True)):
+        cpu = cpu_kind(run["machine"]) + (" (this card's)" if i == 0 else "")
+        cells = [f"{values[n]:g}" for n in names]
+        lines.append(f"| {cpu} | {run['seconds']:.0f} | " + " | ".join(cells) + " |")
+    return [*lines, ""]
 
 
 def observed(observation: dict) -> str:
@@ -453,17 +484,65 @@ def moved_dataset(origin: Origin, folder: str | Path) -> None:
         origin.history[-1] = origin.history[-1] | {"dataset": str(folder)}
 
 
-def check_card(folder: str | Path, echo=print) -> list[str]:
+def results_for_cpu(card: dict, machine: str) -> tuple[list[dict], str] | None:
+    """The per-seed scores a card records for a CPU of ``machine``'s kind (a
+    :func:`mimicd.hardware.describe` line), with the machine line they were made on: the
+    card's own results where it was made on that kind, else those of that kind among its
+    ``other_cpus``; None where it records none for that kind."""
+    from mimicd.hardware import cpu_kind
+
+    for run in [card, *(card.get("other_cpus") or [])]:
+        if cpu_kind(run["machine"]) == cpu_kind(machine):
+            return run["results"], run["machine"]
+    return None
+
+
+def record_other_cpu(folder: str | Path, results: list[dict], machine: str, seconds: float):
+    """Add to the card of ``folder`` the per-seed ``results`` of its own evaluation command run
+    on another CPU kind (``machine``, a :func:`mimicd.hardware.describe` line). Refused where
+    the card already records results for that kind, or where the seeds are not the card's."""
+    folder = Path(folder)
+    card = card_evaluation(folder)
+    if card is None:
+        raise ValueError(f"{folder / CARD} records no evaluation (evaluate.py --card true)")
+    if results_for_cpu(card, machine) is not None:
+        raise ValueError(
+            f"{folder / CARD} already records results for this CPU kind: check them against a "
+            "new evaluation (benchmarks.check_models) instead of recording another"
+        )
+    seeds, want = [r["seed"] for r in results], [r["seed"] for r in card["results"]]
+    if seeds != want:
+        raise ValueError(f"{folder / CARD}: results of seeds {seeds}, and the card's are {want}")
+    entry = {"machine": machine, "seconds": round(seconds, 1), "results": results}
+    return write_evaluation(folder, card | {"other_cpus": [*card.get("other_cpus", []), entry]})
+
+
+def check_card(folder: str | Path, echo=print, record: bool = False) -> list[str]:
     """Evaluate the pretrained ``folder`` again exactly as its card records (seeds, reference,
-    rollout settings, threads) and compare every per-seed score with the card's. Returns the
-    differences (empty: the card holds)."""
-    from mimicd.config import RolloutConfig
-    from mimicd.evaluation import evaluate_policy, expert_set
-    from mimicd.run import load_policy
+    rollout settings, threads) and compare every per-seed score with the card's for this CPU
+    kind (:func:`results_for_cpu`; the card's own where it records none for this kind).
+    Returns the differences (empty: the card holds). With ``record``, a card that records no
+    results for this CPU kind gets this evaluation's instead (:func:`record_other_cpu`), and
+    nothing is compared."""
+    from mimicd.hardware import describe
 
     card = card_evaluation(folder)
     if card is None:
         raise ValueError(f"{Path(folder) / CARD} records no evaluation (evaluate.py --card true)")
+    mine = results_for_cpu(card, describe())
+    results, seconds = _reevaluate(folder, card, echo)
+    if mine is None and record:
+        record_other_cpu(folder, results, describe(), seconds)
+        return []
+    return _differences(card["results"] if mine is None else mine[0], results)
+
+
+def _reevaluate(folder: str | Path, card: dict, echo) -> tuple[list[dict], float]:
+    """The per-seed scores and rollout seconds of ``folder`` evaluated as ``card`` records."""
+    from mimicd.config import RolloutConfig
+    from mimicd.evaluation import evaluate_policy, expert_set
+    from mimicd.run import load_policy
+
     execution = card.get("execution") or None
     seeds = [r["seed"] for r in card["results"]]
     if card["env"] == "lift":
@@ -474,13 +553,13 @@ def check_card(folder: str | Path, echo=print) -> list[str]:
         lift = LiftEvalConfig(**{**card["lift"], "videos": 0})
         ev = evaluate_lift(str(folder), seeds, lift, rollout, card["ema"], execution, echo=echo)
         (label,) = ev.results
-        return _differences(card["results"], ev.results[label])
+        return ev.results[label], ev.seconds
     policy, run = load_policy(folder, ema=card["ema"], execution=execution)
     reference, _ = expert_set(card["reference"], card["env"])
     torch.set_num_threads(card["threads"])
     rollout = RolloutConfig(**card["rollout"], progress=False)
     ev = evaluate_policy(policy, card["env"], seeds, rollout, reference, run.policy.label, echo)
-    return _differences(card["results"], ev.results[run.policy.label])
+    return ev.results[run.policy.label], ev.seconds
 
 
 def _differences(card: list[dict], now: list[dict]) -> list[str]:

@@ -366,3 +366,60 @@ def test_an_evaluation_written_into_the_card_is_reproduced_and_a_changed_one_is_
         recipe("recipes/evaluate.py")["main"](
             dataclasses.replace(cfg, checkpoint=str(tmp_path / "eval"))
         )
+
+
+def test_a_card_made_on_another_cpu_kind_records_this_kinds_results_and_checks_against_them(
+    exported, tmp_path
+):
+    from huggingface_hub import ModelCard
+
+    from mimicd.hardware import cpu_kind, describe
+    from mimicd.pretrained import (
+        card_evaluation,
+        check_card,
+        record_other_cpu,
+        results_for_cpu,
+        write_evaluation,
+    )
+
+    folder = shutil.copytree(exported, tmp_path / "elsewhere")
+    cfg = EvaluateConfig(
+        checkpoint=str(folder),
+        env="swap",
+        seeds="0,1",
+        reference="none",
+        card=True,
+        out=str(tmp_path / "eval"),
+        rollout=RolloutConfig(n_episodes=2, compile="false", progress=False),
+    )
+    recipe("recipes/evaluate.py")["main"](cfg)
+    card = card_evaluation(folder)
+    # as if the card had been made on a CPU of another kind, with other scores there
+    other = "CPU Other (amx_bf16, avx512_bf16, avx512_f, avx2; native bf16: yes), 2 cores"
+    elsewhere = [r | {"collisions": r["collisions"] | {"total": 99}} for r in card["results"]]
+    write_evaluation(folder, card | {"machine": other, "results": elsewhere})
+    assert results_for_cpu(card_evaluation(folder), describe()) is None
+    assert check_card(folder, echo=lambda _: None)  # this kind's episodes are not those scores
+
+    assert check_card(folder, echo=lambda _: None, record=True) == []
+    recorded = card_evaluation(folder)
+    assert recorded["results"] == elsewhere and recorded["machine"] == other  # its own, kept
+    ((mine, made_on),) = [results_for_cpu(recorded, describe())]
+    assert mine == card["results"] and cpu_kind(made_on) == cpu_kind(describe())
+    assert check_card(folder, echo=lambda _: None) == []  # against this kind's results
+    text = ModelCard.load(folder / "README.md").text
+    assert "### The same command on other CPU kinds" in text
+    assert f"| {cpu_kind(other)} (this card's) |" in text and f"| {cpu_kind(describe())} |" in text
+    # the model-index metadata stays the card's own results
+    index = ModelCard.load(folder / "README.md").data.eval_results
+    assert any(e.metric_type == "total collisions" and e.metric_value == 99 for e in index)
+
+    with pytest.raises(ValueError, match="already records results for this CPU kind"):
+        record_other_cpu(folder, mine, describe(), 1.0)
+    with pytest.raises(ValueError, match="seeds"):
+        record_other_cpu(folder, mine[:1], "CPU Third (avx2; native bf16: no), 2 cores", 1.0)
+    changed = [r | {"sweep": {}} for r in mine]
+    write_evaluation(
+        folder, recorded | {"other_cpus": [{**recorded["other_cpus"][0], "results": changed}]}
+    )
+    assert any("sweep" in d for d in check_card(folder, echo=lambda _: None))
