@@ -497,7 +497,7 @@ def results_for_cpu(card: dict, machine: str) -> tuple[list[dict], str] | None:
     return None
 
 
-def record_other_cpu(folder: str | Path, results: list[dict], machine: str, seconds: float):
+def record_other_cpu(folder: str | Path, results: list[dict], machine: str, seconds: float) -> Path:
     """Add to the card of ``folder`` the per-seed ``results`` of its own evaluation command run
     on another CPU kind (``machine``, a :func:`mimicd.hardware.describe` line). Refused where
     the card already records results for that kind, or where the seeds are not the card's."""
