@@ -330,26 +330,30 @@ def test_a_run_exported_over_the_folder_it_started_from_and_again_counts_itself_
     assert [h["steps"] for h in config["history"]] == [4, 4]
 
 
-def test_an_evaluation_written_into_the_card_is_reproduced_and_a_changed_one_is_caught(
-    exported, tmp_path
-):
-    import shutil
-
-    from huggingface_hub import ModelCard
-
-    from mimicd.pretrained import card_evaluation, check_card
-
-    folder = shutil.copytree(exported, tmp_path / "carded")
+def carded(exported: Path, folder: Path) -> tuple[Path, EvaluateConfig]:
+    """A copy of ``exported`` at ``folder``, evaluated (2 seeds x 2 episodes) into its card."""
+    folder = shutil.copytree(exported, folder)
     cfg = EvaluateConfig(
         checkpoint=str(folder),
         env="swap",
         seeds="0,1",
         reference="none",
         card=True,
-        out=str(tmp_path / "eval"),
+        out=str(folder.parent / "eval"),
         rollout=RolloutConfig(n_episodes=2, compile="false", progress=False),
     )
     recipe("recipes/evaluate.py")["main"](cfg)
+    return folder, cfg
+
+
+def test_an_evaluation_written_into_the_card_is_reproduced_and_a_changed_one_is_caught(
+    exported, tmp_path
+):
+    from huggingface_hub import ModelCard
+
+    from mimicd.pretrained import card_evaluation, check_card
+
+    folder, cfg = carded(exported, tmp_path / "carded")
     recorded = card_evaluation(folder)
     scores = json.loads((tmp_path / "eval/metrics.json").read_text())["results"]["mimicd"]
     assert recorded["results"] == scores and recorded["rollout"]["amp"] in ("none", "bf16")
@@ -382,17 +386,7 @@ def test_a_card_made_on_another_cpu_kind_records_this_kinds_results_and_checks_a
         write_evaluation,
     )
 
-    folder = shutil.copytree(exported, tmp_path / "elsewhere")
-    cfg = EvaluateConfig(
-        checkpoint=str(folder),
-        env="swap",
-        seeds="0,1",
-        reference="none",
-        card=True,
-        out=str(tmp_path / "eval"),
-        rollout=RolloutConfig(n_episodes=2, compile="false", progress=False),
-    )
-    recipe("recipes/evaluate.py")["main"](cfg)
+    folder, _ = carded(exported, tmp_path / "elsewhere")
     card = card_evaluation(folder)
     # as if the card had been made on a CPU of another kind, with other scores there
     other = "CPU Other (amx_bf16, avx512_bf16, avx512_f, avx2; native bf16: yes), 2 cores"
