@@ -40,7 +40,7 @@ def main(argv: list[str]) -> int:
             print(f"{folder}: no pretrained policy with an evaluated card, skipped")
             continue
         made_on = cpu_kind(card.get("machine", "an unrecorded CPU"))
-        mine = results_for_cpu(card, describe()) if "machine" in card else None
+        mine = results_for_cpu(card, describe())
         t0 = time.time()
         diffs = check_card(folder, echo=lambda _: None, record=record)
         seeds = len(card["results"])

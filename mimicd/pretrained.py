@@ -345,7 +345,7 @@ def model_card(
 def other_cpus_section(evaluation: dict) -> list[str]:
     """The card's lines for the same command's results on other CPU kinds (none without any):
     a table of the headline numbers on each kind, the card's own first."""
-    others = evaluation.get("other_cpus") or []
+    others = evaluation.get("other_cpus", [])
     if not others:
         return []
     from mimicd.hardware import cpu_kind
@@ -491,7 +491,7 @@ def results_for_cpu(card: dict, machine: str) -> tuple[list[dict], str] | None:
     ``other_cpus``; None where it records none for that kind."""
     from mimicd.hardware import cpu_kind
 
-    for run in [card, *(card.get("other_cpus") or [])]:
+    for run in [card, *card.get("other_cpus", [])]:
         if cpu_kind(run["machine"]) == cpu_kind(machine):
             return run["results"], run["machine"]
     return None
