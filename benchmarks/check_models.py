@@ -24,7 +24,7 @@ from pathlib import Path
 
 from benchmarks.common import header
 from mimicd.hardware import cpu_kind, describe
-from mimicd.pretrained import card_evaluation, check_card, is_pretrained, results_for_cpu
+from mimicd.pretrained import card_evaluation, check_card, is_pretrained
 
 
 def main(argv: list[str]) -> int:
@@ -39,23 +39,23 @@ def main(argv: list[str]) -> int:
         if card is None:
             print(f"{folder}: no pretrained policy with an evaluated card, skipped")
             continue
-        made_on = cpu_kind(card.get("machine", "an unrecorded CPU"))
-        mine = results_for_cpu(card, describe())
         t0 = time.time()
-        diffs = check_card(folder, echo=lambda _: None, record=record)
-        seeds = len(card["results"])
-        if mine is None and record:
+        check = check_card(folder, echo=lambda _: None, record=record)
+        made_on = cpu_kind(check.card_machine)
+        if check.recorded:
             verdict = f"recorded in its card as the results of {here} (the card's own: {made_on})"
         else:
+            diffs = check.differences
             verdict = "card holds" if not diffs else f"{len(diffs)} differences"
-            if mine is None:
+            if cpu_kind(check.compared_with) != here:
                 verdict += f" (the card was made on {made_on} and has no results for {here})"
-            elif cpu_kind(mine[1]) != made_on:
+            elif here != made_on:
                 verdict += f" (against the card's results for {here}; its own are {made_on}'s)"
-        print(f"{folder}: {seeds} seeds re-evaluated in {time.time() - t0:.0f} s: {verdict}")
-        for d in diffs[:20]:
+        seconds = time.time() - t0
+        print(f"{folder}: {len(card['results'])} seeds re-evaluated in {seconds:.0f} s: {verdict}")
+        for d in check.differences[:20]:
             print(f"  {d}")
-        failed += bool(diffs)
+        failed += bool(check.differences)
     return 1 if failed else 0
 
 

@@ -517,24 +517,40 @@ def record_other_cpu(folder: str | Path, results: list[dict], machine: str, seco
     return write_evaluation(folder, card | {"other_cpus": [*card.get("other_cpus", []), entry]})
 
 
-def check_card(folder: str | Path, echo=print, record: bool = False) -> list[str]:
+@dataclass(frozen=True)
+class CardCheck:
+    """What :func:`check_card` found for one folder."""
+
+    differences: list[str]  # every per-seed score that differs (empty: the card holds)
+    compared_with: str | None  # the machine line of the results compared; None: recorded
+    card_machine: str  # the machine line of the card's own results
+    seconds: float  # the evaluation's rollout seconds
+
+    @property
+    def recorded(self) -> bool:
+        """The evaluation was written into the card as this CPU kind's results."""
+        return self.compared_with is None
+
+
+def check_card(folder: str | Path, echo=print, record: bool = False) -> CardCheck:
     """Evaluate the pretrained ``folder`` again exactly as its card records (seeds, reference,
     rollout settings, threads) and compare every per-seed score with the card's for this CPU
     kind (:func:`results_for_cpu`; the card's own where it records none for this kind).
-    Returns the differences (empty: the card holds). With ``record``, a card that records no
-    results for this CPU kind gets this evaluation's instead (:func:`record_other_cpu`), and
-    nothing is compared."""
+    With ``record``, a card that records no results for this CPU kind gets this evaluation's
+    instead (:func:`record_other_cpu`), and nothing is compared."""
     from mimicd.hardware import describe
 
     card = card_evaluation(folder)
     if card is None:
         raise ValueError(f"{Path(folder) / CARD} records no evaluation (evaluate.py --card true)")
-    mine = results_for_cpu(card, describe())
+    here = describe()
+    mine = results_for_cpu(card, here)
     results, seconds = _reevaluate(folder, card, echo)
     if mine is None and record:
-        record_other_cpu(folder, results, describe(), seconds)
-        return []
-    return _differences(card["results"] if mine is None else mine[0], results)
+        record_other_cpu(folder, results, here, seconds)
+        return CardCheck([], None, card["machine"], seconds)
+    want, made_on = mine if mine is not None else (card["results"], card["machine"])
+    return CardCheck(_differences(want, results), made_on, card["machine"], seconds)
 
 
 def _reevaluate(folder: str | Path, card: dict, echo) -> tuple[list[dict], float]:

@@ -598,7 +598,7 @@ def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path, capsys
     assert len(records) == 1 and json.loads(records[0])["placement"] == 1_000_000
     card = (folder / CARD).read_text()
     assert "1 held-out pot placements" in card and "--lift.control_steps 10" in card
-    assert check_card(folder, echo=lambda *_: None) == []  # the card's episodes, again
+    assert check_card(folder, echo=lambda *_: None).differences == []  # the card again
 
     # the paper's protocol, as a diagnostic: the training demos' own placements, never a card
     own = evaluate_lift(

@@ -361,11 +361,12 @@ def test_an_evaluation_written_into_the_card_is_reproduced_and_a_changed_one_is_
     index = ModelCard.load(folder / "README.md").data.eval_results
     total = sum(r["collisions"]["total"] for r in scores) / 2
     assert any(e.metric_type == "total collisions" and e.metric_value == total for e in index)
-    assert check_card(folder, echo=lambda _: None) == []
+    assert check_card(folder, echo=lambda _: None).differences == []
     text = (folder / "README.md").read_text()
     wrong = text.replace("total: ", "total: 1", 1)  # seed 0's total collisions, changed
     (folder / "README.md").write_text(wrong)
-    assert any(d.startswith("seed 0: collisions") for d in check_card(folder, echo=lambda _: None))
+    changed = check_card(folder, echo=lambda _: None).differences
+    assert any(d.startswith("seed 0: collisions") for d in changed)
     with pytest.raises(ValueError, match="not one"):
         recipe("recipes/evaluate.py")["main"](
             dataclasses.replace(cfg, checkpoint=str(tmp_path / "eval"))
@@ -393,14 +394,17 @@ def test_a_card_made_on_another_cpu_kind_records_this_kinds_results_and_checks_a
     elsewhere = [r | {"collisions": r["collisions"] | {"total": 99}} for r in card["results"]]
     write_evaluation(folder, card | {"machine": other, "results": elsewhere})
     assert results_for_cpu(card_evaluation(folder), describe()) is None
-    assert check_card(folder, echo=lambda _: None)  # this kind's episodes are not those scores
+    check = check_card(folder, echo=lambda _: None)
+    assert check.differences and check.compared_with == other  # not this kind's episodes' scores
 
-    assert check_card(folder, echo=lambda _: None, record=True) == []
+    check = check_card(folder, echo=lambda _: None, record=True)
+    assert check.recorded and check.differences == [] and check.card_machine == other
     recorded = card_evaluation(folder)
     assert recorded["results"] == elsewhere and recorded["machine"] == other  # its own, kept
     ((mine, made_on),) = [results_for_cpu(recorded, describe())]
     assert mine == card["results"] and cpu_kind(made_on) == cpu_kind(describe())
-    assert check_card(folder, echo=lambda _: None) == []  # against this kind's results
+    check = check_card(folder, echo=lambda _: None)
+    assert check.differences == [] and check.compared_with == made_on  # this kind's results
     text = ModelCard.load(folder / "README.md").text
     assert "### The same command on other CPU kinds" in text
     assert f"| {cpu_kind(other)} (this card's) |" in text and f"| {cpu_kind(describe())} |" in text
@@ -416,4 +420,4 @@ def test_a_card_made_on_another_cpu_kind_records_this_kinds_results_and_checks_a
     write_evaluation(
         folder, recorded | {"other_cpus": [{**recorded["other_cpus"][0], "results": changed}]}
     )
-    assert any("sweep" in d for d in check_card(folder, echo=lambda _: None))
+    assert any("sweep" in d for d in check_card(folder, echo=lambda _: None).differences)
