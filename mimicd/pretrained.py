@@ -549,8 +549,8 @@ def check_card(folder: str | Path, echo=print, record: bool = False) -> CardChec
     if mine is None and record:
         record_other_cpu(folder, results, here, seconds)
         return CardCheck([], None, card["machine"], seconds)
-    want, made_on = mine if mine is not None else (card["results"], card["machine"])
-    return CardCheck(_differences(want, results), made_on, card["machine"], seconds)
+    want, against = mine if mine is not None else (card["results"], card["machine"])
+    return CardCheck(_differences(want, results), against, card["machine"], seconds)
 
 
 def _reevaluate(folder: str | Path, card: dict, echo) -> tuple[list[dict], float]:
