@@ -524,7 +524,6 @@ class CardCheck:
     differences: list[str]  # every per-seed score that differs (empty: the card holds)
     compared_with: str | None  # the machine line of the results compared; None: recorded
     card_machine: str  # the machine line of the card's own results
-    seconds: float  # the evaluation's rollout seconds
 
     @property
     def recorded(self) -> bool:
@@ -548,9 +547,9 @@ def check_card(folder: str | Path, echo=print, record: bool = False) -> CardChec
     results, seconds = _reevaluate(folder, card, echo)
     if mine is None and record:
         record_other_cpu(folder, results, here, seconds)
-        return CardCheck([], None, card["machine"], seconds)
+        return CardCheck([], None, card["machine"])
     want, against = mine if mine is not None else (card["results"], card["machine"])
-    return CardCheck(_differences(want, results), against, card["machine"], seconds)
+    return CardCheck(_differences(want, results), against, card["machine"])
 
 
 def _reevaluate(folder: str | Path, card: dict, echo) -> tuple[list[dict], float]:
