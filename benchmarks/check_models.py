@@ -24,7 +24,7 @@ from pathlib import Path
 
 from benchmarks.common import header
 from mimicd.hardware import cpu_kind, describe
-from mimicd.pretrained import card_evaluation, check_card, is_pretrained
+from mimicd.pretrained import NoCardEvaluation, check_card, is_pretrained
 
 
 def main(argv: list[str]) -> int:
@@ -35,12 +35,16 @@ def main(argv: list[str]) -> int:
     failed = 0
     here = cpu_kind(describe())
     for folder in folders:
-        card = card_evaluation(folder) if is_pretrained(folder) else None
-        if card is None:
+        t0 = time.time()
+        check = None
+        if is_pretrained(folder):
+            try:
+                check = check_card(folder, echo=lambda _: None, record=record)
+            except NoCardEvaluation:
+                pass
+        if check is None:
             print(f"{folder}: no pretrained policy with an evaluated card, skipped")
             continue
-        t0 = time.time()
-        check = check_card(folder, echo=lambda _: None, record=record)
         made_on = cpu_kind(check.card_machine)
         if check.recorded:
             verdict = f"recorded in its card as the results of {here} (the card's own: {made_on})"
@@ -52,7 +56,7 @@ def main(argv: list[str]) -> int:
             elif here != made_on:
                 verdict += f" (against the card's results for {here}; its own are {made_on}'s)"
         seconds = time.time() - t0
-        print(f"{folder}: {len(card['results'])} seeds re-evaluated in {seconds:.0f} s: {verdict}")
+        print(f"{folder}: {len(check.seeds)} seeds re-evaluated in {seconds:.0f} s: {verdict}")
         for d in check.differences[:20]:
             print(f"  {d}")
         failed += bool(check.differences)

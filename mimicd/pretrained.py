@@ -517,10 +517,15 @@ def record_other_cpu(folder: str | Path, results: list[dict], machine: str, seco
     return write_evaluation(folder, card | {"other_cpus": [*card.get("other_cpus", []), entry]})
 
 
+class NoCardEvaluation(ValueError):
+    """A pretrained folder's card records no evaluation to check (``evaluate.py --card``)."""
+
+
 @dataclass(frozen=True)
 class CardCheck:
     """What :func:`check_card` found for one folder."""
 
+    seeds: list[int]  # the seeds evaluated again, the card's
     differences: list[str]  # every per-seed score that differs (empty: the card holds)
     compared_with: str | None  # the machine line of the results compared; None: recorded
     card_machine: str  # the machine line of the card's own results
@@ -536,20 +541,24 @@ def check_card(folder: str | Path, echo=print, record: bool = False) -> CardChec
     rollout settings, threads) and compare every per-seed score with the card's for this CPU
     kind (:func:`results_for_cpu`; the card's own where it records none for this kind).
     With ``record``, a card that records no results for this CPU kind gets this evaluation's
-    instead (:func:`record_other_cpu`), and nothing is compared."""
+    instead (:func:`record_other_cpu`), and nothing is compared. Raises
+    :class:`NoCardEvaluation` where the card records no evaluation."""
     from mimicd.hardware import describe
 
     card = card_evaluation(folder)
     if card is None:
-        raise ValueError(f"{Path(folder) / CARD} records no evaluation (evaluate.py --card true)")
+        raise NoCardEvaluation(
+            f"{Path(folder) / CARD} records no evaluation (evaluate.py --card true)"
+        )
     here = describe()
     mine = results_for_cpu(card, here)
+    seeds = [r["seed"] for r in card["results"]]
     results, seconds = _reevaluate(folder, card, echo)
     if mine is None and record:
         record_other_cpu(folder, results, here, seconds)
-        return CardCheck([], None, card["machine"])
+        return CardCheck(seeds, [], None, card["machine"])
     want, against = mine if mine is not None else (card["results"], card["machine"])
-    return CardCheck(_differences(want, results), against, card["machine"])
+    return CardCheck(seeds, _differences(want, results), against, card["machine"])
 
 
 def _reevaluate(folder: str | Path, card: dict, echo) -> tuple[list[dict], float]:

@@ -351,8 +351,10 @@ def test_an_evaluation_written_into_the_card_is_reproduced_and_a_changed_one_is_
 ):
     from huggingface_hub import ModelCard
 
-    from mimicd.pretrained import card_evaluation, check_card
+    from mimicd.pretrained import NoCardEvaluation, card_evaluation, check_card
 
+    with pytest.raises(NoCardEvaluation, match="records no evaluation"):
+        check_card(exported, echo=lambda _: None)  # exported, not yet evaluated
     folder, cfg = carded(exported, tmp_path / "carded")
     recorded = card_evaluation(folder)
     scores = json.loads((tmp_path / "eval/metrics.json").read_text())["results"]["mimicd"]
@@ -361,7 +363,8 @@ def test_an_evaluation_written_into_the_card_is_reproduced_and_a_changed_one_is_
     index = ModelCard.load(folder / "README.md").data.eval_results
     total = sum(r["collisions"]["total"] for r in scores) / 2
     assert any(e.metric_type == "total collisions" and e.metric_value == total for e in index)
-    assert check_card(folder, echo=lambda _: None).differences == []
+    check = check_card(folder, echo=lambda _: None)
+    assert check.differences == [] and check.seeds == [0, 1]
     text = (folder / "README.md").read_text()
     wrong = text.replace("total: ", "total: 1", 1)  # seed 0's total collisions, changed
     (folder / "README.md").write_text(wrong)
