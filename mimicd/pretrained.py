@@ -497,14 +497,24 @@ def results_for_cpu(card: dict, machine: str) -> tuple[list[dict], str] | None:
     return None
 
 
+class NoCardEvaluation(ValueError):
+    """A pretrained folder's card records no evaluation to check (``evaluate.py --card``)."""
+
+
+def _evaluated_card(folder: Path) -> dict:
+    """The evaluation in ``folder``'s card; :class:`NoCardEvaluation` where it records none."""
+    card = card_evaluation(folder)
+    if card is None:
+        raise NoCardEvaluation(f"{folder / CARD} records no evaluation (evaluate.py --card true)")
+    return card
+
+
 def record_other_cpu(folder: str | Path, results: list[dict], machine: str, seconds: float) -> Path:
     """Add to the card of ``folder`` the per-seed ``results`` of its own evaluation command run
     on another CPU kind (``machine``, a :func:`mimicd.hardware.describe` line). Refused where
     the card already records results for that kind, or where the seeds are not the card's."""
     folder = Path(folder)
-    card = card_evaluation(folder)
-    if card is None:
-        raise ValueError(f"{folder / CARD} records no evaluation (evaluate.py --card true)")
+    card = _evaluated_card(folder)
     if results_for_cpu(card, machine) is not None:
         raise ValueError(
             f"{folder / CARD} already records results for this CPU kind: check them against a "
@@ -515,10 +525,6 @@ def record_other_cpu(folder: str | Path, results: list[dict], machine: str, seco
         raise ValueError(f"{folder / CARD}: results of seeds {seeds}, and the card's are {want}")
     entry = {"machine": machine, "seconds": round(seconds, 1), "results": results}
     return write_evaluation(folder, card | {"other_cpus": [*card.get("other_cpus", []), entry]})
-
-
-class NoCardEvaluation(ValueError):
-    """A pretrained folder's card records no evaluation to check (``evaluate.py --card``)."""
 
 
 @dataclass(frozen=True)
@@ -545,11 +551,7 @@ def check_card(folder: str | Path, echo=print, record: bool = False) -> CardChec
     :class:`NoCardEvaluation` where the card records no evaluation."""
     from mimicd.hardware import describe
 
-    card = card_evaluation(folder)
-    if card is None:
-        raise NoCardEvaluation(
-            f"{Path(folder) / CARD} records no evaluation (evaluate.py --card true)"
-        )
+    card = _evaluated_card(Path(folder))
     here = describe()
     mine = results_for_cpu(card, here)
     seeds = [r["seed"] for r in card["results"]]
