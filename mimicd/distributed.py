@@ -14,6 +14,7 @@ the summed per-agent loss, and one AdamW step per iteration updates every head o
 
 from __future__ import annotations
 
+import atexit
 import os
 from dataclasses import dataclass
 
@@ -71,11 +72,22 @@ def resolve_backend(backend: str, device: torch.device) -> str:
 
 
 def init(backend: str = "auto", device: torch.device | str = "cpu") -> World:
-    """Join the process group torchrun set up (once per process); the world."""
+    """Join the process group torchrun set up (once per process); the world. The group is
+    left again when the process exits (:func:`close`)."""
     world = from_env()
     if world.distributed and not dist.is_initialized():
         dist.init_process_group(resolve_backend(backend, torch.device(device)))
+        atexit.register(close)
     return world
+
+
+def close() -> None:
+    """Leave the process group (nothing outside one). Every recipe's process does it at exit,
+    while the interpreter is still whole: a process that ends with the group alive may be
+    aborted by gloo's worker threads as the interpreter is torn down (SIGABRT, "terminate
+    called without an active exception"), and torchrun then fails the whole run."""
+    if dist.is_available() and dist.is_initialized():
+        dist.destroy_process_group()
 
 
 def rank_seed(seed: int, rank: int) -> int:

@@ -226,6 +226,33 @@ def test_rank_seeds_and_batch_split():
     assert distributed.any_rank(True, distributed.SINGLE) is True
 
 
+EXIT = textwrap.dedent("""
+    import atexit, pathlib, sys, torch.distributed as dist
+    from mimicd import distributed
+    # registered before init, so it runs after everything init registers (atexit is LIFO):
+    # what the group is as the interpreter goes down
+    report = pathlib.Path({out!r}) / f"rank{{distributed.from_env().rank}}"
+    atexit.register(lambda: report.write_text(str(dist.is_initialized())))
+    world = distributed.init("gloo")
+    assert dist.is_initialized()
+    distributed.all_gather(world.rank, world)
+""")
+
+
+def test_every_rank_leaves_the_process_group_at_exit(tmp_path):
+    """A rank that exits with its gloo group alive can be aborted as the interpreter is torn
+    down (about one launch in three here), which fails the run after its work is done:
+    :func:`distributed.init` has every process leave the group at exit."""
+    script = tmp_path / "exit.py"
+    script.write_text(EXIT.format(out=str(tmp_path)))
+    proc = _torchrun(str(script))
+    text, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 0, text
+    reports = sorted(tmp_path.glob("rank*"))
+    assert len(reports) == 2, text
+    assert [r.read_text() for r in reports] == ["False", "False"]
+
+
 def test_two_rank_evaluation_equals_one_process(tmp_path, trained):
     """``torchrun recipes/evaluate.py`` shares the seeds out; rank 0 writes the same
     trajectories (bit for bit) and metrics as one process."""
