@@ -72,6 +72,12 @@ def resolve_amp(amp: str, device: torch.device | str = "cpu", caps: dict | None 
     return "bf16" if native_bf16(device, caps) else "none"
 
 
+def precision_name(amp: str) -> str:
+    """How a resolved amp setting computes, as a card states it: ``"none"`` is plain fp32,
+    ``"bf16"`` is bf16 autocast (an unresolved ``"auto"`` stays as it is)."""
+    return {"none": "fp32", "bf16": "bf16 autocast"}.get(amp, amp)
+
+
 def compile_setting(value) -> str:
     """A compile setting as ``"auto"``, ``"true"`` or ``"false"`` (booleans and any case
     accepted, as YAML and the command line give them)."""

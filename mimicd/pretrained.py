@@ -26,6 +26,7 @@ from pathlib import Path
 import torch
 
 from mimicd.checkpoint import CheckpointError, Strict
+from mimicd.hardware import precision_name
 
 log = logging.getLogger(__name__)
 
@@ -279,7 +280,7 @@ def model_card(
         ),
         f"- method: `{policy['method']}`, observing {observed(policy['observation'])}",
         f"- budget: {config.get('trained_steps', 0):,} optimizer steps of batch "
-        f"{train['batch_size']} per agent, seed {train['seed']}, precision {train['amp']}"
+        f"{train['batch_size']} per agent, seed {train['seed']}, precision {precision_name(train['amp'])}"
         + (" (the last run's)" if len(history) > 1 else ""),
         f"- training wall time: {wall or 'not recorded for every run'}",
         "- weights: the EMA" if train.get("ema_decay", 0) > 0 else "- weights: the trained ones",
@@ -291,7 +292,7 @@ def model_card(
             + (f" in {h['seconds'] / 3600:.2f} h" if h.get("seconds") else "")
             + (f" from `{h['init_from']}`" if h.get("init_from") else "")
             + (f" on `{h['dataset']}`" if h.get("dataset") else "")
-            + (f", precision {h['amp']}" if h.get("amp") else "")
+            + (f", precision {precision_name(h['amp'])}" if h.get("amp") else "")
             for i, h in enumerate(history, 1)
         ]
     lines += ["", "## Results", ""]
@@ -324,8 +325,8 @@ def model_card(
         against = f"EMD against {evaluation['reference']}"
     lines += [
         f"{evaluation['env']}, seeds {','.join(str(r['seed']) for r in evaluation['results'])}, "
-        f"{against}; planning with amp "
-        f"{evaluation['rollout']['amp']}, compiled {evaluation['rollout']['compile']}; "
+        f"{against}; planning in {precision_name(evaluation['rollout']['amp'])}, "
+        f"compiled {evaluation['rollout']['compile']}; "
         f"{evaluation['seconds']:.0f} s on {evaluation['machine']}.",
         "",
         evaluation["table"].strip(),

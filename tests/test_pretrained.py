@@ -299,8 +299,9 @@ def test_a_continued_folder_counts_every_run_in_its_card(trained, exported, tmp_
     assert [(h["dataset"], h["amp"]) for h in config["history"]] == [(trained.dataset, amp)] * 2
     card = (folder / "README.md").read_text()
     assert "6 optimizer steps" in card and "Trained in runs" in card
-    assert f"from `{exported}` on `{trained.dataset}`, precision {amp}" in card
-    assert f"precision {amp} (the last run's)" in card and "each run's below" not in card
+    precision = {"bf16": "bf16 autocast", "none": "fp32"}[amp]  # as a reader says it
+    assert f"from `{exported}` on `{trained.dataset}`, precision {precision}" in card
+    assert f"precision {precision} (the last run's)" in card and "each run's below" not in card
 
 
 def test_a_run_exported_over_the_folder_it_started_from_and_again_counts_itself_once(
