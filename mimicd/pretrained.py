@@ -280,7 +280,8 @@ def model_card(
         ),
         f"- method: `{policy['method']}`, observing {observed(policy['observation'])}",
         f"- budget: {config.get('trained_steps', 0):,} optimizer steps of batch "
-        f"{train['batch_size']} per agent, seed {train['seed']}, precision {precision_name(train['amp'])}"
+        f"{train['batch_size']} per agent, seed {train['seed']}, "
+        f"precision {precision_name(train['amp'])}"
         + (" (the last run's)" if len(history) > 1 else ""),
         f"- training wall time: {wall or 'not recorded for every run'}",
         "- weights: the EMA" if train.get("ema_decay", 0) > 0 else "- weights: the trained ones",
