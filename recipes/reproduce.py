@@ -58,7 +58,7 @@ from mimicd.config import (
 )
 from mimicd.evaluation import evaluate_policy, expert_set, save_evaluation, table
 from mimicd.factory import make_policy
-from mimicd.hardware import available_cores, describe, resolve_amp
+from mimicd.hardware import available_cores, describe, precision_name, resolve_amp
 from mimicd.lift_evaluation import evaluate_lift, save_lift_evaluation
 from mimicd.run import differing_settings, load_policy, make_dataset, make_trainer, prepare_output
 from mimicd.trainer import resolve_device
@@ -185,7 +185,8 @@ def write_report(path: Path, cfg, results, facts, seeds, wall, reference_name) -
         f"Diffusion methods: DiT width {cfg.width}, depth 3, 4 heads, H = 25, h = {h}, N = 10 "
         f"Euler steps, plan frame {cfg.plan_frame}, state noise {cfg.state_noise}, condition "
         f"dropout {cfg.condition_dropout}, {cfg.steps} steps of batch {cfg.batch_size} per agent, "
-        f"precision {resolve_amp(cfg.amp, resolve_device('auto'))} (amp {cfg.amp}).",
+        f"precision {precision_name(resolve_amp(cfg.amp, resolve_device('auto')))} "
+        f"(amp {cfg.amp}).",
         "",
         "| run | parameters | steps | train | evaluate |",
         "|---|---|---|---|---|",
