@@ -1,7 +1,7 @@
 # Two-arm lift MA-GAIL as the paper trains it: per-arm generators and one shared discriminator
 # on expert (observation, next action) pairs, no environment rollouts. The arm observes what
 # lift_mimicd.yaml's does; time is subsampled 5x; it replans every policy step (0.25 s).
-# The shipped models/lift_magail is this preset with --dataset datasets/lift_grasp_cue.
+# The shipped models/lift_magail is this preset with --dataset datasets/lift_wide.
 dataset: datasets/lift_expert
 policy:
   method: magail
