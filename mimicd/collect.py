@@ -4,7 +4,8 @@ Episode i always gets the same seeds, whatever the number of workers and however
 was interrupted: attempt a of episode i uses ``episode_seed(seed, i, a)``, or, with paired
 starts, ``episode_seed(seed, i // M, a)`` for an expert that cycles through M modes, so that
 every start is demonstrated once in each mode (as the official lift demos are). Workers
-(``multiprocessing``, spawn) produce episodes; the main process writes them in episode order
+(spawned processes, :func:`mimicd.workers.ordered_map`: a worker that dies stops the run with
+an error instead of hanging it) produce episodes; the main process writes them in episode order
 through :class:`~mimicd.data.MultiAgentDatasetWriter` (crash-safe), so a killed run keeps every
 completed episode and ``resume=True`` continues at the first missing one: the result is exactly
 the requested episodes, none missing, none duplicated.
@@ -17,7 +18,6 @@ the failures and the task histogram.
 from __future__ import annotations
 
 import json
-import multiprocessing as mp
 import shutil
 import time
 from collections import Counter
@@ -35,6 +35,7 @@ from mimicd.data.reader import read_info
 from mimicd.data.writer import MultiAgentDatasetWriter
 from mimicd.distributed import SINGLE, World
 from mimicd.envs.experts import ExpertFailure, make_expert
+from mimicd.workers import WorkerDied, ordered_map
 
 
 def episode_seed(seed: int, episode: int, attempt: int) -> int:
@@ -247,25 +248,29 @@ def _collect(
     bar = tqdm(
         total=len(block), initial=start, disable=not progress, desc=f"collect {env}", unit="demo"
     )
+    name = lambda job: f"episode {job[1] - block.start}"  # noqa: E731  (this dataset's index)
     try:
-        with _pool(workers) as pool:
-            results = pool.imap(_demonstrate, todo) if pool else map(_demonstrate, todo)
-            for r in results:  # in episode order
-                failures.update(_reason(f) for f in r["failures"])
-                if r["demo"] is None:
-                    raise RuntimeError(
-                        f"episode {r['episode']}: no valid demo in {max_attempts} attempts "
-                        f"({Counter(r['failures']).most_common(1)[0][0]})"
-                    )
-                demo = r["demo"]
-                line = {k: r[k] for k in ("seed", "attempts")}
-                line = {"episode": r["episode"] - block.start, **line}  # this dataset's index
-                log_lines.append(json.dumps(line | {"task": demo.task, "info": demo.info}))
-                write_log(out, log_lines)  # first: a line past the data is dropped on resume
-                ep = demo.arrays if demo.arrays is not None else position_episode(demo.paths)
-                writer.add_episode(task=demo.task, **ep)
-                bar.update(1)
-                bar.set_postfix(failures=sum(failures.values()))
+        for r in ordered_map(_demonstrate, todo, workers, describe=name):  # in episode order
+            failures.update(_reason(f) for f in r["failures"])
+            if r["demo"] is None:
+                raise RuntimeError(
+                    f"episode {r['episode']}: no valid demo in {max_attempts} attempts "
+                    f"({Counter(r['failures']).most_common(1)[0][0]})"
+                )
+            demo = r["demo"]
+            line = {k: r[k] for k in ("seed", "attempts")}
+            line = {"episode": r["episode"] - block.start, **line}  # this dataset's index
+            log_lines.append(json.dumps(line | {"task": demo.task, "info": demo.info}))
+            write_log(out, log_lines)  # first: a line past the data is dropped on resume
+            ep = demo.arrays if demo.arrays is not None else position_episode(demo.paths)
+            writer.add_episode(task=demo.task, **ep)
+            bar.update(1)
+            bar.set_postfix(failures=sum(failures.values()))
+    except WorkerDied as e:
+        raise WorkerDied(
+            f"collecting {out}: {e}; the {writer.num_episodes} episodes before are kept: run "
+            "again with --resume true to complete the dataset"
+        ) from e
     finally:
         bar.close()
         log_lines = log_lines[: writer.num_episodes]
@@ -357,20 +362,6 @@ def _changed_settings(held: dict | None, expert, env: str) -> str:
         if held.get(k, default.get(k)) != v
     ]
     return ", ".join(diffs)
-
-
-class _NoPool:
-    def __enter__(self):
-        return None
-
-    def __exit__(self, *exc):
-        return False
-
-
-def _pool(workers: int):
-    if workers == 1:
-        return _NoPool()
-    return mp.get_context("spawn").Pool(workers)
 
 
 def _provenance(env, seed, expert, tasks, failures, command, n, group) -> dict:

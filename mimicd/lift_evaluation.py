@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import multiprocessing as mp
 import time
 from contextlib import nullcontext
 from dataclasses import dataclass, field
@@ -38,13 +37,17 @@ from mimicd.config import LiftEvalConfig, RolloutConfig, TrainRunConfig
 from mimicd.distributed import SINGLE, World
 from mimicd.hardware import resolve_amp
 from mimicd.tables import SIDES, table
+from mimicd.workers import ordered_map
 
 
 # -- what is evaluated ------------------------------------------------------------------------
 def training_dataset(run: TrainRunConfig) -> Path | None:
-    """The local folder of the dataset a run trained on, or None where it is not at hand."""
+    """The local folder of the dataset a run trained on, or None where it is not at hand (a
+    dataset on the Hub is not downloaded for an evaluation)."""
     from mimicd.data import resolve_dataset
 
+    if str(run.dataset).startswith("hf:"):
+        return None
     try:
         root = Path(resolve_dataset(run.dataset))
     except (OSError, ValueError):
@@ -323,14 +326,9 @@ def evaluate_lift(
     t0 = time.perf_counter()
     episodes = []
     bar = tqdm(total=len(jobs), disable=not rollout_cfg.progress, desc="lift episodes")
-    pool = None
+    name = lambda job: f"placement {job[0]} seed {job[1]}"  # noqa: E731
+    results = ordered_map(_run, jobs, cfg.workers, initializer=_setup, initargs=args, describe=name)
     try:
-        if cfg.workers == 1:
-            _setup(*args)
-            results = map(_run, jobs)
-        else:
-            pool = mp.get_context("spawn").Pool(cfg.workers, initializer=_setup, initargs=args)
-            results = pool.imap(_run, jobs)
         for result, _ in results:
             if starts is not None:
                 gap = np.linalg.norm(starts - np.asarray(result["start"]), axis=-1).min()
@@ -341,10 +339,8 @@ def evaluate_lift(
             bar.update(1)
     finally:
         bar.close()
-        if pool is not None:
-            pool.close()
-            pool.join()
-        elif "env" in _WORKER:  # the episodes ran here: close this process's simulator
+        results.close()  # the worker processes end here
+        if "env" in _WORKER:  # the episodes ran here: close this process's simulator
             _WORKER["env"].close()
         _WORKER.clear()
     seconds = time.perf_counter() - t0

@@ -2,7 +2,8 @@
 
 Every recipe ends with ``run(main, ConfigClass)``. A bad value on the command line (draccus
 parse errors carry the config's own ``__post_init__`` message as their cause), a missing file, a
-corrupt checkpoint or dataset becomes one ``error: ...`` line on stderr and exit status 2.
+corrupt checkpoint or dataset becomes one ``error: ...`` line on stderr and exit status 2; a
+Ctrl-C, ``interrupted`` and exit status 130.
 ``--debug`` (or ``MIMICD_DEBUG=1``) shows the traceback instead.
 """
 
@@ -18,6 +19,7 @@ from draccus.utils import ParsingError
 from mimicd.checkpoint import CheckpointError
 from mimicd.data import DatasetError
 from mimicd.hub import HubError
+from mimicd.workers import WorkerDied
 
 USER_ERRORS = (
     ParsingError,
@@ -28,6 +30,7 @@ USER_ERRORS = (
     FileExistsError,
     NotADirectoryError,
     ValueError,
+    WorkerDied,  # a worker process was killed: the message says what is kept
 )
 
 
@@ -46,6 +49,11 @@ def run(main: Callable, config_class: type, argv: list[str] | None = None, also:
     argv = [a for a in argv if a != "--debug"]
     try:
         return main(draccus.parse(config_class, args=argv))
+    except KeyboardInterrupt:  # a Ctrl-C outside a training loop (which saves and exits itself)
+        if debug:
+            raise
+        print("interrupted", file=sys.stderr)
+        sys.exit(130)
     except (*USER_ERRORS, *also) as e:
         if debug:
             raise

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -18,6 +19,23 @@ from mimicd.reference import ENV_VAR, reference_dir
 
 XY = ("x", "y")
 REPO = Path(__file__).resolve().parents[1]
+
+
+def _missing_renderer() -> str | None:
+    from mimicd.envs.gl import missing_renderer
+
+    return missing_renderer()
+
+
+# What some tests need beyond Python and uv (``.ci/run`` installs all of it): without it they
+# skip, naming what to install. MUJOCO_GL=disable simulates a machine without a renderer.
+needs_renderer = pytest.mark.skipif(
+    _missing_renderer() is not None, reason=f"MuJoCo offscreen rendering: {_missing_renderer()}"
+)
+needs_x = pytest.mark.skipif(
+    shutil.which("Xvfb") is None or shutil.which("xdotool") is None,
+    reason="a virtual X server and key presses: apt-get install xvfb xdotool",
+)
 
 
 def run_recipe(*args, check: bool = True, timeout: int = 600) -> subprocess.CompletedProcess:

@@ -17,6 +17,7 @@ from mimicd.collect import collect, episode_seed
 from mimicd.data import load, read_info, recover
 from mimicd.envs.experts import ExpertFailure, RoadExpert, SwapExpert
 from mimicd.modes import swap_mode_task, swap_modes
+from mimicd.workers import WorkerDied
 
 REPO = Path(__file__).resolve().parents[1]
 DATASETS = REPO / "datasets"
@@ -151,6 +152,50 @@ def test_killed_collection_resumes_to_exactly_the_requested_episodes(tmp_path):
     assert got.batch_size == want.batch_size and (got == want).all()  # none missing or repeated
     lines = [json.loads(x) for x in log.read_text().splitlines()]
     assert [r["episode"] for r in lines] == list(range(10))
+
+
+def _spawned_workers() -> list[int]:
+    """The pids of this process's spawned worker processes."""
+    found = subprocess.run(
+        ["pgrep", "-P", str(os.getpid()), "-f", "spawn_main"], capture_output=True, text=True
+    )
+    return [int(p) for p in found.stdout.split()]
+
+
+def test_a_killed_worker_stops_the_collection_at_once_and_resume_completes_it(tmp_path):
+    """A collection worker that dies (here SIGKILL, as the OOM killer sends it) raises within
+    seconds, naming the episodes in flight, instead of hanging the run; ``resume`` then
+    completes exactly the requested dataset."""
+    out, n = tmp_path / "killed", 24
+    log = out / "meta/mimicd_collect.jsonl"
+    killed = []
+
+    def kill_a_worker():
+        deadline = time.time() + 120
+        while time.time() < deadline:
+            pids = _spawned_workers()
+            if pids and log.exists() and len(log.read_text().splitlines()) >= 2:
+                os.kill(pids[-1], signal.SIGKILL)
+                killed.append(time.time())
+                return
+            time.sleep(0.02)
+
+    import threading
+
+    killer = threading.Thread(target=kill_a_worker, daemon=True)
+    killer.start()
+    with pytest.raises(WorkerDied, match=r"killed by SIGKILL.*episode \d+.*--resume true"):
+        collect("swap", n, out, workers=2, progress=False)
+    assert killed and time.time() - killed[0] < 15  # seconds, not a hang
+    killer.join()
+    recover(out)
+    partial = read_info(out).num_episodes
+    assert 2 <= partial < n
+    done = collect("swap", n, out, workers=2, resume=True, progress=False)
+    assert (done.episodes, done.written) == (n, n - partial)
+    ref = collect("swap", n, tmp_path / "ref", progress=False)
+    got, want = load(out), load(ref.root)
+    assert got.batch_size == want.batch_size and (got == want).all()
 
 
 @pytest.mark.parametrize("name", ["swap_expert", "road_expert"])

@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import torch
-from conftest import recipe, run_recipe
+from conftest import needs_renderer, recipe, run_recipe
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from scipy.spatial.transform import Rotation
 from torchrl.envs.utils import check_env_specs
@@ -304,6 +304,7 @@ def test_success_rules_on_a_clean_episode_and_each_failure():
     assert lift_success(low, LiftRules(lift_height=0.05))["lift"]
 
 
+@needs_renderer
 def test_offscreen_camera_renders_the_scene():
     cam = LiftEnv(LiftConfig(camera="frontview", image_size=64, steps=4))
     try:
@@ -317,6 +318,7 @@ def test_offscreen_camera_renders_the_scene():
         cam.close()
 
 
+@needs_renderer
 def test_collected_lift_demo_loads_and_replays_bit_identically(tmp_path, capsys):
     out = tmp_path / "lift"
     summary = collect("lift", 1, out, progress=False)
@@ -492,6 +494,7 @@ TINY_LIFT = {"placements": 1, "workers": 1, "control_steps": 10, "videos": 0}
 TINY_LIFT_EVALUATION = [x for k, v in TINY_LIFT.items() for x in (f"--lift.{k}", v)]  # its flags
 
 
+@needs_renderer
 def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path, capsys, monkeypatch):
     """A (barely trained) policy runs the lift evaluation end to end: its placements are checked
     against the demos' seeds, an episode is a pure function of (placement, seed), the worker

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from conftest import REPO
+from conftest import REPO, needs_x
 
 TIMEOUT = 120  # s, per wait: generous, a loaded 2-core machine imports robosuite slowly
 
@@ -24,6 +24,8 @@ TIMEOUT = 120  # s, per wait: generous, a loaded 2-core machine imports robosuit
 @pytest.fixture(scope="module")
 def display():
     """A virtual X server for this module: its DISPLAY (``.ci/run`` installs Xvfb, xdotool)."""
+    if (mark := needs_x.mark).args[0]:
+        pytest.skip(mark.kwargs["reason"])
     read, write = os.pipe()
     server = subprocess.Popen(
         ["Xvfb", "-displayfd", str(write), "-screen", "0", "1024x768x24", "-nolisten", "tcp"],

@@ -31,18 +31,13 @@ An arm with ``rotation="none"`` is position-controlled: its state and action dro
 rotation and its orientation target stays at the grasp orientation, so a pair of one of each is
 heterogeneous (one group per agent). Rotations go through scipy's ``Rotation``.
 
-Offscreen rendering without a GPU needs OSMesa (``apt-get install libosmesa6``): this module
-sets ``MUJOCO_GL=osmesa`` and ``PYOPENGL_PLATFORM=osmesa`` unless they are already set, before
-robosuite is imported (robosuite would otherwise pick EGL, which fails on CPU-only machines).
+Offscreen rendering without a GPU needs OSMesa (``apt-get install libosmesa6``) or Mesa's EGL;
+:mod:`mimicd.envs.gl` picks the renderer before robosuite is imported.
 """
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
-
-os.environ.setdefault("MUJOCO_GL", "osmesa")
-os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
 
 import numpy as np
 import torch
@@ -52,6 +47,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from mimicd import keys
+from mimicd.envs.gl import missing_renderer  # sets MUJOCO_GL before robosuite is imported
 
 ROTATIONS = ("6d", "none")
 # The grasp orientation of both arms in their base frames: the arm's home orientation turned
@@ -285,14 +281,9 @@ def robosuite_action(actions: list[np.ndarray], rotation: tuple[str, ...]) -> np
 
 
 def _check_renderer():
-    """A clear error, before robosuite builds a renderer, when OSMesa is asked for but absent."""
-    import ctypes.util
-
-    if os.environ.get("MUJOCO_GL") == "osmesa" and ctypes.util.find_library("OSMesa") is None:
-        raise RuntimeError(
-            "LiftConfig.camera needs an offscreen renderer: MUJOCO_GL=osmesa but libOSMesa is "
-            "not installed (apt-get install libosmesa6), or set MUJOCO_GL=egl on a GPU machine"
-        )
+    """A clear error, before robosuite builds a renderer, when none can be made."""
+    if (reason := missing_renderer()) is not None:
+        raise RuntimeError(f"LiftConfig.camera: {reason}")
 
 
 def rollout_states(rollout: TensorDict, key) -> np.ndarray:
