@@ -25,6 +25,7 @@ from pathlib import Path
 
 import torch
 
+from mimicd import files
 from mimicd.checkpoint import CheckpointError, Strict
 from mimicd.hardware import precision_name
 
@@ -112,30 +113,41 @@ def save_pretrained(
     directory: str | Path, weights: dict[str, torch.Tensor], origin: Origin
 ) -> Path:
     """Write a pretrained-policy folder: ``weights`` (the policy's ``state_dict``), the run
-    and data ``origin``, and a model card made from them (:func:`model_card`)."""
-    from safetensors.torch import save_file
+    and data ``origin``, and a model card made from them (:func:`model_card`).
+
+    The folder is written whole beside ``directory`` and then swapped in
+    (:func:`mimicd.files.replace_folder`): a write killed at any point leaves the folder that
+    was there before, complete, or the new one, never a mix."""
+    from safetensors.torch import save
 
     directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
     tensors = {  # fp32 on the CPU, each its own storage (safetensors refuses shared ones)
         k: v.detach().to("cpu", torch.float32 if v.is_floating_point() else v.dtype).clone()
         for k, v in weights.items()
     }
-    save_file(tensors, directory / WEIGHTS)
     config = {
         "mimicd_pretrained": VERSION,
         "run": origin.run,
         "trained_steps": origin.trained_steps,
         "history": origin.history,
     }
-    (directory / CONFIG).write_text(json.dumps(config, indent=2) + "\n")
-    (directory / DATASET).write_text(json.dumps(origin.dataset) + "\n")
     env = origin.dataset["spec"].get("scene", {}).get("env")  # as recipes/evaluate.py reads it
-    (directory / CARD).write_text(model_card(config, directory, env=env))
+    with files.replace_folder(directory) as staged:
+        (staged / WEIGHTS).write_bytes(save(tensors))
+        (staged / CONFIG).write_text(json.dumps(config, indent=2) + "\n")
+        (staged / DATASET).write_text(json.dumps(origin.dataset) + "\n")
+        (staged / CARD).write_text(model_card(config, directory, env=env))
     return directory
 
 
+MAX_JSON_BYTES = 64 << 20  # a config or statistics file is kilobytes; refuse anything huge
+
+
 def _json(path: Path) -> dict:
+    if path.exists() and not path.is_file():
+        raise CheckpointError(f"{path} is not a regular file (a pretrained folder holds files)")
+    if path.is_file() and path.stat().st_size > MAX_JSON_BYTES:
+        raise CheckpointError(f"{path} is {path.stat().st_size} bytes: not a mimicd JSON file")
     try:
         data = json.loads(path.read_bytes().decode())
     except FileNotFoundError as e:
@@ -160,8 +172,37 @@ def read_pretrained(path: str | Path) -> tuple[dict, dict, dict]:
     dataset = _json(path / DATASET)
     if not {"spec", "stats"} <= set(dataset):
         raise CheckpointError(f"{path / DATASET} lacks the dataset spec or statistics")
+    check_run(config["run"], path / CONFIG)
+    check_dataset(dataset, path / DATASET)
     trainer = {"step": config.get("trained_steps", 0), "history": config.get("history", [])}
     return config["run"], dataset, trainer
+
+
+def check_run(run: dict, where: Path) -> None:
+    """The run config of a folder, type-checked through the config dataclasses (one line naming
+    the file and the field); ``run.dataset`` of a local folder never names the Hub."""
+    from mimicd.config import TrainRunConfig, from_dict
+
+    try:
+        from_dict(TrainRunConfig, run, "run")
+    except ValueError as e:
+        raise CheckpointError(f"{where}: {e}") from e
+
+
+def check_dataset(dataset: dict, where: Path) -> None:
+    """The dataset spec and normaliser statistics of a folder, checked (file and key named)."""
+    from mimicd.checkpoint import stats_from_json
+    from mimicd.data import DatasetError
+    from mimicd.data.schema import DatasetSpec
+
+    try:
+        DatasetSpec.from_json(dataset["spec"])
+    except (DatasetError, KeyError, TypeError, ValueError, AttributeError, IndexError) as e:
+        raise CheckpointError(f"{where}: the dataset spec is malformed ({e!r})") from e
+    try:
+        stats_from_json(dataset["stats"])
+    except CheckpointError as e:
+        raise CheckpointError(f"{where}: {e}") from e
 
 
 def load_pretrained_weights(path: str | Path, *modules: torch.nn.Module) -> None:
@@ -409,7 +450,7 @@ def write_evaluation(folder: str | Path, evaluation: dict) -> Path:
     machine, seconds) into the card of the pretrained folder."""
     folder = Path(folder)
     config = _json(folder / CONFIG)
-    (folder / CARD).write_text(model_card(config, folder, evaluation))
+    files.write_text(folder / CARD, model_card(config, folder, evaluation))
     return folder / CARD
 
 

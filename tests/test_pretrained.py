@@ -425,3 +425,76 @@ def test_a_card_made_on_another_cpu_kind_records_this_kinds_results_and_checks_a
         folder, recorded | {"other_cpus": [{**recorded["other_cpus"][0], "results": changed}]}
     )
     assert any("sweep" in d for d in check_card(folder, echo=lambda _: None).differences)
+
+
+# What a write to a folder is made of, as the audit hooks see it (safetensors' own writer is
+# not audited: mimicd writes its bytes through Python).
+WRITES = {"open", "os.rename", "os.replace", "os.remove", "os.rmdir", "os.mkdir", "os.chmod"}
+WRITES |= {"shutil.rmtree", "ctypes.call_function"}
+
+
+def _save_killed_at(policy, target: Path, kill_at: int, count_file: Path) -> int:
+    """``policy.save_pretrained(target)`` in a forked child that is killed (``os._exit``, no
+    clean-up runs) just before its ``kill_at``-th file-system write; returns its exit status.
+    A child that is never killed writes how many writes it made to ``count_file``."""
+    import os
+    import sys
+
+    pid = os.fork()
+    if pid == 0:  # pragma: no cover (the child)
+        seen = [0]
+
+        def hook(event, args):
+            if event not in WRITES:
+                return
+            if event == "open" and not (isinstance(args[1], str) and set(args[1]) & set("wax+")):
+                return
+            if seen[0] == kill_at:
+                os._exit(9)
+            seen[0] += 1
+
+        sys.addaudithook(hook)
+        try:
+            policy.save_pretrained(target)
+            count_file.write_text(str(seen[0]))
+        finally:
+            os._exit(0)
+    return os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1])
+
+
+def test_an_export_killed_at_any_write_leaves_the_old_model_or_the_new_whole(trained, tmp_path):
+    from safetensors.torch import load_file
+
+    ckpts = sorted((Path(trained.output_dir) / "checkpoints").glob("checkpoint-*"))
+    old, _ = run.load_policy(ckpts[0])  # step 2
+    new, _ = run.load_policy(trained.output_dir)  # step 4
+    target = tmp_path / "model"
+    old.save_pretrained(target)
+    weights = {2: load_file(target / WEIGHTS)}
+    count, whole = tmp_path / "count", tmp_path / "whole"
+    shutil.copytree(target, whole)  # the same write, not killed: how many writes it makes
+    assert _save_killed_at(new, whole, 10**6, count) == 0
+    n = int(count.read_text())
+    weights[4] = load_file(whole / WEIGHTS)
+    assert n >= 6
+    steps = []
+    for k in range(n):
+        assert _save_killed_at(new, target, k, count) == 9
+        left = [p for p in tmp_path.iterdir() if p.name.startswith(".model.")]
+        assert len(left) <= 1  # the killed write's own staging folder at most
+        if k < n - 1:
+            for p in left:
+                shutil.rmtree(p)  # each kill then starts where the counted write started
+        config = json.loads((target / "config.json").read_text())
+        step = config["trained_steps"]
+        steps.append(step)
+        assert f"{step} optimizer steps" in (target / "README.md").read_text(), k  # its card
+        loaded = MultiAgentPolicy.from_pretrained(target)
+        state = loaded.state_dict()
+        want = weights[step]
+        assert all(torch.equal(state[name], t) for name, t in want.items()), k
+        for p in target.iterdir():
+            assert p.stat().st_mode & 0o777 == 0o644, p
+    assert steps == sorted(steps) and set(steps) == {2, 4}  # early: the old model; late: new
+    old.save_pretrained(target)  # a write after the kills clears what they left beside it
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".model")) == []
