@@ -76,7 +76,8 @@ def output_dir(cfg: TrainRunConfig) -> Path:
 
 def prepare_output(cfg: TrainRunConfig) -> Path:
     """The run folder, created; refuses to mix runs: a used folder needs ``resume``, and then
-    the same dataset and policy settings."""
+    the same dataset and policy settings (:func:`resume_differences` names those that differ;
+    ``recipes/train.py`` holds the training settings to the run's too)."""
     out = output_dir(cfg)
     saved = out / "config.json"
     if not saved.exists():
@@ -87,13 +88,34 @@ def prepare_output(cfg: TrainRunConfig) -> Path:
             f"{out} already holds a run: pass --resume=true to continue it, or choose another "
             "--output_dir"
         )
-    elif (section := differing_settings(out, cfg)) is not None:
+    elif diffs := resume_differences(out, cfg, ("dataset", "policy")):
         raise ValueError(
-            f"--resume: the {section} settings differ from the run in {saved}; resume with the "
-            "same --config_path and overrides"
+            f"--resume: the run in {saved} was trained with other settings ({'; '.join(diffs)}); "
+            f"continue it as it was with: uv run python recipes/train.py --resume true "
+            f"--output_dir {out}"
         )
     out.mkdir(parents=True, exist_ok=True)
     return out
+
+
+def saved_config(out: Path) -> TrainRunConfig:
+    """The run config saved in the run folder ``out`` (its ``config.json``)."""
+    return from_dict(TrainRunConfig, json.loads((Path(out) / "config.json").read_text()))
+
+
+def resume_differences(
+    out: Path, cfg: TrainRunConfig, sections: tuple[str, ...] = ("dataset", "policy", "train")
+) -> list[str]:
+    """Each setting of ``sections`` in which ``cfg`` differs from the run saved in ``out``, as
+    ``"name: saved -> given"``; how a run runs (:data:`HOW_IT_RAN`) may change."""
+    free = {f"train.{k}" for k in HOW_IT_RAN}
+    runs = [flatten(to_dict(saved_config(out))), flatten(to_dict(cfg))]
+    keys = sorted(k for k in runs[0].keys() | runs[1].keys() if k.split(".")[0] in sections)
+    return [
+        f"{k}: {runs[0].get(k)!r} -> {runs[1].get(k)!r}"
+        for k in keys
+        if k not in free and runs[0].get(k) != runs[1].get(k)
+    ]
 
 
 def differing_settings(
@@ -101,12 +123,8 @@ def differing_settings(
 ) -> str | None:
     """The first of ``sections`` in which the run saved in ``out`` differs from ``cfg``, or
     None. ``"train"`` compares what the run learns with, not how it ran (:data:`HOW_IT_RAN`)."""
-    saved = from_dict(TrainRunConfig, json.loads((out / "config.json").read_text()))
-    runs = [to_dict(saved), to_dict(cfg)]
-    for run in runs:
-        for key in HOW_IT_RAN:
-            run["train"].pop(key, None)
-    return next((s for s in sections if runs[0].get(s) != runs[1].get(s)), None)
+    diffs = resume_differences(out, cfg, sections)
+    return next((s for s in sections if any(d.startswith(f"{s}") for d in diffs)), None)
 
 
 def init_stats(cfg: TrainRunConfig, spec: DatasetSpec) -> tuple[Path, TensorDict]:
@@ -258,13 +276,21 @@ def load_policy(
     if execution:
         run.policy = with_execution(run.policy, execution, path)
     spec = DatasetSpec.from_json(dataset["spec"])
-    policy = make_policy(run.policy, spec, stats_from_json(dataset["stats"]), measure=False)
+    try:
+        policy = make_policy(run.policy, spec, stats_from_json(dataset["stats"]), measure=False)
+    except (RuntimeError, KeyError, IndexError, TypeError) as e:  # stats that do not fit
+        raise CheckpointError(
+            f"{path}: its normaliser statistics do not fit its agents and features ({e!r})"
+        ) from e
     if ema and run.train.ema_decay > 0:
         averaged = AveragedModel(policy, use_buffers=True)
         load_components(path, ema=averaged)
         policy = averaged.module
     else:
         load_components(path, policy=policy)
+    for name, t in policy.state_dict().items():
+        if t.is_floating_point() and not torch.isfinite(t).all():
+            raise CheckpointError(f"{path}: weight {name!r} holds NaN or infinite values")
     run_config = to_dict(run) | {"output_dir": config.get("output_dir")}
     step = int(trainer.get("step", 0))
     if is_pretrained(path):

@@ -466,7 +466,8 @@ class Trainer:
             if signal_now:
                 print(
                     f"stopped by {signal_now} at step {self.step} of {cfg.steps}, saved; "
-                    f"continue with --resume true --output_dir {self.out}"
+                    "continue with: uv run python recipes/train.py --resume true --output_dir "
+                    f"{self.out}"
                 )
         return record
 

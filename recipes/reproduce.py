@@ -35,6 +35,7 @@ them to retrain); a run trained with other settings is an error.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shlex
 import sys
@@ -43,6 +44,7 @@ from pathlib import Path
 
 import torch
 
+from mimicd.checkpoint import read_run, resolve_checkpoint
 from mimicd.config import (
     DiffusionConfig,
     DiffusionLossConfig,
@@ -97,20 +99,32 @@ def run_config(cfg: ReproduceConfig, dataset: str, method: str, out: Path) -> Tr
 
 
 def train_or_reuse(rc: TrainRunConfig, out: Path) -> tuple[float, str]:
-    """Train the run ``rc`` into ``out``, or reuse it when ``out`` holds it already; returns
-    the training wall time (nan when reused) and what was done."""
+    """Train the run ``rc`` into ``out``, or reuse it when ``out`` holds it already (trained to
+    the end; an interrupted one is continued); returns the training wall time (nan when
+    reused) and what was done. A Ctrl-C (or SIGTERM) stops the recipe once the step in
+    progress is saved: nothing half-trained is evaluated."""
     if (out / "checkpoints").is_dir() and any((out / "checkpoints").iterdir()):
         if (section := differing_settings(out, rc, ("dataset", "policy", "train"))) is not None:
             raise ValueError(
                 f"{out} holds a run trained with other {section} settings than this command's: "
                 "delete it or choose another --out"
             )
-        return float("nan"), f"reusing {out}"
+        if read_run(resolve_checkpoint(out))[2].get("step", 0) >= rc.train.steps:
+            return float("nan"), f"reusing {out}"
+        rc = dataclasses.replace(rc, resume=True)
     t0 = time.time()
     data = make_dataset(rc)
     policy = make_policy(rc.policy, data.spec, data.stats, data.frames, seed=rc.train.seed)
-    make_trainer(rc, policy, data, prepare_output(rc)).train()
-    return time.time() - t0, f"trained into {out}"
+    trainer = make_trainer(rc, policy, data, prepare_output(rc))
+    trainer.train()
+    if trainer.stopped_by:
+        print(
+            f"stopped by {trainer.stopped_by}: {out} is saved at step {trainer.step}; the same "
+            "command continues it, and evaluates once every run is trained",
+            file=sys.stderr,
+        )
+        sys.exit(130 if trainer.stopped_by == "SIGINT" else 143)
+    return time.time() - t0, ("continued" if rc.resume else "trained") + f" into {out}"
 
 
 def main(cfg: ReproduceConfig) -> Path:

@@ -8,8 +8,9 @@
     uv run python recipes/train.py --dataset=official:road --policy.method=bc
     # a few seconds, to check an installation
     uv run python recipes/train.py --config_path=recipes/configs/smoke.yaml --dataset=DIR
-    # continue an interrupted run from its newest good checkpoint
-    uv run python recipes/train.py --config_path=... --output_dir=DIR --resume=true
+    # continue an interrupted run from its newest good checkpoint, exactly as it was started
+    # (its saved config; a setting given beside these two must equal the run's)
+    uv run python recipes/train.py --resume true --output_dir DIR
     # data-parallel over 2 processes (gloo on CPUs, NCCL on GPUs); --train.batch_size stays
     # the global batch. README "More than one machine" has the multi-node and SLURM lines
     uv run torchrun --standalone --nproc_per_node=2 recipes/train.py --config_path=...
@@ -27,6 +28,8 @@ it is written.
 from __future__ import annotations
 
 import sys
+import tempfile
+from pathlib import Path
 
 import draccus
 
@@ -34,20 +37,41 @@ from mimicd import distributed
 from mimicd.config import TrainRunConfig
 from mimicd.data import resolve_dataset
 from mimicd.factory import make_policy
-from mimicd.run import make_dataset, make_trainer, output_dir, prepare_output
+from mimicd.run import (
+    make_dataset,
+    make_trainer,
+    output_dir,
+    prepare_output,
+    resume_differences,
+    saved_config,
+)
 from mimicd.trainer import resolve_device
 
 
 def write_config(cfg: TrainRunConfig) -> None:
     out = prepare_output(cfg)
-    with open(out / "config.yaml", "w") as f:  # reusable as --config_path
-        draccus.dump(cfg, f)
+    if not cfg.resume:  # a resumed run keeps the config it was started with
+        with open(out / "config.yaml", "w") as f:  # reusable as --config_path
+            draccus.dump(cfg, f)
     resolve_dataset(cfg.dataset)  # an import or download happens once, before the others read
+
+
+def check_resume(cfg: TrainRunConfig) -> None:
+    """A resumed run continues the saved one: every setting but how it runs must be the run's."""
+    out = output_dir(cfg)
+    if cfg.resume and (out / "config.json").exists():
+        if diffs := resume_differences(out, cfg):
+            raise ValueError(
+                f"--resume: these settings differ from the run in {out} ({'; '.join(diffs)}); "
+                f"continue it as it was with: uv run python recipes/train.py --resume true "
+                f"--output_dir {out}"
+            )
 
 
 def main(cfg: TrainRunConfig):
     # under torchrun: rank 0 checks and creates the run folder (and imports or downloads the
     # dataset), the others wait for it
+    check_resume(cfg)
     world = distributed.init(cfg.train.dist_backend, resolve_device(cfg.train.device))
     distributed.on_main_first(lambda: write_config(cfg), world)
     out = output_dir(cfg)
@@ -60,7 +84,38 @@ def main(cfg: TrainRunConfig):
     return out
 
 
+def _flag(argv: list[str], name: str) -> str | None:
+    """The value of ``--name V`` or ``--name=V`` in ``argv`` (the last one), or None."""
+    value = None
+    for i, a in enumerate(argv):
+        if a == f"--{name}" and i + 1 < len(argv):
+            value = argv[i + 1]
+        elif a.startswith(f"--{name}="):
+            value = a.split("=", 1)[1]
+    return value
+
+
+def resume_argv(argv: list[str]) -> list[str]:
+    """``argv`` on top of the saved config of the run it resumes: with ``--resume true`` and
+    ``--output_dir DIR`` but no ``--config_path``, DIR's ``config.yaml`` (as it was started;
+    made from its ``config.json`` where a library run left none) comes first, so the run goes
+    on exactly as it was and a flag given beside them is checked against it."""
+    out = _flag(argv, "output_dir")
+    resume = (_flag(argv, "resume") or "").lower() in ("true", "1", "yes")
+    if not resume or out is None or _flag(argv, "config_path") is not None:
+        return argv
+    out = Path(out)
+    saved = out / "config.yaml"
+    if not saved.exists():
+        if not (out / "config.json").exists():
+            return argv  # nothing to resume: prepare_output says so
+        with tempfile.NamedTemporaryFile("w", suffix=".yaml", delete=False) as f:
+            draccus.dump(saved_config(out), f)
+        saved = Path(f.name)
+    return ["--config_path", str(saved), *argv]
+
+
 if __name__ == "__main__":
     from _cli import run  # recipes/_cli.py: one error line, exit status 2
 
-    run(main, TrainRunConfig)
+    run(main, TrainRunConfig, argv=resume_argv(sys.argv[1:]))

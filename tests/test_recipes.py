@@ -219,3 +219,48 @@ def test_ctrl_c_stops_after_the_step_in_progress_and_saves_it_and_stopped_time_i
     assert any(f"(step {step})" in x for x in lines)
     trainer.train()
     assert trainer.step == step + 3 and trainer.stopped_by is None
+
+
+def test_the_printed_resume_hint_continues_exactly_the_interrupted_run(tmp_path):
+    """Ctrl-C a 300-step smoke run; the command it prints continues that run (its saved
+    config: 300 steps, not the defaults) to step 300, leaving ``config.yaml`` as it was; a flag
+    that changes the run is refused by name."""
+    import json
+    import os
+    import shlex
+    import signal
+    import subprocess
+    import sys
+
+    from conftest import make_spec, write_dataset
+
+    write_dataset(tmp_path / "ds", make_spec(2), [30, 40])
+    out = tmp_path / "run"
+    args = [sys.executable, "recipes/train.py", "--config_path=recipes/configs/smoke.yaml"]
+    args += [f"--dataset={tmp_path / 'ds'}", f"--output_dir={out}", "--train.steps=300"]
+    args += ["--train.checkpoint_every=100", "--train.progress=false"]
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    proc = subprocess.Popen(args, cwd=REPO, env=env, stdout=subprocess.PIPE, text=True)
+    metrics = out / "metrics.jsonl"
+    deadline = time.monotonic() + 120
+    while not (metrics.exists() and metrics.read_text().strip()):
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()[0]
+        time.sleep(0.01)
+    # stopped, then interrupted and continued: SIGINT is handled as the run goes on
+    proc.send_signal(signal.SIGSTOP)
+    proc.send_signal(signal.SIGINT)
+    proc.send_signal(signal.SIGCONT)
+    stdout, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stdout
+    yaml = (out / "config.yaml").read_bytes()
+    hint = stdout.split("continue with: ")[1].splitlines()[0]
+    assert hint == f"uv run python recipes/train.py --resume true --output_dir {out}"
+    argv = [sys.executable, *shlex.split(hint)[3:]]  # "uv run python" is this interpreter
+    refused = run_recipe(*argv[1:], "--train.steps", "50000", check=False)
+    assert refused.returncode == 2
+    assert "train.steps: 300 -> 50000" in refused.stderr and hint in refused.stderr
+    done = run_recipe(*argv[1:])
+    assert "resumed from" in done.stdout and "step 300:" in done.stdout
+    steps = [json.loads(x)["step"] for x in metrics.read_text().splitlines()]
+    assert steps[-1] == 300 and steps == sorted(set(steps))
+    assert (out / "config.yaml").read_bytes() == yaml

@@ -237,7 +237,7 @@ def test_init_from_starts_a_fresh_run_from_trained_weights_of_the_same_network(d
     assert [r["step"] for r in records] == [3, 6]
     resumed = dataclasses.replace(cfg, resume=True, train=dataclasses.replace(cfg.train, steps=9))
     lines.clear()
-    with pytest.raises(ValueError, match="settings differ"):  # a resume keeps the policy settings
+    with pytest.raises(ValueError, match=r"other settings \(policy\."):  # it keeps the policy
         prepare_output(dataclasses.replace(resumed, policy=base.policy))
     (tmp_path / "base").rename(tmp_path / "moved")  # a resumed fine-tune needs only its own run
     train_run(resumed, echo=lines.append)  # ... and it is not re-initialised
