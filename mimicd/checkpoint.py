@@ -313,10 +313,36 @@ def stats_to_json(stats: TensorDict) -> dict:
     return {".".join(k): v.tolist() for k, v in stats.items(include_nested=True, leaves_only=True)}
 
 
+STAT_NAMES = ("mean", "std", "min", "max")
+
+
 def stats_from_json(d: dict) -> TensorDict:
-    td = TensorDict({}, batch_size=[])
+    """Normalisation statistics from their JSON form (``"agents.action.std": [[...], ...]``),
+    checked: each a rectangular array of finite numbers, a deviation never negative, and the
+    four statistics of one feature of one shape. A ``CheckpointError`` names the bad key."""
+    if not isinstance(d, dict) or not d:
+        raise CheckpointError("the normaliser statistics are missing or not a mapping")
+    td, shapes = TensorDict({}, batch_size=[]), {}
     for k, v in d.items():
-        td[tuple(k.split("."))] = torch.tensor(v, dtype=torch.float32)
+        parts = tuple(str(k).split("."))
+        if len(parts) < 2 or parts[-1] not in STAT_NAMES or not all(parts):
+            raise CheckpointError(f"statistic {k!r}: not <feature>.{{{','.join(STAT_NAMES)}}}")
+        try:
+            t = torch.tensor(v, dtype=torch.float32)
+        except (TypeError, ValueError, RuntimeError) as e:
+            raise CheckpointError(f"statistic {k!r}: not a rectangular array of numbers") from e
+        if t.ndim == 0 or t.numel() == 0 or t.numel() > 1 << 20:
+            raise CheckpointError(f"statistic {k!r}: shape {list(t.shape)} is not a feature's")
+        if not torch.isfinite(t).all():
+            raise CheckpointError(f"statistic {k!r} holds NaN or infinite values")
+        if parts[-1] == "std" and (t < 0).any():
+            raise CheckpointError(f"statistic {k!r} holds a negative deviation")
+        if shapes.setdefault(parts[:-1], t.shape) != t.shape:
+            raise CheckpointError(
+                f"statistic {k!r}: shape {list(t.shape)}, and the same feature's other "
+                f"statistics have {list(shapes[parts[:-1]])}"
+            )
+        td[parts] = t
     return td
 
 

@@ -119,25 +119,48 @@ def dataset_reference(root: str | Path, n: int = 100) -> np.ndarray:
     return trajs
 
 
+SHIPPED = Path(__file__).resolve().parents[1] / "datasets"  # the demos a checkout ships
+
+
 def expert_set(reference: str, env: str, datasets: Sequence[str] = ()):
     """The expert trajectories ``(100, N, T, 2)`` EMD is measured against, and their name.
 
     ``reference``: ``official`` (the reference README's deterministic sets, from
-    ``$MIMICD_REFERENCE``), ``auto`` (official when that is found, else the first of
-    ``datasets``), ``none`` (no EMD: returns ``(None, "none")``) or a dataset folder.
+    ``$MIMICD_REFERENCE``), ``none`` (no EMD: returns ``(None, "none")``), a dataset folder, or
+    ``auto``: the official set where it is found, else the first of ``datasets`` (the run's
+    training data) that is a local folder of equal-length episodes, else the shipped
+    ``datasets/<env>_expert``; where none of them is at hand EMD is skipped, and the name says
+    why. ``auto`` never reaches the network.
     """
-    from mimicd.data import resolve_dataset
-    from mimicd.reference import reference_dir, require_reference_dir
+    from mimicd.data import DatasetError, resolve_dataset
+    from mimicd.reference import ENV_VAR, reference_dir, require_reference_dir
 
     if reference == "none":
         return None, "none"
     if reference == "official" or (reference == "auto" and reference_dir() is not None):
         return official_reference(env, require_reference_dir()), "the official expert set"
-    if reference == "auto":
-        if not datasets:
-            raise ValueError("reference=auto needs $MIMICD_REFERENCE or a dataset")
-        reference = datasets[0]
-    return dataset_reference(resolve_dataset(reference)), f"{reference} (100 episodes)"
+    if reference != "auto":
+        return dataset_reference(resolve_dataset(reference)), f"{reference} (100 episodes)"
+    local = [d for d in datasets if ":" not in str(d) and Path(d).is_dir()]
+    for candidate in [*local, SHIPPED / f"{env}_expert"]:
+        if not Path(candidate).is_dir():
+            continue
+        try:
+            return dataset_reference(candidate), f"{candidate} (100 episodes)"
+        except (DatasetError, ValueError):
+            continue  # episodes of different lengths: not an expert set
+    return None, (
+        f"none: EMD skipped (no official data: set {ENV_VAR}; and no local {env} demos: pass "
+        "--reference DATASET)"
+    )
+
+
+def reference_setting(name: str) -> str:
+    """The ``--reference`` value that gives the expert set :func:`expert_set` named ``name``
+    again (what a model card records: ``auto`` depends on the machine)."""
+    if name == "the official expert set":
+        return "official"
+    return "none" if name.startswith("none") else name.removesuffix(" (100 episodes)")
 
 
 @dataclass

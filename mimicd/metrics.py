@@ -43,7 +43,10 @@ def count_collisions(
         threshold: agent pairs closer than this collide.
         obstacles: discs ``(cx, cy, r)``; an agent closer than ``r`` to a centre collides.
 
-    Returns ``{"agent": int, "obstacle": int, "total": int}`` (episode counts).
+    Returns ``{"agent": int, "obstacle": int, "total": int}`` (episode counts), and
+    ``"non_finite"`` where some episode has a NaN or infinite position: a failure of its own
+    (no distance to it is below anything, so it would otherwise pass as collision-free), which
+    ``total`` counts.
     """
     trajs = np.asarray(trajs, dtype=np.float64)
     if trajs.ndim != 4 or trajs.shape[-1] != 2:
@@ -53,11 +56,11 @@ def count_collisions(
     for cx, cy, r in obstacles or ():
         d = np.linalg.norm(trajs - np.array([cx, cy]), axis=-1)  # [E, N, T]
         obstacle |= (d < r).any(axis=(1, 2))
-    return {
-        "agent": int(agent.sum()),
-        "obstacle": int(obstacle.sum()),
-        "total": int((agent | obstacle).sum()),
-    }
+    broken = ~np.isfinite(trajs).all(axis=(1, 2, 3))  # [E]
+    out = {"agent": int(agent.sum()), "obstacle": int(obstacle.sum())}
+    if broken.any():  # only then: results made before it was counted stay comparable
+        out["non_finite"] = int(broken.sum())
+    return out | {"total": int((agent | obstacle | broken).sum())}
 
 
 def collision_sweep(
@@ -169,12 +172,14 @@ def frechet_emd(A: np.ndarray, B: np.ndarray) -> float:
 
 # -- modes and success ------------------------------------------------------------------------
 def mode_histogram(trajs: np.ndarray) -> np.ndarray:
-    """Fractions of swap episodes ``(E, 2, T, 2)`` in modes 1..6 (``mimicd.modes.swap_modes``)."""
+    """Fractions of swap episodes ``(E, 2, T, 2)`` in modes 1..6 (``mimicd.modes.swap_modes``);
+    episodes with non-finite positions are in none (the fractions then sum to less than 1)."""
     from mimicd.modes import swap_modes
 
     trajs = np.asarray(trajs)
-    modes = swap_modes(trajs[:, 0], trajs[:, 1])
-    return np.bincount(modes, minlength=7)[1:] / max(len(modes), 1)
+    finite = trajs[np.isfinite(trajs).all(axis=(1, 2, 3))]  # a NaN path is in no mode
+    modes = swap_modes(finite[:, 0], finite[:, 1])
+    return np.bincount(modes, minlength=7)[1:] / max(len(trajs), 1)
 
 
 def total_variation(p: np.ndarray, q: np.ndarray) -> float:

@@ -13,6 +13,7 @@ evaluation does (it has no simulator).
 
 from __future__ import annotations
 
+import os
 import time
 from contextlib import nullcontext
 from pathlib import Path
@@ -24,7 +25,7 @@ from tqdm.auto import tqdm
 from mimicd import keys
 from mimicd.config import RolloutConfig
 from mimicd.envs.navigation import NavigationEnv
-from mimicd.envs.tasks import make_env
+from mimicd.envs.tasks import make_env, task_config
 from mimicd.hardware import resolve_amp, resolve_compile
 from mimicd.policy import MultiAgentPolicy
 
@@ -35,6 +36,31 @@ def make_eval_env(env: str, seed: int, cfg: RolloutConfig, device="cpu") -> Navi
     return make_env(env, cfg.n_episodes, cfg.convention, device, seed, **perfect)
 
 
+def rollout_bytes(policy: MultiAgentPolicy, env_name: str, n_episodes: int) -> int:
+    """A generous estimate of a rollout's peak memory: every step's states kept for the
+    trajectories, and the planner's activations at batch ``n_episodes`` (its widest layer,
+    over its horizon, a few times over)."""
+    steps = task_config(env_name).steps
+    widest = max((max(p.shape) for p in policy.parameters() if p.ndim == 2), default=1)
+    horizon = getattr(getattr(policy, "cfg", None), "horizon", 32)
+    per_agent = steps * 2 * 4 * 3 + horizon * widest * 4 * 8
+    return n_episodes * len(policy.agents) * per_agent
+
+
+def check_rollout_memory(policy, env_name: str, n_episodes: int) -> None:
+    """Refuse, before anything is allocated, a rollout that would need more than half of this
+    machine's memory: the episodes of one seed run at once."""
+    need = rollout_bytes(policy, env_name, n_episodes)
+    have = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    if need > have // 2:
+        fits = max(n_episodes * (have // 2) // need, 1)
+        raise ValueError(
+            f"--rollout.n_episodes {n_episodes}: one seed's episodes run at once, and would need "
+            f"about {need / 2**30:.1f} GiB of this machine's {have / 2**30:.0f} GiB; run at most "
+            f"about {fits} episodes per seed, and more seeds"
+        )
+
+
 @torch.no_grad()
 def rollout(
     policy: MultiAgentPolicy, env_name: str, seed: int, cfg: RolloutConfig
@@ -43,6 +69,7 @@ def rollout(
     noise drawn from ``seed``; returns ``trajs`` ``(E, N, T, 2)``, the ``goals`` ``(E, N, 2)``
     and ``seconds`` (wall time of the loop)."""
     device = policy.device
+    check_rollout_memory(policy, env_name, cfg.n_episodes)
     env = make_eval_env(env_name, seed, cfg, device)
     policy.eval()
     policy.compile_planner(resolve_compile(cfg.compile, device, "plan"))

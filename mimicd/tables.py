@@ -49,12 +49,19 @@ def _collisions(results: Results, env: str) -> list[str]:
     )
     if p["obstacles"]:
         caption += f", obstacle radius {p['obstacles'][0][2]}"
+    # episodes whose positions became NaN or infinite: a failure of their own, shown where any
+    broken = any(r["collisions"].get("non_finite", 0) for rs in results.values() for r in rs)
+    if broken:
+        head += " non-finite |"
+        caption += "; non-finite: episodes whose states became NaN or infinite (failures)"
     lines = [caption, "", head, "|" + "---|" * (head.count("|") - 1)]
     for m, rs in results.items():
         c = [r["collisions"] for r in rs]
         cells = [_ms([x["agent"] for x in c], 1)]
         if env == "swap":
             cells += [_ms([x["obstacle"] for x in c], 1), _ms([x["total"] for x in c], 1)]
+        if broken:
+            cells.append(_ms([x.get("non_finite", 0) for x in c], 1))
         lines.append(f"| {m} | {len(rs)} | " + " | ".join(cells) + " |")
     return lines
 

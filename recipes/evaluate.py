@@ -15,8 +15,10 @@ Writes ``--out`` (default ``outputs/eval/<name>``): ``metrics.json`` (every numb
 agent; swap mode histogram; episodes in which an agent left the scene, and where there are
 any the EMD without them; mean ± std over seeds), ``trajectories.png`` and, for
 ``--checkpoint``, ``trajectories.npz`` in the reference layout ``(episodes, agents, T, 2)``.
-``--reference`` picks the expert set for EMD: ``official`` (the reference README's deterministic
-sets), a dataset folder, or ``none``. ``--execution.<field>`` given on the command line replaces
+``--reference`` picks the expert set for EMD: ``auto`` (default: the official set where
+``$MIMICD_REFERENCE`` finds it, else the run's own demos or the shipped ``datasets/<env>_expert``,
+else none, said so), ``official`` (the reference README's deterministic sets), a dataset folder,
+or ``none``. ``--execution.<field>`` given on the command line replaces
 that setting of the run; the others stay as trained. ``--card true`` (a pretrained-policy folder
 only) writes the results into the folder's model card, with the settings and the command that
 reproduces them:
@@ -48,6 +50,7 @@ from mimicd.evaluation import (
     evaluate_policy,
     expert_set,
     load_arrays,
+    reference_setting,
     save_evaluation,
     score_runs,
 )
@@ -74,6 +77,8 @@ def main(cfg: EvaluateConfig, given: set[str] = frozenset()) -> Path:
             "training demos' own placements: run it without --card"
         )
     execution = {k: getattr(cfg.execution, k) for k in given}
+    if cfg.checkpoint and cfg.env is not None:
+        check_env(cfg.checkpoint, cfg.env)
     if cfg.checkpoint and (cfg.env or policy_env(cfg.checkpoint)) == "lift":
         ev, out, text = lift(cfg, execution, world)
         return report(cfg, ev, execution, out, text, t0) if world.main else out
@@ -81,7 +86,10 @@ def main(cfg: EvaluateConfig, given: set[str] = frozenset()) -> Path:
         policy, run = load_policy(cfg.checkpoint, ema=cfg.ema, execution=execution)
         env = cfg.env or policy_env(cfg.checkpoint, run.dataset)
         name = Path(cfg.checkpoint).name
-        reference, _ = expert_set(cfg.reference, env)
+        reference, against = expert_set(cfg.reference, env, [run.dataset])
+        if world.main:
+            print(f"EMD against {against}")
+        cfg = dataclasses.replace(cfg, reference=reference_setting(against))  # as the card says
         seeds = parse_seeds(cfg.seeds)
         label = run.policy.label
         ev = evaluate_policy(policy, env, seeds, cfg.rollout, reference, label, world=world)
@@ -91,7 +99,9 @@ def main(cfg: EvaluateConfig, given: set[str] = frozenset()) -> Path:
             ev.info["execution"] = dataclasses.asdict(run.policy.diffusion.execution)
     else:
         env, name = cfg.env, Path(cfg.trajectories).stem
-        reference, _ = expert_set(cfg.reference, env)
+        reference, against = expert_set(cfg.reference, env)
+        print(f"EMD against {against}")
+        cfg = dataclasses.replace(cfg, reference=reference_setting(against))
         ev = score_runs(env, load_arrays(cfg.trajectories, cfg.methods, cfg.seeds, env), reference)
     out = Path(cfg.out or f"outputs/eval/{name}")
     text = save_evaluation(out, ev, name, trajectories=cfg.checkpoint is not None)
@@ -169,8 +179,25 @@ def policy_env(checkpoint: str, dataset: str | None = None) -> str:
     return dataset_env(dataset or config["dataset"])
 
 
+def check_env(checkpoint: str, env: str) -> None:
+    """Refuse ``--env`` for a policy trained in another environment's scene."""
+    _, stored, _ = read_run(resolve_checkpoint(checkpoint))
+    trained = stored["spec"].get("scene", {}).get("env")
+    if trained in ROLLOUT_ENVS and trained != env:
+        raise ValueError(
+            f"--env {env}: {checkpoint} holds a policy trained in the {trained} scene; "
+            f"evaluate it with --env {trained} (or leave --env out)"
+        )
+
+
 def dataset_env(dataset: str) -> str:
-    """The environment (swap | road | lift) of the scene a run's dataset was recorded in."""
+    """The environment (swap | road | lift) of the scene a run's dataset was recorded in
+    (a local folder only: telling the environment never downloads a dataset)."""
+    if str(dataset).startswith("hf:"):
+        raise ValueError(
+            f"cannot tell the environment: the policy's scene names none and its dataset "
+            f"{dataset} is on the Hub; pass --env swap|road|lift"
+        )
     scene_env = read_info(resolve_dataset(dataset)).spec.scene.env
     if scene_env not in ROLLOUT_ENVS:
         raise ValueError(f"cannot tell the environment of {dataset}: pass --env swap|road|lift")

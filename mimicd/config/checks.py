@@ -8,11 +8,13 @@ import typing
 from pathlib import Path
 
 
-def positive(obj, *names: str) -> None:
+def positive(obj, *names: str, most: int | None = None) -> None:
+    """Each field named is an integer >= 1 (and <= ``most``, where given)."""
     for name in names:
         value = getattr(obj, name)
-        if value < 1:
-            raise ValueError(f"{type(obj).__name__}.{name} must be >= 1, got {value}")
+        if value < 1 or (most is not None and value > most):
+            bound = f"in [1, {most}]" if most is not None else ">= 1"
+            raise ValueError(f"{type(obj).__name__}.{name} must be {bound}, got {value}")
 
 
 def choice(obj, name: str, choices) -> None:
@@ -51,30 +53,78 @@ def json_ready(value):
     return value
 
 
-def from_dict(cls, data: dict):
-    """Rebuild config dataclass ``cls`` from :func:`to_dict`'s output (validation included)."""
+def from_dict(cls, data: dict, where: str | None = None):
+    """Rebuild config dataclass ``cls`` from :func:`to_dict`'s output, type-checked field by
+    field before the dataclass's own validation runs: a value of the wrong type (a width of
+    ``"abc"``, a horizon of ``[8]``) is a ``ValueError`` naming the field, never a TypeError
+    from deep inside."""
+    where = where or cls.__name__
     if not isinstance(data, dict):
-        raise ValueError(f"{cls.__name__}: expected a mapping, got {type(data).__name__}")
+        raise ValueError(f"{where}: expected a mapping, got {type(data).__name__}")
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = set(data) - names
     if unknown:
-        raise ValueError(f"{cls.__name__}: unknown fields {sorted(unknown)}")
-    kwargs = {name: _decode(hints[name], value) for name, value in data.items()}
-    return cls(**kwargs)
+        raise ValueError(f"{where}: unknown fields {sorted(map(str, unknown))}")
+    kwargs = {name: _decode(hints[name], value, f"{where}.{name}") for name, value in data.items()}
+    try:
+        return cls(**kwargs)
+    except (TypeError, OverflowError) as e:  # a check the field types alone do not make
+        raise ValueError(f"{where}: {e}") from e
 
 
-def _decode(tp, value):
+def _decode(tp, value, where: str):
     if dataclasses.is_dataclass(tp):
-        return from_dict(tp, value)
-    origin = typing.get_origin(tp)
+        return from_dict(tp, value, where)
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
     if origin in (typing.Union, types.UnionType):
-        if value is None:
+        if value is None and type(None) in args:
             return None
-        inner = [a for a in typing.get_args(tp) if a is not type(None)]
-        return _decode(inner[0], value)
-    if origin is tuple:
-        return tuple(value)
-    if tp is Path:
-        return Path(value)
+        inner = [a for a in args if a is not type(None)]
+        errors = []
+        for a in inner:
+            try:
+                return _decode(a, value, where)
+            except ValueError as e:
+                errors.append(e)
+        raise errors[0]
+    if origin is typing.Literal:
+        if value not in args:
+            raise ValueError(f"{where}: must be one of {list(args)}, got {value!r}")
+        return value
+    if origin is tuple or tp is tuple:
+        if not isinstance(value, list | tuple):
+            raise _wrong(where, "a list", value)
+        if args and args[-1] is Ellipsis:
+            return tuple(_decode(args[0], v, f"{where}[{i}]") for i, v in enumerate(value))
+        if args and len(args) != len(value):
+            raise ValueError(f"{where}: expected {len(args)} values, got {len(value)}")
+        return tuple(
+            _decode(a, v, f"{where}[{i}]") for i, (a, v) in enumerate(zip(args, value, strict=True))
+        )
+    if origin in (list, dict) or tp in (list, dict):
+        if not isinstance(value, origin or tp):
+            raise _wrong(where, f"a {(origin or tp).__name__}", value)
+        return value
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise _wrong(where, "true or false", value)
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise _wrong(where, "an integer", value)
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise _wrong(where, "a number", value)
+        return float(value)
+    if tp is str or tp is Path:
+        if not isinstance(value, str):
+            raise _wrong(where, "a string", value)
+        return Path(value) if tp is Path else value
     return value
+
+
+def _wrong(where: str, expected: str, value) -> ValueError:
+    shown = repr(value) if len(repr(value)) <= 60 else repr(value)[:57] + "..."
+    return ValueError(f"{where}: expected {expected}, got {shown} ({type(value).__name__})")

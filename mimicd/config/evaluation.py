@@ -89,7 +89,9 @@ class EvaluateConfig:
     seeds: str = "0"  # comma-separated seeds: of the rollouts, or of the arrays to keep
     ema: bool = True  # evaluate the EMA weights
     threads: int | None = None  # torch CPU threads (default: the cores this process may use)
-    reference: str = "official"  # expert set for EMD: official | a dataset folder | none
+    # expert set for EMD: auto (official when $MIMICD_REFERENCE is found, else the run's own
+    # demos or the shipped datasets/<env>_expert, else none), official, a dataset folder, none
+    reference: str = "auto"
     out: str | None = None  # output folder (default outputs/eval/<name>)
     # write the results, settings and the command into the model card of the pretrained-policy
     # folder --checkpoint names (its README.md and Hub model-index metadata)

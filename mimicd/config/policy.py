@@ -18,6 +18,8 @@ METHODS = ("diffusion", "centralized", "bc", "magail")
 LABELS = ("mimicd", "vanilla", "bc", "magail", "centralized")  # names of methods in results
 SAMPLERS = ("euler", "heun")
 PLAN_FRAMES = ("absolute", "relative")
+# Upper bounds of the network sizes a config may ask for (checked before anything is built)
+MAX_WIDTH, MAX_DEPTH, MAX_HORIZON = 16384, 256, 4096
 
 
 @dataclass
@@ -55,7 +57,11 @@ class DiTConfig:
     dropout: float = 0.1
 
     def __post_init__(self):
-        _positive(self, "width", "depth", "heads", "obs_token_width")
+        # bounded before anything is allocated: a crafted config must not ask for terabytes
+        _positive(self, "width", "obs_token_width", most=MAX_WIDTH)
+        _positive(self, "depth", "heads", most=MAX_DEPTH)
+        if not 0 < self.mlp_ratio <= 16:
+            raise ValueError(f"DiTConfig.mlp_ratio must be in (0, 16], got {self.mlp_ratio}")
         _fraction(self, "dropout")
         if self.width % self.heads:
             raise ValueError(
@@ -155,7 +161,7 @@ class DiffusionConfig:
     execution: ExecutionConfig = field(default_factory=ExecutionConfig)
 
     def __post_init__(self):
-        _positive(self, "horizon")
+        _positive(self, "horizon", most=MAX_HORIZON)
         _choice(self, "plan_frame", PLAN_FRAMES)
         if self.inpaint_state and self.horizon < 2:
             raise ValueError("DiffusionConfig.horizon must be >= 2 with inpaint_state")
@@ -196,14 +202,16 @@ class BCConfig:
     dropout: float = 0.0
 
     def __post_init__(self):
-        _positive(self, "horizon", "n_action_steps")
+        _positive(self, "horizon", "n_action_steps", most=MAX_HORIZON)
         _fraction(self, "dropout")
         if self.n_action_steps > self.horizon:
             raise ValueError(
                 f"BCConfig.n_action_steps ({self.n_action_steps}) exceeds horizon ({self.horizon})"
             )
-        if not self.hidden or min(self.hidden) < 1:
-            raise ValueError(f"BCConfig.hidden must be positive widths, got {self.hidden}")
+        if not self.hidden or min(self.hidden) < 1 or max(self.hidden) > MAX_WIDTH:
+            raise ValueError(
+                f"BCConfig.hidden must be widths in [1, {MAX_WIDTH}], got {self.hidden}"
+            )
 
 
 @dataclass
@@ -218,14 +226,22 @@ class GAILConfig:
     noise_dim: int = 0  # latent z fed to the generators; 0 = deterministic (as the official)
 
     def __post_init__(self):
-        _positive(self, "horizon", "n_action_steps")
+        _positive(self, "horizon", "n_action_steps", most=MAX_HORIZON)
         if self.n_action_steps > self.horizon:
             raise ValueError(
                 f"GAILConfig.n_action_steps ({self.n_action_steps}) exceeds horizon "
                 f"({self.horizon})"
             )
-        if self.noise_dim < 0:
-            raise ValueError(f"GAILConfig.noise_dim must be >= 0, got {self.noise_dim}")
+        if not 0 <= self.noise_dim <= MAX_WIDTH:
+            raise ValueError(
+                f"GAILConfig.noise_dim must be in [0, {MAX_WIDTH}], got {self.noise_dim}"
+            )
+        for name in ("generator_hidden", "discriminator_hidden"):
+            widths = getattr(self, name)
+            if not widths or min(widths) < 1 or max(widths) > MAX_WIDTH:
+                raise ValueError(
+                    f"GAILConfig.{name} must be widths in [1, {MAX_WIDTH}], got {widths}"
+                )
 
 
 @dataclass

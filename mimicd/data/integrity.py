@@ -84,7 +84,8 @@ def verify(root: str | Path) -> bool:
     present = set(_covered_files(root))
     for rel, digest in files.items():
         if rel not in present:
-            raise DatasetError(f"{root / rel} is missing; {path} lists it as part of the dataset")
+            what = "is not a regular file" if (root / rel).exists() else "is missing"
+            raise DatasetError(f"{root / rel} {what}; {path} lists it as part of the dataset")
         if _sha256(root / rel) != digest:
             raise DatasetError(
                 f"{root / rel} has changed since the dataset was written (its SHA-256 differs "

@@ -28,7 +28,7 @@ def _same_spec(roots: list[Path]) -> DatasetSpec:
     spec = DatasetSpec.read(roots[0])
     for root in roots[1:]:
         other = DatasetSpec.read(root)
-        for name in ("agents", "fps", "environment_state_names", "cameras"):
+        for name in ("agents", "fps", "environment_state_names", "cameras", "scene"):
             if getattr(other, name) != getattr(spec, name):
                 raise DatasetError(
                     f"{root}: its {name} differ from {roots[0]}'s ({getattr(other, name)} vs "
@@ -46,8 +46,9 @@ def merge_datasets(
     default, one that names the sources and carries each one's provenance.
 
     Raises :class:`DatasetError` before writing anything when ``out`` exists, a source is not
-    a complete mimicd dataset (an interrupted one: recover it first), or the sources' agents,
-    frame rate, shared state or cameras differ.
+    a complete mimicd dataset (an interrupted one: recover it first), a source is named twice
+    (the same folder, however written), or the sources' agents, frame rate, shared state,
+    cameras or scene (``meta/scene.json``: environment, obstacles, bounds) differ.
     """
     from lerobot.datasets.aggregate import aggregate_datasets
 
@@ -56,6 +57,13 @@ def merge_datasets(
         raise DatasetError(f"merging needs two or more datasets, got {len(roots)}")
     if out.exists():
         raise DatasetError(f"{out} already exists; merge into a new folder")
+    seen: dict[Path, Path] = {}
+    for r in roots:
+        if (same := seen.setdefault(r.resolve(), r)) is not r:
+            raise DatasetError(
+                f"{r} is named twice among the sources ({same} is the same folder); each "
+                "episode would be merged twice"
+            )
     infos = [read_info(r) for r in roots]  # a clear error for anything that does not load
     spec = _same_spec(roots)
     aggregate_datasets(

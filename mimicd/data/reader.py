@@ -20,7 +20,8 @@ refused with the command that recovers it (:func:`mimicd.data.recover`).
 
 from __future__ import annotations
 
-import json
+import re
+import string
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -32,7 +33,7 @@ from tensordict import TensorDict
 
 from mimicd import keys
 from mimicd.data import integrity, journal
-from mimicd.data.schema import DatasetError, DatasetSpec
+from mimicd.data.schema import DatasetError, DatasetSpec, read_json
 
 _ROOT_COLUMNS = {
     "episode_index": keys.EPISODE,
@@ -127,7 +128,9 @@ def read_info(root: str | Path) -> DatasetInfo:
             f"{ep_files[source[i]]}: episode indices are not 0..{len(index) - 1} (episode "
             f"{int(index[i])} where {i} belongs: duplicated or missing)"
         )
-    info = json.loads((root / "meta/info.json").read_text())
+    info = read_json(root / "meta/info.json", "LeRobot's dataset description")
+    if not isinstance(info, dict):
+        raise DatasetError(f"{root / 'meta/info.json'} is not a JSON object")
     lengths = tuple(int(x) for x in episodes["length"].to_numpy())
     task_lists = [tuple(t or ()) for t in episodes["tasks"].to_pylist()]
     for i, (n, listed) in enumerate(zip(lengths, task_lists, strict=True)):
@@ -147,10 +150,42 @@ def read_info(root: str | Path) -> DatasetInfo:
     if template and "data/file_index" in episodes.column_names:
         chunks, numbers = episodes["data/chunk_index"].to_pylist(), episodes["data/file_index"]
         files = tuple(
-            template.format(chunk_index=c, file_index=f)
+            _data_file(root, template, c, f)
             for c, f in zip(chunks, numbers.to_pylist(), strict=True)
         )
     return DatasetInfo(root, spec, tasks, lengths, ep_tasks, tuple(task_lists), files)
+
+
+TEMPLATE_FIELDS = ("chunk_index", "file_index")  # all that LeRobot's data_path may name
+
+
+def _data_file(root: Path, template, chunk, number) -> str:
+    """``info.json``'s ``data_path`` filled in for one episode: only its two fields (with an
+    integer format such as ``:03d``), never an attribute or index of them, and a path that
+    stays inside the dataset folder."""
+    where = root / "meta/info.json"
+    if not isinstance(template, str) or not isinstance(chunk, int) or not isinstance(number, int):
+        raise DatasetError(f"{where}: data_path {template!r} is not a path template")
+    try:
+        fields = [
+            (f, spec) for _, f, spec, _ in string.Formatter().parse(template) if f is not None
+        ]
+    except ValueError as e:
+        raise DatasetError(f"{where}: data_path {template!r} is not a path template ({e})") from e
+    bad = [f for f, spec in fields if f not in TEMPLATE_FIELDS or not _INT_FORMAT.fullmatch(spec)]
+    if bad:
+        raise DatasetError(
+            f"{where}: data_path {template!r} names {bad}; only {{chunk_index}} and "
+            "{file_index} (with an integer format such as :03d) may appear"
+        )
+    rel = template.format(chunk_index=chunk, file_index=number)
+    inside = root.resolve()
+    if not (inside / rel).resolve().is_relative_to(inside):
+        raise DatasetError(f"{where}: data_path {template!r} leads outside {root} ({rel})")
+    return rel
+
+
+_INT_FORMAT = re.compile(r"(0?[1-9]?d)?")
 
 
 def _tasks(path: Path) -> tuple[str, ...]:

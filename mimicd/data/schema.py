@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import json
 import re
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from mimicd import keys
@@ -59,11 +59,21 @@ class Scene:
 
     @classmethod
     def from_json(cls, d: dict) -> Scene:
-        return cls(
-            env=d.get("env", ""),
-            obstacles=tuple(Obstacle(**o) for o in d.get("obstacles", ())),
-            xlim=tuple(d["xlim"]) if d.get("xlim") else None,
-            ylim=tuple(d["ylim"]) if d.get("ylim") else None,
+        """The scene of ``meta/scene.json``, type-checked (a ``ValueError`` names the field)."""
+        from mimicd.config.checks import from_dict
+
+        if not isinstance(d, dict):
+            raise ValueError(f"the scene must be a JSON object, got {type(d).__name__}")
+        obstacles = d.get("obstacles") or ()
+        if not isinstance(obstacles, list | tuple):
+            raise ValueError(f"Scene.obstacles: expected a list, got {obstacles!r}")
+        fields = {k: v for k, v in d.items() if k != "obstacles"}
+        scene = from_dict(cls, fields | {"obstacles": ()}, "Scene")
+        return replace(
+            scene,
+            obstacles=tuple(
+                from_dict(Obstacle, o, f"Scene.obstacles[{i}]") for i, o in enumerate(obstacles)
+            ),
         )
 
 
@@ -234,9 +244,9 @@ class DatasetSpec:
     def read(cls, root: Path) -> DatasetSpec:
         """Read the spec of the dataset at ``root`` (meta/agents.json, scene.json, info.json)."""
         root = Path(root)
-        agents_json = _read_json(root / AGENTS_PATH, "the agent list of a mimicd dataset")
-        info = _read_json(root / "meta/info.json", "LeRobot's dataset info")
-        scene_json = _read_json(root / SCENE_PATH, "the scene, written with agents.json")
+        agents_json = read_json(root / AGENTS_PATH, "the agent list of a mimicd dataset")
+        info = read_json(root / "meta/info.json", "LeRobot's dataset info")
+        scene_json = read_json(root / SCENE_PATH, "the scene, written with agents.json")
         try:
             scene = Scene.from_json(scene_json)
         except (AttributeError, KeyError, TypeError, ValueError) as e:
@@ -284,12 +294,21 @@ def _write_json(path: Path, obj) -> None:
     tmp.replace(path)
 
 
-def _read_json(path: Path, what: str):
+MAX_JSON_BYTES = 64 << 20  # metadata is kilobytes; anything this large is not a dataset's
+
+
+def read_json(path: Path, what: str = ""):
+    """A dataset's JSON metadata file: a regular file (a FIFO or device would block or never
+    end) of bounded size, valid JSON; a :class:`DatasetError` names the file otherwise."""
     if not path.exists():
         hint = f" ({what})" if what else ""
         raise DatasetError(
             f"{path} is missing{hint}: is {path.parent.parent} a mimicd dataset folder?"
         )
+    if not path.is_file():
+        raise DatasetError(f"{path} is not a regular file")
+    if path.stat().st_size > MAX_JSON_BYTES:
+        raise DatasetError(f"{path} is {path.stat().st_size} bytes: not dataset metadata")
     try:
         return json.loads(path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
