@@ -1,1 +1,5 @@
 """mimicd."""
+
+from mimicd import quiet
+
+quiet.install()

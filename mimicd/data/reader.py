@@ -20,6 +20,7 @@ refused with the command that recovers it (:func:`mimicd.data.recover`).
 
 from __future__ import annotations
 
+import os
 import re
 import string
 from dataclasses import dataclass, field
@@ -179,8 +180,9 @@ def _data_file(root: Path, template, chunk, number) -> str:
             "{file_index} (with an integer format such as :03d) may appear"
         )
     rel = template.format(chunk_index=chunk, file_index=number)
-    inside = root.resolve()
-    if not (inside / rel).resolve().is_relative_to(inside):
+    # lexically: the files themselves may be links (the Hub cache links them to its blobs)
+    norm = os.path.normpath(rel)
+    if os.path.isabs(norm) or norm == ".." or norm.startswith(".." + os.sep):
         raise DatasetError(f"{where}: data_path {template!r} leads outside {root} ({rel})")
     return rel
 
