@@ -86,13 +86,15 @@ class Upload:
         """One pattern per planned file, escaped: the upload matches these files and no other."""
         return [glob.escape(f) for f in self.files]
 
-    def describe(self) -> str:
+    def describe(self, card: bool = True) -> str:
+        """What goes where: the files and their size, and with ``card`` the card metadata."""
         lines = [
             f"{self.kind} {self.folder} -> {self.url}"
             f"{' (private)' if self.private else ''}: {len(self.files)} files, "
             f"{self.nbytes / 1e6:.1f} MB",
-            "card: " + ", ".join(f"{k}={v}" for k, v in sorted(self.card.items())),
         ]
+        if card:
+            lines.append("card: " + ", ".join(f"{k}={v}" for k, v in sorted(self.card.items())))
         return "\n".join(lines + [f"  {f}" for f in self.files])
 
 

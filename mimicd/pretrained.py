@@ -222,7 +222,8 @@ def load_pretrained_weights(path: str | Path, *modules: torch.nn.Module) -> None
         try:
             Strict(target).load_state_dict(state)
         except (RuntimeError, ValueError) as e:
-            raise CheckpointError(f"the weights in {file} do not fit this policy: {e}") from e
+            why = " ".join(str(e).split())  # torch's message spans lines
+            raise CheckpointError(f"the weights in {file} do not fit this policy: {why}") from e
 
 
 def training_seconds(run_dir: Path, up_to: int | None = None) -> float | None:

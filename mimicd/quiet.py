@@ -9,6 +9,9 @@ imported for it):
   errors stay.
 * POT's modules hold invalid escape sequences that Python reports as ``SyntaxWarning`` when
   they are compiled.
+* DistributedDataParallel warns at every step without an unused parameter that
+  ``find_unused_parameters=True`` costs a traversal; mimicd sets it on purpose (a head's null
+  token gets no gradient in some steps).
 """
 
 from __future__ import annotations
@@ -49,3 +52,4 @@ def install() -> None:
     if _not_info not in robosuite.filters:
         robosuite.addFilter(_not_info)
     warnings.filterwarnings("ignore", category=SyntaxWarning, module=r".*[/\\]ot[/\\]")
+    warnings.filterwarnings("ignore", message=r".*find_unused_parameters=True was specified")

@@ -28,7 +28,7 @@ def main(cfg: PushConfig):
         upload = plan_dataset(cfg.dataset, cfg.repo_id, cfg.private, cfg.license, cfg.tags)
     else:
         upload = plan_policy(cfg.policy, cfg.repo_id, cfg.private)
-    print(upload.describe())
+    print(upload.describe(card=cfg.dry_run))  # the card metadata (kilobytes) on a dry run only
     if cfg.dry_run:
         print("dry run: nothing was uploaded")
         return upload

@@ -235,3 +235,94 @@ def check_checkpoint(how, rng, trained, tmp_path, case):
         assert got.keys() == want.keys(), about
         assert all(torch.equal(got[k], want[k]) for k in want), f"{about}: other weights, no error"
         record(about, "harmless")
+
+
+# --- pretrained folders: hostile JSON values and damaged safetensors headers ------------------
+HOSTILE = [None, "abc", [8], {"a": 1}, -1, 0, 2**40, 1e308, float("nan"), True, ""]
+
+
+def _leaves(d, prefix=()):
+    if isinstance(d, dict):
+        for k, v in d.items():
+            yield from _leaves(v, (*prefix, k))
+    elif isinstance(d, list) and d and not all(isinstance(x, int | float) for x in d):
+        for i, v in enumerate(d):
+            yield from _leaves(v, (*prefix, i))
+    else:
+        yield prefix
+
+
+def hostile_value(path: Path, rng: random.Random) -> str:
+    data = json.loads(path.read_text())
+    top = data["run"] if path.name == "config.json" else data
+    where = rng.choice(list(_leaves(top)))
+    node = top
+    for k in where[:-1]:
+        node = node[k]
+    value = rng.choice(HOSTILE)
+    node[where[-1]] = value
+    path.write_text(json.dumps(data))
+    return f"{'.'.join(map(str, where))} -> {value!r}"
+
+
+def safetensors_header(path: Path, rng: random.Random) -> str:
+    data = bytearray(path.read_bytes())
+    size = int.from_bytes(data[:8], "little")
+    i = rng.randrange(8 + size)
+    data[i] ^= rng.randint(1, 255)
+    path.write_bytes(bytes(data))
+    return f"flip header byte {i} of {8 + size}"
+
+
+@pytest.fixture(scope="module")
+def pretrained(trained, tmp_path_factory) -> Path:
+    policy, _ = run.load_policy(trained.output_dir)
+    return policy.save_pretrained(tmp_path_factory.mktemp("fuzz_pretrained") / "tiny")
+
+
+@pytest.mark.parametrize("case", range(CASES // 2))
+def test_a_damaged_pretrained_folder_is_named_or_harmless(case, pretrained, tmp_path):
+    """A hostile value anywhere in config.json's run or in dataset.json, or a flipped byte in
+    the safetensors header: a CheckpointError naming the file, or the folder loads as it was
+    (a value another setting may take, the same weights)."""
+    rng = random.Random(f"{SEED}/pretrained/{case}")
+    folder = shutil.copytree(pretrained, tmp_path / "tiny")
+    name = rng.choice(["config.json", "dataset.json", "model.safetensors"])
+    corrupt = safetensors_header if name == "model.safetensors" else hostile_value
+    did = corrupt(folder / name, rng)
+    about = f"seed {SEED} pretrained case {case}: {name}: {did}"
+    try:
+        got = policy_weights(folder, True)
+    except CheckpointError as e:
+        assert str(folder / name) in str(e) or str(folder) in str(e), f"{about}: {e}"
+        assert "\n" not in str(e), f"{about}: not one line: {e}"
+        record(about, "refused")
+    else:
+        want = policy_weights(pretrained, True)
+        assert all(torch.equal(got[k], want[k]) for k in want), f"{about}: other weights"
+        record(about, "harmless")
+
+
+@pytest.mark.parametrize("case", range(CASES // 5))
+def test_a_damaged_merge_source_is_named_before_anything_is_written(case, pristine, tmp_path):
+    from mimicd.data.merge import merge_datasets
+
+    rng = random.Random(f"{SEED}/merge/{case}")
+    source, _ = pristine
+    bad = shutil.copytree(source, tmp_path / "bad")
+    files = [p.relative_to(bad).as_posix() for p in sorted(bad.rglob("*")) if p.is_file()]
+    rel = rng.choice(
+        [f for f in files if f.startswith(("data/", "meta/")) and (bad / f).stat().st_size]
+    )
+    did = rng.choice(BYTES)(bad / rel, rng)
+    about = f"seed {SEED} merge case {case}: {rel}: {did}"
+    out = tmp_path / "merged"
+    try:
+        merge_datasets([source, bad], out)
+    except DatasetError as e:
+        assert str(bad / rel) in str(e), f"{about}: the error does not name it: {e}"
+        assert not out.exists(), f"{about}: a refused merge left {out}"
+        record(about, "refused")
+    else:
+        assert read_info(out).num_episodes == 2 * read_info(source).num_episodes, about
+        record(about, "harmless")

@@ -127,6 +127,7 @@ def test_no_token_or_an_unreachable_hub_is_one_line_before_any_upload(folder, da
     proc = _push_cli(args, tmp_path)
     assert proc.returncode == 2, proc.stderr
     assert "error: no Hugging Face token" in proc.stderr and "was uploaded" in proc.stderr
+    assert "card: " not in proc.stdout  # the card metadata (kilobytes) on a dry run only
     # a token, but a Hub that does not answer (a closed local port): refused at the token check
     proc = _push_cli(
         ["--dataset", str(dataset), "--repo_id", "user/tiny"],
@@ -138,7 +139,7 @@ def test_no_token_or_an_unreachable_hub_is_one_line_before_any_upload(folder, da
     assert "the Hub refused the token or cannot be reached" in proc.stderr
     proc = _push_cli([*args, "--dry_run", "true"], tmp_path)  # needs neither
     assert proc.returncode == 0 and "dry run: nothing was uploaded" in proc.stdout
-    assert all(f in proc.stdout for f in FILES)
+    assert all(f in proc.stdout for f in FILES) and "card: " in proc.stdout
 
 
 def _cache(cache: Path, kind: str, repo_id: str, src: Path) -> Path:

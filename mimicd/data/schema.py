@@ -199,7 +199,11 @@ class DatasetSpec:
     @classmethod
     def from_json(cls, d: dict) -> DatasetSpec:
         def names(v):
-            return tuple(v) if v is not None else None
+            if v is None:
+                return None
+            if not isinstance(v, list | tuple) or not all(isinstance(n, str) and n for n in v):
+                raise ValueError(f"feature names must be a list of non-empty strings, got {v!r}")
+            return tuple(v)
 
         return cls(
             agents=tuple(
