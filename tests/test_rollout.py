@@ -158,3 +158,42 @@ def test_reproduce_recipe_smoke(tmp_path):
     )
     with pytest.raises(ValueError, match="other policy settings"):
         reproduce["main"](other)
+
+
+def test_ctrl_c_in_reproduce_saves_the_run_and_evaluates_nothing_and_it_continues(tmp_path):
+    """A Ctrl-C while reproduce.py trains stops the recipe (exit 130) once the step is saved,
+    with nothing evaluated; the same command then continues that run and evaluates it."""
+    import os
+    import signal
+    import threading
+    import time
+
+    from mimicd.config import ReproduceConfig
+
+    reproduce = recipe("recipes/reproduce.py")
+    cfg = ReproduceConfig(
+        datasets=str(SWAP), methods="mimicd", steps=160, width=32, seeds="0", n_episodes=2,
+        out=tmp_path / "runs", progress=False, compile="false",
+    )  # fmt: skip
+    run = tmp_path / "runs/swap/swap_expert-mimicd"
+
+    def ctrl_c():
+        deadline = time.monotonic() + 120
+        metrics = run / "metrics.jsonl"  # its first line: the loop (and its handler) runs
+        while not (metrics.exists() and metrics.read_text().strip()):
+            if time.monotonic() > deadline:
+                return
+            time.sleep(0.005)
+        os.kill(os.getpid(), signal.SIGINT)
+
+    threading.Thread(target=ctrl_c, daemon=True).start()
+    with pytest.raises(SystemExit) as stopped:
+        reproduce["main"](cfg)
+    assert stopped.value.code == 130
+    steps = [json.loads(x)["step"] for x in (run / "metrics.jsonl").read_text().splitlines()]
+    assert steps[-1] < 160 and not (run / "table.md").exists()
+    assert not (tmp_path / "runs/swap/results.md").exists()
+    reproduce["main"](cfg)  # the same command: continued to the end, then evaluated
+    steps = [json.loads(x)["step"] for x in (run / "metrics.jsonl").read_text().splitlines()]
+    assert steps[-1] == 160 and steps == sorted(set(steps))
+    assert (run / "table.md").exists() and (tmp_path / "runs/swap/results.md").exists()
