@@ -102,10 +102,13 @@ def _exchange(a: Path, b: Path) -> bool:
 
 
 def _remove_stale(target: Path) -> None:
-    """Delete what an earlier killed write left beside ``target`` (only of dead processes)."""
+    """Delete what an earlier killed write left beside ``target``: of dead processes, or of
+    this one (an earlier call that was interrupted)."""
     for p in target.parent.glob(f".{target.name}.*-*"):
         kind, _, pid = p.name.rpartition("-")
-        if not kind.endswith((".partial", ".old")) or not pid.isdigit() or _alive(int(pid)):
+        if not kind.endswith((".partial", ".old")) or not pid.isdigit():
+            continue
+        if int(pid) != os.getpid() and process_alive(int(pid)):
             continue
         if p.name.endswith(f".old-{pid}") and not target.exists():
             os.rename(p, target)  # killed between the two renames: the old folder comes back
@@ -113,9 +116,8 @@ def _remove_stale(target: Path) -> None:
             shutil.rmtree(p, ignore_errors=True)
 
 
-def _alive(pid: int) -> bool:
-    if pid == os.getpid():
-        return False  # ours from an earlier call that was interrupted in this process
+def process_alive(pid: int) -> bool:
+    """Whether process ``pid`` exists (one of another user counts)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:

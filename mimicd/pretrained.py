@@ -26,7 +26,9 @@ from pathlib import Path
 import torch
 
 from mimicd import files
-from mimicd.checkpoint import CheckpointError, Strict
+from mimicd.checkpoint import CheckpointError, Strict, stats_from_json
+from mimicd.config import TrainRunConfig, from_dict
+from mimicd.data.schema import DatasetError, DatasetSpec, read_json
 from mimicd.hardware import precision_name
 
 log = logging.getLogger(__name__)
@@ -140,20 +142,15 @@ def save_pretrained(
     return directory
 
 
-MAX_JSON_BYTES = 64 << 20  # a config or statistics file is kilobytes; refuse anything huge
-
-
 def _json(path: Path) -> dict:
-    if path.exists() and not path.is_file():
-        raise CheckpointError(f"{path} is not a regular file (a pretrained folder holds files)")
-    if path.is_file() and path.stat().st_size > MAX_JSON_BYTES:
-        raise CheckpointError(f"{path} is {path.stat().st_size} bytes: not a mimicd JSON file")
+    """A folder's JSON file (a regular file of bounded size: :func:`mimicd.data.schema.read_json`),
+    holding an object."""
+    if not path.exists():
+        raise CheckpointError(f"{path} is missing; a pretrained-policy folder needs it")
     try:
-        data = json.loads(path.read_bytes().decode())
-    except FileNotFoundError as e:
-        raise CheckpointError(f"{path} is missing; a pretrained-policy folder needs it") from e
-    except (UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise CheckpointError(f"{path} is corrupt (not valid JSON: {e})") from e
+        data = read_json(path)
+    except DatasetError as e:
+        raise CheckpointError(str(e)) from e
     if not isinstance(data, dict):
         raise CheckpointError(f"{path} is corrupt (expected a JSON object)")
     return data
@@ -180,9 +177,7 @@ def read_pretrained(path: str | Path) -> tuple[dict, dict, dict]:
 
 def check_run(run: dict, where: Path) -> None:
     """The run config of a folder, type-checked through the config dataclasses (one line naming
-    the file and the field); ``run.dataset`` of a local folder never names the Hub."""
-    from mimicd.config import TrainRunConfig, from_dict
-
+    the file and the field)."""
     try:
         from_dict(TrainRunConfig, run, "run")
     except ValueError as e:
@@ -191,13 +186,9 @@ def check_run(run: dict, where: Path) -> None:
 
 def check_dataset(dataset: dict, where: Path) -> None:
     """The dataset spec and normaliser statistics of a folder, checked (file and key named)."""
-    from mimicd.checkpoint import stats_from_json
-    from mimicd.data import DatasetError
-    from mimicd.data.schema import DatasetSpec
-
     try:
         DatasetSpec.from_json(dataset["spec"])
-    except (DatasetError, KeyError, TypeError, ValueError, AttributeError, IndexError) as e:
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError) as e:  # DatasetError too
         raise CheckpointError(f"{where}: the dataset spec is malformed ({e!r})") from e
     try:
         stats_from_json(dataset["stats"])

@@ -124,7 +124,7 @@ def differing_settings(
     """The first of ``sections`` in which the run saved in ``out`` differs from ``cfg``, or
     None. ``"train"`` compares what the run learns with, not how it ran (:data:`HOW_IT_RAN`)."""
     diffs = resume_differences(out, cfg, sections)
-    return next((s for s in sections if any(d.startswith(f"{s}") for d in diffs)), None)
+    return next((s for s in sections if any(d.startswith(s) for d in diffs)), None)
 
 
 def init_stats(cfg: TrainRunConfig, spec: DatasetSpec) -> tuple[Path, TensorDict]:

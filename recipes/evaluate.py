@@ -77,14 +77,12 @@ def main(cfg: EvaluateConfig, given: set[str] = frozenset()) -> Path:
             "training demos' own placements: run it without --card"
         )
     execution = {k: getattr(cfg.execution, k) for k in given}
-    if cfg.checkpoint and cfg.env is not None:
-        check_env(cfg.checkpoint, cfg.env)
-    if cfg.checkpoint and (cfg.env or policy_env(cfg.checkpoint)) == "lift":
+    env = policy_env(cfg.checkpoint, cfg.env) if cfg.checkpoint else cfg.env
+    if cfg.checkpoint and env == "lift":
         ev, out, text = lift(cfg, execution, world)
         return report(cfg, ev, execution, out, text, t0) if world.main else out
     if cfg.checkpoint:
         policy, run = load_policy(cfg.checkpoint, ema=cfg.ema, execution=execution)
-        env = cfg.env or policy_env(cfg.checkpoint, run.dataset)
         name = Path(cfg.checkpoint).name
         reference, against = expert_set(cfg.reference, env, [run.dataset])
         if world.main:
@@ -169,25 +167,19 @@ def card_record(cfg: EvaluateConfig, ev, execution: dict, text: str) -> dict:
     }
 
 
-def policy_env(checkpoint: str, dataset: str | None = None) -> str:
+def policy_env(checkpoint: str, given: str | None = None) -> str:
     """The environment a policy was trained for: the scene stored with it, else that of its
-    dataset (``dataset``, default the run's)."""
+    dataset. ``given`` (``--env``) is refused where the stored scene is another one."""
     config, stored, _ = read_run(resolve_checkpoint(checkpoint))
-    scene = stored["spec"].get("scene", {})
-    if scene.get("env") in ROLLOUT_ENVS:
-        return scene["env"]
-    return dataset_env(dataset or config["dataset"])
-
-
-def check_env(checkpoint: str, env: str) -> None:
-    """Refuse ``--env`` for a policy trained in another environment's scene."""
-    _, stored, _ = read_run(resolve_checkpoint(checkpoint))
     trained = stored["spec"].get("scene", {}).get("env")
-    if trained in ROLLOUT_ENVS and trained != env:
+    if trained not in ROLLOUT_ENVS:
+        return given or dataset_env(config["dataset"])
+    if given is not None and given != trained:
         raise ValueError(
-            f"--env {env}: {checkpoint} holds a policy trained in the {trained} scene; "
+            f"--env {given}: {checkpoint} holds a policy trained in the {trained} scene; "
             f"evaluate it with --env {trained} (or leave --env out)"
         )
+    return trained
 
 
 def dataset_env(dataset: str) -> str:

@@ -31,6 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
+from mimicd import files
+
 log = logging.getLogger(__name__)
 
 SESSION_DIR = ".mimicd_session"
@@ -58,14 +60,8 @@ def writer_pid(root: Path) -> int | None:
         pid = json.loads((session_dir(root) / "session.json").read_text())["pid"]
     except (OSError, ValueError, KeyError):
         return None
-    if pid == os.getpid():
+    if pid == os.getpid() or not files.process_alive(pid):
         return None
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return None
-    except PermissionError:
-        pass  # alive, owned by another user
     return pid
 
 
@@ -92,7 +88,7 @@ def begin(root: Path) -> None:
             (snap / rel).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(root / rel, snap / rel)
     (snap / "files.json").write_text(json.dumps(_tracked_files(root)))
-    _atomic_write_bytes(sess / "session.json", json.dumps({"pid": os.getpid()}).encode())
+    files.write_bytes(sess / "session.json", json.dumps({"pid": os.getpid()}).encode())
 
 
 def record(root: Path, episode_index: int, arrays: dict[str, np.ndarray], task: str) -> None:
@@ -139,12 +135,3 @@ def end(root: Path) -> None:
     sess = session_dir(root)
     (sess / "session.json").unlink()  # from here on the dataset counts as complete
     shutil.rmtree(sess)
-
-
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)

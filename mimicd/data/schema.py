@@ -21,7 +21,8 @@ import re
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
-from mimicd import keys
+from mimicd import files, keys
+from mimicd.config.checks import from_dict
 
 AGENTS_PATH = "meta/agents.json"
 SCENE_PATH = "meta/scene.json"
@@ -60,8 +61,6 @@ class Scene:
     @classmethod
     def from_json(cls, d: dict) -> Scene:
         """The scene of ``meta/scene.json``, type-checked (a ``ValueError`` names the field)."""
-        from mimicd.config.checks import from_dict
-
         if not isinstance(d, dict):
             raise ValueError(f"the scene must be a JSON object, got {type(d).__name__}")
         obstacles = d.get("obstacles") or ()
@@ -293,9 +292,7 @@ class DatasetSpec:
 
 def _write_json(path: Path, obj) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=2) + "\n")
-    tmp.replace(path)
+    files.write_text(path, json.dumps(obj, indent=2) + "\n")
 
 
 MAX_JSON_BYTES = 64 << 20  # metadata is kilobytes; anything this large is not a dataset's
