@@ -37,6 +37,8 @@ import torch
 from tensordict import TensorDict
 from torchrl.checkpoint import Checkpoint, CheckpointRotation, GlobalRNGState
 
+from mimicd.errors import CheckpointError
+
 log = logging.getLogger(__name__)
 
 PREFIX = "checkpoint"
@@ -44,10 +46,6 @@ SAFE_SUFFIXES = (".json", ".memmap")  # the only entries a mimicd checkpoint hol
 # Version of what a checkpoint holds (its components and the config layout). A file of another
 # version is refused with a message, never half-read.
 FORMAT_VERSION = 2
-
-
-class CheckpointError(RuntimeError):
-    """A checkpoint cannot be written or read; the message names the file and what to do."""
 
 
 class StateOf:

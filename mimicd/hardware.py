@@ -31,10 +31,10 @@ import platform
 
 import torch
 
+from mimicd.config.checks import AMP_CHOICES, compile_setting
+
 log = logging.getLogger(__name__)
 
-AMP_CHOICES = ("auto", "none", "bf16")
-COMPILE_CHOICES = ("auto", "true", "false")
 COMPILE_TRAIN_MIN_STEPS = 10_000
 COMPILE_PLAN_MIN_ROLLOUTS = 5
 
@@ -76,15 +76,6 @@ def precision_name(amp: str) -> str:
     """How a resolved amp setting computes, as a card states it: ``"none"`` is plain fp32,
     ``"bf16"`` is bf16 autocast (an unresolved ``"auto"`` stays as it is)."""
     return {"none": "fp32", "bf16": "bf16 autocast"}.get(amp, amp)
-
-
-def compile_setting(value) -> str:
-    """A compile setting as ``"auto"``, ``"true"`` or ``"false"`` (booleans and any case
-    accepted, as YAML and the command line give them)."""
-    text = str(value).lower()
-    if text not in COMPILE_CHOICES:
-        raise ValueError(f"compile must be one of {COMPILE_CHOICES}, got {value!r}")
-    return text
 
 
 def resolve_compile(

@@ -22,6 +22,8 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from mimicd.errors import HubError
+
 HUB_PREFIX = "hf:"
 # user/name: what the Hub accepts for a namespace and a repo name (letters, digits, -, _, .)
 _REPO_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*/[A-Za-z0-9][A-Za-z0-9_.-]*$")
@@ -35,10 +37,6 @@ def _network_errors() -> tuple[type[BaseException], ...]:
     from huggingface_hub.errors import HfHubHTTPError, LocalEntryNotFoundError
 
     return HfHubHTTPError, LocalEntryNotFoundError, httpx.HTTPError, OSError, ValueError
-
-
-class HubError(RuntimeError):
-    """A push or pull cannot go ahead; the message says why and that nothing was uploaded."""
 
 
 def check_repo_id(repo_id: str) -> str:

@@ -22,9 +22,7 @@ from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 
-
-class WorkerDied(RuntimeError):
-    """A worker process ended without returning its job's result."""
+from mimicd.errors import WorkerDied
 
 
 def ordered_map(

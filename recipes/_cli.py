@@ -16,10 +16,7 @@ from collections.abc import Callable
 import draccus
 from draccus.utils import ParsingError
 
-from mimicd.checkpoint import CheckpointError
-from mimicd.data import DatasetError
-from mimicd.hub import HubError
-from mimicd.workers import WorkerDied
+from mimicd.errors import CheckpointError, DatasetError, HubError, WorkerDied
 
 USER_ERRORS = (
     ParsingError,

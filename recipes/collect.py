@@ -58,9 +58,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from mimicd import distributed
-from mimicd.collect import collect
-from mimicd.envs.experts import EXPERTS
+from mimicd.config import ROLLOUT_ENVS as EXPERTS  # every scene has a scripted expert
 
 
 @dataclass
@@ -126,6 +124,9 @@ class CollectConfig:
 
 
 def main(cfg: CollectConfig):
+    from mimicd import distributed  # torch, MuJoCo: imported where the work starts
+    from mimicd.collect import collect
+
     command = "uv run python recipes/collect.py " + shlex.join(sys.argv[1:])
     world = distributed.init()  # under torchrun: a shard per process, merged at the end
     summary = collect(

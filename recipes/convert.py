@@ -16,9 +16,9 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from mimicd.data import from_hdf5, import_official, read_info, to_hdf5
-from mimicd.data.official import ENVS
 from mimicd.reference import ENV_FOLDERS, require_reference_dir
+
+ENVS = tuple(ENV_FOLDERS)  # the official importers' environments
 
 HDF5_SUFFIXES = (".hdf5", ".h5")
 
@@ -42,6 +42,8 @@ class ConvertConfig:
 
 
 def main(cfg: ConvertConfig) -> Path:
+    from mimicd.data import from_hdf5, import_official, read_info, to_hdf5  # not for --help
+
     t0 = time.time()
     if cfg.env is not None:
         src = cfg.src or require_reference_dir() / ENV_FOLDERS[cfg.env]

@@ -20,18 +20,17 @@ official expert set (``$MIMICD_REFERENCE``).
 from __future__ import annotations
 
 import numpy as np
-import torch
 
-from mimicd import diagnostics as diag
 from mimicd.config import DiagnoseConfig, parse_seeds
-from mimicd.data import load, resolve_dataset
-from mimicd.evaluation import load_arrays, official_reference
-from mimicd.hardware import available_cores
-from mimicd.reference import require_reference_dir
-from mimicd.run import load_policy
+
+# torch and the library's diagnostics are imported inside the functions that use them, so that
+# --help and a bad flag answer at once.
 
 
 def meetings(cfg: DiagnoseConfig) -> None:
+    from mimicd import diagnostics as diag
+    from mimicd.evaluation import load_arrays
+
     arrays = {
         f"{m}_seed{s}": t
         for m, v in load_arrays(cfg.trajectories, cfg.methods, cfg.seeds).items()
@@ -57,6 +56,8 @@ def meetings(cfg: DiagnoseConfig) -> None:
 
 
 def closed_loop(cfg: DiagnoseConfig, policy, data) -> None:
+    from mimicd import diagnostics as diag
+
     for t0 in parse_seeds(cfg.start_t):
         r = diag.closed_loop_meetings(
             policy, data, t0, cfg.steps, cfg.repeats, cfg.samples, cfg.threshold, cfg.seed
@@ -76,6 +77,8 @@ def closed_loop(cfg: DiagnoseConfig, policy, data) -> None:
 
 
 def next_waypoint(cfg: DiagnoseConfig, policy, data) -> None:
+    from mimicd import diagnostics as diag
+
     r = diag.next_waypoint_error(policy, data, cfg.n, cfg.seed)
     print(
         f"next-waypoint error median {r['error_median']:.3f}, p90 {r['error_p90']:.3f} "
@@ -87,6 +90,10 @@ def next_waypoint(cfg: DiagnoseConfig, policy, data) -> None:
 
 
 def emd_by_mode(cfg: DiagnoseConfig) -> None:
+    from mimicd import diagnostics as diag
+    from mimicd.evaluation import load_arrays, official_reference
+    from mimicd.reference import require_reference_dir
+
     runs = load_arrays(cfg.trajectories, cfg.methods, cfg.seeds)
     arrays = [t for v in runs.values() for _, t in v]
     names = [f"{m}, seed {s}" for m, v in runs.items() for s, _ in v]
@@ -105,6 +112,12 @@ def emd_by_mode(cfg: DiagnoseConfig) -> None:
 
 
 def main(cfg: DiagnoseConfig) -> None:
+    import torch
+
+    from mimicd.data import load, resolve_dataset
+    from mimicd.hardware import available_cores
+    from mimicd.run import load_policy
+
     torch.set_num_threads(cfg.threads or available_cores())
     if cfg.diagnostic == "meetings":
         return meetings(cfg)

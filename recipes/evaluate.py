@@ -34,10 +34,6 @@ import sys
 import time
 from pathlib import Path
 
-import torch
-
-from mimicd import distributed
-from mimicd.checkpoint import read_run, resolve_checkpoint
 from mimicd.config import (
     EXECUTION_SETTINGS,
     ROLLOUT_ENVS,
@@ -45,22 +41,28 @@ from mimicd.config import (
     RolloutConfig,
     parse_seeds,
 )
-from mimicd.data import read_info, resolve_dataset
-from mimicd.evaluation import (
-    evaluate_policy,
-    expert_set,
-    load_arrays,
-    reference_setting,
-    save_evaluation,
-    score_runs,
-)
-from mimicd.hardware import available_cores, describe
-from mimicd.pretrained import is_pretrained, write_evaluation
-from mimicd.run import load_policy
+
+# torch, lerobot and the environments are imported inside the functions that use them, so that
+# --help and a bad flag answer at once.
 
 
 def main(cfg: EvaluateConfig, given: set[str] = frozenset()) -> Path:
     """``given``: the execution settings named on the command line (they replace the run's)."""
+    import torch
+
+    from mimicd import distributed
+    from mimicd.evaluation import (
+        evaluate_policy,
+        expert_set,
+        load_arrays,
+        reference_setting,
+        save_evaluation,
+        score_runs,
+    )
+    from mimicd.hardware import available_cores, describe
+    from mimicd.pretrained import is_pretrained
+    from mimicd.run import load_policy
+
     t0 = time.time()
     world = distributed.init()  # under torchrun: the seeds are shared out over the processes
     torch.set_num_threads(cfg.threads or max(available_cores() // world.local_size, 1))
@@ -120,6 +122,8 @@ def lift(cfg: EvaluateConfig, execution: dict, world):
 
 def report(cfg: EvaluateConfig, ev, execution: dict, out: Path, text: str, t0: float) -> Path:
     """Print the table and any warnings; with ``--card true`` write the card."""
+    from mimicd.pretrained import write_evaluation
+
     print(text)
     for line in ev.warnings():
         print(line, file=sys.stderr)
@@ -133,6 +137,10 @@ def report(cfg: EvaluateConfig, ev, execution: dict, out: Path, text: str, t0: f
 def card_record(cfg: EvaluateConfig, ev, execution: dict, text: str) -> dict:
     """What a model card records of an evaluation: every per-seed score, the settings as
     resolved, and the command that gives the same episodes again."""
+    import torch
+
+    from mimicd.hardware import describe
+
     rollout = {k: v for k, v in ev.info["rollout"].items() if k != "progress"}
     defaults = dataclasses.asdict(RolloutConfig())
     threads = torch.get_num_threads()
@@ -170,6 +178,8 @@ def card_record(cfg: EvaluateConfig, ev, execution: dict, text: str) -> dict:
 def policy_env(checkpoint: str, given: str | None = None) -> str:
     """The environment a policy was trained for: the scene stored with it, else that of its
     dataset. ``given`` (``--env``) is refused where the stored scene is another one."""
+    from mimicd.checkpoint import read_run, resolve_checkpoint
+
     config, stored, _ = read_run(resolve_checkpoint(checkpoint))
     trained = stored["spec"].get("scene", {}).get("env")
     if trained not in ROLLOUT_ENVS:
@@ -185,6 +195,8 @@ def policy_env(checkpoint: str, given: str | None = None) -> str:
 def dataset_env(dataset: str) -> str:
     """The environment (swap | road | lift) of the scene a run's dataset was recorded in
     (a local folder only: telling the environment never downloads a dataset)."""
+    from mimicd.data import read_info, resolve_dataset
+
     if str(dataset).startswith("hf:"):
         raise ValueError(
             f"cannot tell the environment: the policy's scene names none and its dataset "

@@ -16,10 +16,11 @@ holds an evaluation (``table.md``, as ``reproduce.py`` writes one).
 from __future__ import annotations
 
 from mimicd.config import ExportConfig
-from mimicd.pretrained import export
 
 
 def main(cfg: ExportConfig):
+    from mimicd.pretrained import export  # torch: imported where the work starts, not for --help
+
     out = export(cfg.run, cfg.out, ema=cfg.ema, overwrite=cfg.overwrite, dataset=cfg.dataset)
     print(f"wrote {out}: " + ", ".join(sorted(p.name for p in out.iterdir())))
     return out

@@ -13,8 +13,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mimicd import keys
-from mimicd.data import load_stats, read_info, recover
-from mimicd.data.plot import plot_demos
 
 
 @dataclass
@@ -31,6 +29,9 @@ class InspectConfig:
 
 
 def main(cfg: InspectConfig) -> None:
+    from mimicd.data import load_stats, read_info, recover  # torch and lerobot: not for --help
+    from mimicd.data.plot import plot_demos
+
     if cfg.recover:
         print(f"recovered {recover(cfg.dataset)} journaled episode(s)")
     info = read_info(cfg.dataset)

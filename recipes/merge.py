@@ -15,9 +15,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from mimicd.data.merge import merge_datasets
-from mimicd.data.reader import read_info
-
 
 @dataclass
 class MergeConfig:
@@ -34,6 +31,9 @@ class MergeConfig:
 
 
 def main(cfg: MergeConfig):
+    from mimicd.data.merge import merge_datasets  # torch and lerobot: not for --help
+    from mimicd.data.reader import read_info
+
     root = merge_datasets(cfg.folders, cfg.out)
     info = read_info(root)
     print(f"{root}: {info.num_episodes} episodes, {sum(info.episode_lengths)} frames")

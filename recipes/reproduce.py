@@ -42,9 +42,6 @@ import sys
 import time
 from pathlib import Path
 
-import torch
-
-from mimicd.checkpoint import read_run, resolve_checkpoint
 from mimicd.config import (
     DiffusionConfig,
     DiffusionLossConfig,
@@ -58,12 +55,9 @@ from mimicd.config import (
     TrainRunConfig,
     parse_seeds,
 )
-from mimicd.evaluation import evaluate_policy, expert_set, save_evaluation, table
-from mimicd.factory import make_policy
-from mimicd.hardware import available_cores, describe, precision_name, resolve_amp
-from mimicd.lift_evaluation import evaluate_lift, save_lift_evaluation
-from mimicd.run import differing_settings, load_policy, make_dataset, make_trainer, prepare_output
-from mimicd.trainer import resolve_device
+
+# torch, lerobot and the environments are imported inside the functions that use them, so that
+# --help and a bad flag answer at once.
 
 
 def run_config(cfg: ReproduceConfig, dataset: str, method: str, out: Path) -> TrainRunConfig:
@@ -103,6 +97,10 @@ def train_or_reuse(rc: TrainRunConfig, out: Path) -> tuple[float, str]:
     the end; an interrupted one is continued); returns the training wall time (nan when
     reused) and what was done. A Ctrl-C (or SIGTERM) stops the recipe once the step in
     progress is saved: nothing half-trained is evaluated."""
+    from mimicd.checkpoint import read_run, resolve_checkpoint
+    from mimicd.factory import make_policy
+    from mimicd.run import differing_settings, make_dataset, make_trainer, prepare_output
+
     if (out / "checkpoints").is_dir() and any((out / "checkpoints").iterdir()):
         if (section := differing_settings(out, rc, ("dataset", "policy", "train"))) is not None:
             raise ValueError(
@@ -128,6 +126,14 @@ def train_or_reuse(rc: TrainRunConfig, out: Path) -> tuple[float, str]:
 
 
 def main(cfg: ReproduceConfig) -> Path:
+    import torch
+
+    from mimicd.evaluation import evaluate_policy, expert_set, save_evaluation, table
+    from mimicd.hardware import available_cores, describe
+    from mimicd.lift_evaluation import evaluate_lift, save_lift_evaluation
+    from mimicd.run import load_policy
+    from mimicd.trainer import resolve_device
+
     t_all = time.time()
     torch.set_num_threads(cfg.threads or available_cores())
     print(describe())
@@ -172,6 +178,10 @@ def main(cfg: ReproduceConfig) -> Path:
 
 
 def write_report(path: Path, cfg, results, facts, seeds, wall, reference_name) -> None:
+    from mimicd.evaluation import table
+    from mimicd.hardware import describe, precision_name, resolve_amp
+    from mimicd.trainer import resolve_device
+
     command = "uv run python recipes/reproduce.py " + shlex.join(sys.argv[1:])
     device = describe(resolve_device("auto"))
     if cfg.env == "lift":

@@ -33,22 +33,16 @@ from pathlib import Path
 
 import draccus
 
-from mimicd import distributed
 from mimicd.config import TrainRunConfig
-from mimicd.data import resolve_dataset
-from mimicd.factory import make_policy
-from mimicd.run import (
-    make_dataset,
-    make_trainer,
-    output_dir,
-    prepare_output,
-    resume_differences,
-    saved_config,
-)
-from mimicd.trainer import resolve_device
+
+# torch, lerobot and the model are imported inside the functions that use them, so that --help
+# and a bad flag answer at once.
 
 
 def write_config(cfg: TrainRunConfig) -> None:
+    from mimicd.data import resolve_dataset
+    from mimicd.run import prepare_output
+
     out = prepare_output(cfg)
     if not cfg.resume:  # a resumed run keeps the config it was started with
         with open(out / "config.yaml", "w") as f:  # reusable as --config_path
@@ -58,6 +52,8 @@ def write_config(cfg: TrainRunConfig) -> None:
 
 def check_resume(cfg: TrainRunConfig) -> None:
     """A resumed run continues the saved one: every setting but how it runs must be the run's."""
+    from mimicd.run import output_dir, resume_differences
+
     out = output_dir(cfg)
     if cfg.resume and (out / "config.json").exists():
         if diffs := resume_differences(out, cfg):
@@ -69,6 +65,11 @@ def check_resume(cfg: TrainRunConfig) -> None:
 
 
 def main(cfg: TrainRunConfig):
+    from mimicd import distributed
+    from mimicd.factory import make_policy
+    from mimicd.run import make_dataset, make_trainer, output_dir
+    from mimicd.trainer import resolve_device
+
     # under torchrun: rank 0 checks and creates the run folder (and imports or downloads the
     # dataset), the others wait for it
     check_resume(cfg)
@@ -109,6 +110,8 @@ def resume_argv(argv: list[str]) -> list[str]:
     if not saved.exists():
         if not (out / "config.json").exists():
             return argv  # nothing to resume: prepare_output says so
+        from mimicd.run import saved_config  # a library run's config.json, read with torch
+
         with tempfile.NamedTemporaryFile("w", suffix=".yaml", delete=False) as f:
             draccus.dump(saved_config(out), f)
         saved = Path(f.name)

@@ -7,6 +7,10 @@ import types
 import typing
 from pathlib import Path
 
+# Precision and compilation settings; what "auto" resolves to is mimicd.hardware's rule.
+AMP_CHOICES = ("auto", "none", "bf16")
+COMPILE_CHOICES = ("auto", "true", "false")
+
 
 def positive(obj, *names: str, most: int | None = None) -> None:
     """Each field named is an integer >= 1 (and <= ``most``, where given)."""
@@ -27,6 +31,15 @@ def fraction(obj, name: str) -> None:
     value = getattr(obj, name)
     if not 0 <= value < 1:
         raise ValueError(f"{type(obj).__name__}.{name} must be in [0, 1), got {value}")
+
+
+def compile_setting(value) -> str:
+    """A compile setting as ``"auto"``, ``"true"`` or ``"false"`` (booleans and any case
+    accepted, as YAML and the command line give them)."""
+    text = str(value).lower()
+    if text not in COMPILE_CHOICES:
+        raise ValueError(f"compile must be one of {COMPILE_CHOICES}, got {value!r}")
+    return text
 
 
 def to_dict(cfg) -> dict:

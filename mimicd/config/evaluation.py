@@ -5,10 +5,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from mimicd.config.checks import AMP_CHOICES, compile_setting
 from mimicd.config.checks import choice as _choice
 from mimicd.config.checks import positive as _positive
 from mimicd.config.policy import LABELS, ExecutionConfig
-from mimicd.hardware import AMP_CHOICES, compile_setting
 
 ENVS = ("swap", "road")  # the planar scenes (stored trajectories, planar rollouts)
 ROLLOUT_ENVS = (*ENVS, "lift")  # every scene a policy can be rolled out in

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from mimicd.config.checks import AMP_CHOICES, compile_setting
 from mimicd.config.checks import choice as _choice
 from mimicd.config.checks import fraction as _fraction
 from mimicd.config.checks import positive as _positive
 from mimicd.config.policy import PolicyConfig
-from mimicd.hardware import AMP_CHOICES, compile_setting
 
 
 @dataclass

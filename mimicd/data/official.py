@@ -30,6 +30,7 @@ from tqdm.auto import tqdm
 from mimicd.data.schema import AgentSpec, DatasetError, DatasetSpec, Obstacle, Scene
 from mimicd.data.writer import MultiAgentDatasetWriter
 from mimicd.modes import SWAP_MODES, swap_mode_task, swap_modes
+from mimicd.reference import ENV_FOLDERS
 
 SOURCE = {
     "repository": "labicon/MIMIC-D",
@@ -40,7 +41,7 @@ SOURCE = {
 XY = ("x", "y")
 POSE7 = ("x", "y", "z", "rx", "ry", "rz", "gripper")
 POSE10 = ("x", "y", "z", "r00", "r10", "r20", "r01", "r11", "r21", "gripper")
-ENVS = ("swap", "road", "road100", "lift", "lift_hardware")
+ENVS = tuple(ENV_FOLDERS)  # swap, road, road100, lift, lift_hardware
 
 
 def _load(src: Path, name: str, shape_tail: tuple[int, ...]) -> np.ndarray:
@@ -262,7 +263,7 @@ def resolve_dataset(name: str | Path, cache_dir: str | Path | None = None) -> Pa
     cache_dir = Path(cache_dir) if cache_dir is not None else official_cache()
     dst = cache_dir / env
     if not (dst / "meta/info.json").exists():
-        from mimicd.reference import ENV_FOLDERS, require_reference_dir
+        from mimicd.reference import require_reference_dir
 
         cache_dir.mkdir(parents=True, exist_ok=True)
         tmp = cache_dir / f".{env}.importing-{os.getpid()}"

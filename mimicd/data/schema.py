@@ -23,18 +23,12 @@ from pathlib import Path
 
 from mimicd import files, keys
 from mimicd.config.checks import from_dict
+from mimicd.errors import DatasetError
 
 AGENTS_PATH = "meta/agents.json"
 SCENE_PATH = "meta/scene.json"
 AGENT_NAME = re.compile(r"^[a-z0-9_]+$")
 SCHEMA_VERSION = 1
-
-
-class DatasetError(ValueError):
-    """A dataset (or data handed to the writer) is not what mimicd expects.
-
-    The message names the file, episode, frame and feature involved, and what to do.
-    """
 
 
 @dataclass(frozen=True)

@@ -31,6 +31,7 @@ from typing import Protocol
 
 import numpy as np
 
+from mimicd.config import ROLLOUT_ENVS
 from mimicd.data.schema import AgentSpec, DatasetSpec
 from mimicd.envs import tasks as T
 from mimicd.envs.trajopt import Problem, fit_guess, solve
@@ -210,7 +211,7 @@ class RoadExpert:
         return tuple(int(k) for k in np.argsort(t, kind="stable"))
 
 
-EXPERTS = ("swap", "road", "lift")
+EXPERTS = ROLLOUT_ENVS  # every scene a policy runs in has its scripted expert
 
 
 def make_expert(
