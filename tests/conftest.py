@@ -8,14 +8,33 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
-import pytest
-
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("WANDB_MODE", "disabled")
 
-from mimicd.data import AgentSpec, DatasetSpec, MultiAgentDatasetWriter, Obstacle, Scene
-from mimicd.reference import ENV_VAR, reference_dir
+
+def _pin_to_own_cores() -> None:
+    """Under pytest-xdist (``-n``), each test process gets its own share of the cores, and the
+    processes its tests start inherit it. Two processes' torch thread pools on the same two
+    cores would slow each other several-fold; each on its own core, they do not."""
+    worker, count = (
+        os.environ.get("PYTEST_XDIST_WORKER"),
+        os.environ.get("PYTEST_XDIST_WORKER_COUNT"),
+    )
+    if not worker or not count or not hasattr(os, "sched_setaffinity"):
+        return
+    cores, n = sorted(os.sched_getaffinity(0)), int(count)
+    if 1 < n <= len(cores):
+        os.sched_setaffinity(0, cores[int(worker.removeprefix("gw")) :: n])
+
+
+_pin_to_own_cores()  # before torch is imported: its thread pool is sized to these cores
+
+# imported once the cores are pinned (numpy's and torch's thread pools are sized at import)
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from mimicd.data import AgentSpec, DatasetSpec, MultiAgentDatasetWriter, Obstacle, Scene  # noqa: E402
+from mimicd.reference import ENV_VAR, reference_dir  # noqa: E402
 
 XY = ("x", "y")
 REPO = Path(__file__).resolve().parents[1]
@@ -52,6 +71,29 @@ def run_recipe(*args, check: bool = True, timeout: int = 600) -> subprocess.Comp
     if check and proc.returncode != 0:
         raise AssertionError(f"{args} failed:\n{proc.stdout}\n{proc.stderr}")
     return proc
+
+
+def cli(path: str, *args, capsys=None) -> tuple[int, str, str]:
+    """Run a recipe as its command line does (``python <path> <args>``: its ``__main__`` block,
+    the draccus parse, the one-line errors and exit statuses), in this process: no interpreter
+    start and imports to pay again. Returns (exit status, stdout, stderr); ``capsys`` (the
+    test's fixture) captures the output, without it the output is not captured."""
+    import runpy
+
+    argv, path_before, cwd = sys.argv, list(sys.path), os.getcwd()
+    os.chdir(REPO)  # the README runs the recipes from the repository root
+    sys.argv = [str(REPO / path), *map(str, args)]
+    sys.path.insert(0, str(REPO / "recipes"))  # as python puts the script's folder first
+    code = 0
+    try:
+        runpy.run_path(str(REPO / path), run_name="__main__")
+    except SystemExit as e:
+        code = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
+    finally:
+        sys.argv, sys.path[:] = argv, path_before
+        os.chdir(cwd)
+    out, err = capsys.readouterr() if capsys is not None else ("", "")
+    return code, out, err
 
 
 def recipe(path: str) -> dict:

@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import torch
-from conftest import needs_renderer, recipe, run_recipe
+from conftest import cli, needs_renderer, recipe
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from scipy.spatial.transform import Rotation
 from torchrl.envs.utils import check_env_specs
@@ -515,7 +515,7 @@ def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path, capsys
     from mimicd.run import load_policy
 
     root = Path(__file__).resolve().parents[1] / "datasets/lift_expert"
-    run_recipe(  # trains MIMIC-D and BC on the shipped demos, 5x subsampled, and evaluates
+    code, _, err = cli(  # trains MIMIC-D and BC on the shipped demos, 5x subsampled, evaluates
         "recipes/reproduce.py",
         "--env",
         "lift",
@@ -527,7 +527,9 @@ def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path, capsys
         32,
         *("--seeds", 0, *TINY_LIFT_EVALUATION, "--out", tmp_path / "runs"),
         *("--progress", "false", "--compile", "false"),
+        capsys=capsys,
     )
+    assert code == 0, err
     text = (tmp_path / "runs/lift/results.md").read_text()
     assert "| mimicd (lift_expert) | 1 | 1 |" in text and "| bc (lift_expert) | 1 | 1 |" in text
     assert "1 held-out pot placements" in text, text

@@ -158,10 +158,10 @@ def test_frechet_emd_reproduces_the_reference_targets(reference):
         assert np.allclose(got, target, atol=1e-3), (method, got)
 
 
-def test_evaluate_recipe_scores_the_official_rollouts(reference, tmp_path):
+def test_evaluate_recipe_scores_the_official_rollouts(reference, tmp_path, capsys):
     import json
 
-    from conftest import recipe, run_recipe
+    from conftest import cli, recipe
 
     from mimicd.config import EvaluateConfig
 
@@ -170,8 +170,8 @@ def test_evaluate_recipe_scores_the_official_rollouts(reference, tmp_path):
         out = tmp_path / env
         args = ["--env", env, "--trajectories", reference / npz, "--methods", ",".join(want)]
         args += ["--seeds", 0, "--out", out]
-        if env == "swap":  # as the README runs it
-            run_recipe("recipes/evaluate.py", *args)
+        if env == "swap":  # as the README runs it (its command line, in process)
+            assert cli("recipes/evaluate.py", *args, capsys=capsys)[0] == 0
         else:  # the same recipe in process
             cfg = EvaluateConfig(env=env, trajectories=str(reference / npz), out=str(out))
             cfg.methods, cfg.seeds = ",".join(want), "0"

@@ -31,8 +31,44 @@ def test_help_explains_every_setting(config, flag, capsys):
     assert "usage" in out.lower() and flag in out
 
 
-def test_train_smoke_preset_resume_and_errors(tmp_path):
-    from conftest import make_spec, write_dataset
+RECIPES = sorted(p.stem for p in (REPO / "recipes").glob("*.py") if not p.stem.startswith("_"))
+HEAVY = ("torch", "lerobot", "robosuite", "mujoco", "tensordict", "torchrl", "ot")
+# Runs a recipe's --help (and then a bad flag) as ``python recipes/<name>.py`` would, and
+# prints which heavy libraries were imported by then.
+PROBE = """
+import runpy, sys
+sys.path.insert(0, "recipes")
+heavy = {heavy!r}
+for argv in (["--help"], ["--no_such_flag", "1"]):
+    sys.argv = ["recipes/{name}.py", *argv]
+    try:
+        runpy.run_path("recipes/{name}.py", run_name="__main__")
+    except SystemExit as e:
+        print("exit", e.code, file=sys.stderr)
+print(sorted(m for m in heavy if m in sys.modules))
+"""
+
+
+@pytest.mark.parametrize("name", RECIPES)
+def test_help_and_a_bad_flag_import_no_heavy_library(name):
+    """``--help`` and a mistyped flag answer without importing torch, lerobot or MuJoCo
+    (importing torch alone takes about 3 s on 2 cores: benchmarks/startup.py times it)."""
+    import subprocess
+    import sys
+
+    probe = PROBE.format(heavy=HEAVY, name=name)
+    proc = subprocess.run(
+        [sys.executable, "-c", probe], cwd=REPO, capture_output=True, text=True, timeout=60
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "exit 0" in proc.stderr and "exit 2" in proc.stderr, proc.stderr
+    assert proc.stdout.strip().splitlines()[-1] == "[]", f"{name} imported {proc.stdout}"
+
+
+def test_train_smoke_preset_resume_and_errors(tmp_path, capsys):
+    """The train recipe's command line, in process (the subprocess runs of train.py are the
+    Ctrl-C tests below)."""
+    from conftest import cli, make_spec, write_dataset
 
     from mimicd import run as runs
     from mimicd.config import TrainRunConfig, from_dict
@@ -41,16 +77,14 @@ def test_train_smoke_preset_resume_and_errors(tmp_path):
     out = tmp_path / "run"
     args = ["recipes/train.py", "--config_path=recipes/configs/smoke.yaml"]
     args += [f"--dataset={tmp_path / 'ds'}", f"--output_dir={out}"]
-    t0 = time.perf_counter()
-    proc = run(*args)
-    assert time.perf_counter() - t0 < 60
-    assert "step 20: loss_agent_0" in proc.stdout and "M parameters" in proc.stdout
+    code, stdout, _ = cli(*args, capsys=capsys)
+    assert code == 0 and "step 20: loss_agent_0" in stdout and "M parameters" in stdout
     assert (out / "config.yaml").exists() and (out / "metrics.jsonl").exists()
     policy, cfg = runs.load_policy(out)
     assert not policy.training and cfg.train.steps == 20 and cfg.policy.diffusion.horizon == 8
-    again = run(*args, check=False)  # a used folder: one clear line, nothing overwritten
-    assert again.returncode == 2
-    assert again.stderr.strip().splitlines() == [
+    code, _, stderr = cli(*args, capsys=capsys)  # a used folder: one line, nothing overwritten
+    assert code == 2
+    assert stderr.strip().splitlines() == [
         f"error: {out} already holds a run: pass --resume=true to continue it, or choose "
         "another --output_dir"
     ]
@@ -73,6 +107,7 @@ PRESETS = {
     "swap_magail": ("magail", "datasets/swap_expert", 50_000, True, "independent"),
     "swap_centralized": ("centralized", "datasets/swap_expert", 50_000, True, "paired"),
     "swap_mimicd_paper": ("diffusion", "official:swap", 50_000, True, "independent"),
+    "swap_mimicd_fast": ("diffusion", "datasets/swap_expert", 9_000, True, "independent"),
     "swap_vanilla_paper": ("diffusion", "official:swap", 50_000, False, "independent"),
     "road_mimicd": ("diffusion", "datasets/road_expert", 250_000, True, "independent"),
     "road_vanilla": ("diffusion", "datasets/road_expert", 250_000, False, "independent"),
@@ -102,8 +137,11 @@ def test_presets_parse_to_their_documented_values(preset):
     if preset.stem != "smoke":
         assert cfg.policy.label == preset.stem.split("_")[1]
     paper_defaults = {"batch_size": 32, "lr": 2e-4, "weight_decay": 1e-4, "grad_clip": 10.0}
-    if preset.stem != "smoke":
+    fast = preset.stem.endswith("_fast")  # a short CPU budget: its own schedule
+    if preset.stem != "smoke" and not fast:
         assert {k: getattr(cfg.train, k) for k in paper_defaults} == paper_defaults
+    if fast:
+        assert (cfg.train.lr_schedule, cfg.train.lr) == ("cosine", 1e-3)
     d = cfg.policy.diffusion
     if method in ("diffusion", "centralized") and preset.stem != "smoke":
         assert (d.horizon, d.execution.num_inference_steps, d.execution.sampler) == (
@@ -113,7 +151,7 @@ def test_presets_parse_to_their_documented_values(preset):
         )
         lift = preset.stem.startswith("lift")
         assert d.network.width == (128 if preset.stem.endswith("w128") or lift else 256)
-        paper_run = preset.stem.endswith(("paper", "w128"))
+        paper_run = preset.stem.endswith(("paper", "w128", "fast"))
         assert d.loss.condition_dropout == (0.0 if paper_run or lift else 0.2)
     if preset.stem.startswith("lift"):  # 5x subsampled, the handles seen, now and at the start
         obs = cfg.policy.observation
@@ -221,7 +259,7 @@ def test_ctrl_c_stops_after_the_step_in_progress_and_saves_it_and_stopped_time_i
     assert trainer.step == step + 3 and trainer.stopped_by is None
 
 
-def test_the_printed_resume_hint_continues_exactly_the_interrupted_run(tmp_path):
+def test_the_printed_resume_hint_continues_exactly_the_interrupted_run(tmp_path, capsys):
     """Ctrl-C a 300-step smoke run; the command it prints continues that run (its saved
     config: 300 steps, not the defaults) to step 300, leaving ``config.yaml`` as it was; a flag
     that changes the run is refused by name."""
@@ -232,7 +270,7 @@ def test_the_printed_resume_hint_continues_exactly_the_interrupted_run(tmp_path)
     import subprocess
     import sys
 
-    from conftest import make_spec, write_dataset
+    from conftest import cli, make_spec, write_dataset
 
     write_dataset(tmp_path / "ds", make_spec(2), [30, 40])
     out = tmp_path / "run"
@@ -255,12 +293,11 @@ def test_the_printed_resume_hint_continues_exactly_the_interrupted_run(tmp_path)
     yaml = (out / "config.yaml").read_bytes()
     hint = stdout.split("continue with: ")[1].splitlines()[0]
     assert hint == f"uv run python recipes/train.py --resume true --output_dir {out}"
-    argv = [sys.executable, *shlex.split(hint)[3:]]  # "uv run python" is this interpreter
-    refused = run_recipe(*argv[1:], "--train.steps", "50000", check=False)
-    assert refused.returncode == 2
-    assert "train.steps: 300 -> 50000" in refused.stderr and hint in refused.stderr
-    done = run_recipe(*argv[1:])
-    assert "resumed from" in done.stdout and "step 300:" in done.stdout
+    argv = shlex.split(hint)[3:]  # after "uv run python"; run as the command line, in process
+    code, _, stderr = cli(*argv, "--train.steps", "50000", capsys=capsys)
+    assert code == 2 and "train.steps: 300 -> 50000" in stderr and hint in stderr
+    code, stdout, _ = cli(*argv, capsys=capsys)
+    assert code == 0 and "resumed from" in stdout and "step 300:" in stdout
     steps = [json.loads(x)["step"] for x in metrics.read_text().splitlines()]
     assert steps[-1] == 300 and steps == sorted(set(steps))
     assert (out / "config.yaml").read_bytes() == yaml

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from conftest import recipe, run_recipe
+from conftest import cli, recipe, run_recipe
 
 from mimicd.config import DiffusionConfig, DiTConfig, PolicyConfig, RolloutConfig
 from mimicd.data import compute_stats, load
@@ -111,8 +111,9 @@ def test_evaluate_recipe_on_a_trained_run(tmp_path):
         load_policy(run, execution={"horizon": 4})
 
 
-def test_reproduce_recipe_smoke(tmp_path):
-    run_recipe(
+def test_reproduce_recipe_smoke(tmp_path, capsys):
+    """The reproduce recipe's command line, in process (its subprocess run is the Ctrl-C test)."""
+    code, _, err = cli(
         "recipes/reproduce.py",
         "--env",
         "swap",
@@ -134,7 +135,9 @@ def test_reproduce_recipe_smoke(tmp_path):
         "false",
         "--compile",
         "false",
+        capsys=capsys,
     )
+    assert code == 0, err
     text = (tmp_path / "runs/swap/results.md").read_text()  # under --out unless --results
     assert "mimicd (swap_expert)" in text and "bc (swap_expert)" in text and "Fréchet-EMD" in text
     assert "plan frame relative, state noise 0.05" in text

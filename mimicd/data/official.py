@@ -269,5 +269,10 @@ def resolve_dataset(name: str | Path, cache_dir: str | Path | None = None) -> Pa
         tmp = cache_dir / f".{env}.importing-{os.getpid()}"
         shutil.rmtree(tmp, ignore_errors=True)
         import_official(env, require_reference_dir() / ENV_FOLDERS[env], tmp)
-        tmp.replace(dst)  # atomic: a half-imported cache is never used
+        try:
+            tmp.replace(dst)  # atomic: a half-imported cache is never used
+        except OSError:  # another process imported it meanwhile: use theirs
+            if not (dst / "meta/info.json").exists():
+                raise
+            shutil.rmtree(tmp, ignore_errors=True)
     return dst
