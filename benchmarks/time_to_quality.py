@@ -1,0 +1,191 @@
+"""Quality against CPU-minutes of training: a preset trained for a wall-clock budget, its EMA
+snapshotted at fixed times, each snapshot evaluated the way the cards are.
+
+    uv run python -m benchmarks.time_to_quality --preset swap_mimicd_fast --budget_min 30
+    # the paper recipe's curve beside it, from the same command on the same machine
+    uv run python -m benchmarks.time_to_quality --preset swap_mimicd_fast --budget_min 30 \\
+        --compare swap_mimicd_paper
+
+Each preset (``recipes/configs/<preset>.yaml``) trains alone, from scratch, for ``--budget_min``
+minutes of wall time (or its own ``train.steps``, whichever comes first; an lr schedule is set
+by the preset's steps). The clock runs from building the trainer to the last step: compilation,
+checkpoints and everything a user waits for are in it. At each of ``--snapshots`` minutes the
+EMA weights are exported to ``<out>/<preset>/snapshots/<m>min`` (a pretrained-policy folder).
+
+Only then, with no training beside it, every snapshot is evaluated: the swap and the road on
+``--proxy_seeds`` (100 episodes each), the last snapshot on ``--final_seeds`` (the cards' ten);
+the lift on its held-out placements. Quality is the swap's total collisions, the road's
+collisions at 0.675, the lift's successful lifts. Writes ``<out>/results.json``,
+``<out>/curve.png`` (quality against minutes, one line per preset) and prints a table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import time
+from pathlib import Path
+
+CONFIGS = Path(__file__).resolve().parents[1] / "recipes/configs"
+FINAL_SEEDS = "0,10,20,30,40,50,60,70,80,90"
+# what "quality" is in each environment, and which way is better
+QUALITY = {"swap": "total collisions", "road": "collisions at 0.675", "lift": "lifts of 20"}
+
+
+def run_config(preset: str, out: Path, seed: int):
+    """The preset's training run, writing into ``out``, with this benchmark's checkpointing."""
+    import draccus
+
+    from mimicd.config import TrainRunConfig
+
+    path = CONFIGS / f"{preset}.yaml"
+    if not path.is_file():
+        names = sorted(p.stem for p in CONFIGS.glob("*.yaml"))
+        raise SystemExit(f"error: no preset {preset!r} in {CONFIGS} (there are: {names})")
+    args = ["--output_dir", str(out), "--train.seed", str(seed), "--train.progress", "false"]
+    args += ["--train.checkpoint_every", str(10**9), "--train.keep_last", "2"]
+    return draccus.parse(TrainRunConfig, config_path=str(path), args=args)
+
+
+def train_for(preset: str, out: Path, budget_s: float, marks_s: list[float], seed: int) -> dict:
+    """Train ``preset`` into ``out/run`` for ``budget_s`` seconds, exporting the EMA at each of
+    ``marks_s``; returns the snapshots (minutes, step, folder) and the steps per second."""
+    from mimicd.factory import make_policy
+    from mimicd.pretrained import export
+    from mimicd.run import make_dataset, make_trainer, prepare_output
+
+    cfg = run_config(preset, out / "run", seed)
+    prepare_output(cfg)
+    data = make_dataset(cfg)
+    policy = make_policy(cfg.policy, data.spec, data.stats, data.frames, seed=cfg.train.seed)
+    t0 = time.perf_counter()  # from here on, what a user waits for
+    trainer = make_trainer(cfg, policy, data, out / "run", echo=lambda _: None)
+    snapshots, rate = [], None
+    for mark in marks_s:
+        while trainer.step < cfg.train.steps:
+            left = mark - (time.perf_counter() - t0)
+            if left <= 1.0:
+                break
+            # the first chunk measures the speed (compilation included); then aim at the mark
+            # in chunks of at most 2 minutes, each re-measuring the speed
+            n = 200 if rate is None else max(int(min(left, 120.0) * rate * 0.98), 20)
+            s0, c0 = trainer.step, time.perf_counter()
+            trainer.train(stop_after=trainer.step + n)
+            rate = (trainer.step - s0) / (time.perf_counter() - c0)
+        elapsed = time.perf_counter() - t0
+        folder = out / "snapshots" / f"{round(mark / 60)}min"
+        export(str(out / "run"), str(folder), overwrite=True)
+        snapshots.append({"minutes": elapsed / 60, "step": trainer.step, "folder": str(folder)})
+        print(f"[{preset}] {elapsed / 60:5.1f} min: step {trainer.step}", flush=True)
+        if trainer.step >= cfg.train.steps:
+            break
+    return {"snapshots": snapshots, "steps_per_s": rate, "env": env_of(cfg)}
+
+
+def env_of(cfg) -> str:
+    from mimicd.data import read_info, resolve_dataset
+
+    return read_info(resolve_dataset(cfg.dataset)).spec.scene.env
+
+
+def quality(env: str, result: dict) -> float:
+    """The one number of a seed's result the curve shows."""
+    if env == "lift":
+        return result["lifts"]
+    if env == "road":
+        return result["sweep"]["0.675"]
+    return result["collisions"]["total"]
+
+
+def evaluate(env: str, folder: str, seeds: str) -> list[float]:
+    """The quality of the policy in ``folder`` on each of ``seeds``, evaluated as the cards."""
+    from mimicd.config import LiftEvalConfig, RolloutConfig, parse_seeds
+    from mimicd.evaluation import evaluate_policy, expert_set
+    from mimicd.run import load_policy
+
+    seeds, rollout = parse_seeds(seeds), RolloutConfig(progress=False)
+    if env == "lift":
+        from mimicd.lift_evaluation import evaluate_lift
+
+        ev = evaluate_lift(folder, seeds, LiftEvalConfig(videos=0), rollout, echo=lambda _: None)
+    else:
+        policy, run = load_policy(folder)
+        reference, _ = expert_set("auto", env, [run.dataset])
+        ev = evaluate_policy(policy, env, seeds, rollout, reference, "p", echo=lambda _: None)
+    (results,) = ev.results.values()
+    return [quality(env, r) for r in results]
+
+
+def plot(path: Path, curves: dict, env: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for preset, c in curves.items():
+        xs = [s["minutes"] for s in c["snapshots"]]
+        ax.plot(xs, [s["mean"] for s in c["snapshots"]], marker="o", label=preset)
+    ax.set_xlabel("training wall time (min, 2-core CPU)")
+    ax.set_ylabel(QUALITY[env])
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--preset", required=True, help="a recipes/configs/ name")
+    parser.add_argument("--compare", default="", help="comma-separated presets to run beside it")
+    parser.add_argument("--budget_min", type=float, default=30.0)
+    parser.add_argument("--snapshots", default="5,10,20,30,60,90,120", help="minutes")
+    parser.add_argument("--proxy_seeds", default="0,10", help="seeds of every snapshot")
+    parser.add_argument("--final_seeds", default=FINAL_SEEDS, help="seeds of the last snapshot")
+    parser.add_argument("--seed", type=int, default=0, help="the training seed")
+    parser.add_argument("--out", type=Path, default=Path("outputs/time_to_quality"))
+    args = parser.parse_args()
+    import numpy as np
+
+    from benchmarks.common import header
+
+    header()
+    presets = [args.preset, *[p for p in args.compare.split(",") if p]]
+    budget = args.budget_min * 60
+    marks = sorted({float(m) * 60 for m in args.snapshots.split(",") if float(m) * 60 < budget})
+    marks.append(budget)
+    curves = {}
+    for preset in presets:  # every training first, alone; then the evaluations, alone
+        out = args.out / preset
+        if out.exists():
+            shutil.rmtree(out)
+        curves[preset] = train_for(preset, out, budget, marks, args.seed)
+    for preset, c in curves.items():
+        for k, snap in enumerate(c["snapshots"]):
+            last = k == len(c["snapshots"]) - 1
+            t0 = time.perf_counter()
+            values = evaluate(
+                c["env"], snap["folder"], args.final_seeds if last else args.proxy_seeds
+            )
+            snap |= {"values": values, "mean": float(np.mean(values)), "std": float(np.std(values))}
+            snap["eval_s"] = time.perf_counter() - t0
+            print(f"[{preset}] {snap['minutes']:5.1f} min: {snap['mean']:.1f} ± {snap['std']:.1f}")
+    env = next(iter(curves.values()))["env"]
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "results.json").write_text(json.dumps(curves, indent=2))
+    plot(args.out / "curve.png", curves, env)
+    print(f"\n| preset | minutes | step | {QUALITY[env]} (mean ± std over seeds) | seeds |")
+    print("|---|---|---|---|---|")
+    for preset, c in curves.items():
+        for s in c["snapshots"]:
+            print(
+                f"| {preset} | {s['minutes']:.1f} | {s['step']:,} | {s['mean']:.1f} ± "
+                f"{s['std']:.1f} | {len(s['values'])} |"
+            )
+    print(f"\nwrote {args.out}/results.json and curve.png")
+
+
+if __name__ == "__main__":
+    main()
