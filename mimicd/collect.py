@@ -24,23 +24,18 @@ from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 from tqdm.auto import tqdm
 
 from mimicd import distributed
 from mimicd.config.checks import flatten, json_ready
-from mimicd.data.lerobot_io import CARD_META_PATH, LOG_PATH, read_log, write_log
+from mimicd.data.lerobot_io import CARD_META_PATH, read_log, write_log
 from mimicd.data.official import position_episode
+from mimicd.data.provenance import collect_provenance, episode_seed
 from mimicd.data.reader import read_info
 from mimicd.data.writer import MultiAgentDatasetWriter
 from mimicd.distributed import SINGLE, World
 from mimicd.envs.experts import ExpertFailure, make_expert
 from mimicd.workers import WorkerDied, ordered_map
-
-
-def episode_seed(seed: int, episode: int, attempt: int) -> int:
-    """The seed of attempt ``attempt`` of episode ``episode`` in a run with base ``seed``."""
-    return int(np.random.SeedSequence([seed, episode, attempt]).generate_state(1)[0])
 
 
 @dataclass
@@ -384,14 +379,6 @@ def _provenance(env, seed, expert, tasks, failures, command, n, group) -> dict:
     }
 
 
-def collect_provenance(root: str | Path) -> dict:
-    """What the card of a collected dataset records of its collection (env, seed, the scene and
-    expert config, ...); empty for a dataset mimicd did not collect."""
-    card = Path(root) / "meta/mimicd_card.json"
-    meta = json.loads(card.read_text()) if card.exists() else {}
-    return meta.get("provenance", {}).get("collect", {})
-
-
 TELEOP_GENERATOR = "teleop"  # a teleop session's generator: "teleop (<device>)"
 
 
@@ -411,25 +398,3 @@ def check_resumed_kind(out: Path, provenance: dict, teleoperated: bool) -> None:
         f"{out} holds {held} episodes ({provenance.get('generator')}); {adding} episodes go "
         "to a dataset of their own (recipes/merge.py combines the two)"
     )
-
-
-def collected_seeds(root: str | Path) -> set[int]:
-    """Every environment seed a collected dataset used: each episode's recorded seed and the
-    seeds of its rejected attempts before it (from ``meta/mimicd_collect.jsonl`` and the base
-    seed in the card). Empty for a dataset mimicd did not collect."""
-    root = Path(root)
-    path = root / LOG_PATH
-    if not path.exists():
-        return set()
-    made_with = collect_provenance(root)
-    base, group = made_with.get("seed"), made_with.get("start_group", 1)
-    seeds = set()
-    for line in path.read_text().splitlines():
-        if not line.strip():
-            continue
-        rec = json.loads(line)
-        seeds.add(int(rec["seed"]))
-        if base is not None:
-            start = rec["episode"] // group
-            seeds.update(episode_seed(base, start, a) for a in range(rec["attempts"]))
-    return seeds

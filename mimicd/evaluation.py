@@ -44,12 +44,7 @@ from mimicd.metrics import (
     total_variation,
 )
 from mimicd.rollout import rollout, save_trajectories
-from mimicd.tables import table
-
-PAPER = {
-    "swap": {"threshold": 2.7, "obstacles": [(10.0, 0.0, 3.9)], "sweep": (2.7, 2.25, 0.75)},
-    "road": {"threshold": 0.675, "obstacles": [], "sweep": (0.75, 0.74, 0.675, 0.5625, 0.5, 0.375)},
-}
+from mimicd.tables import PAPER, table
 
 
 def load_arrays(

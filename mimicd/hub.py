@@ -18,15 +18,13 @@ from __future__ import annotations
 
 import glob
 import os
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from mimicd.config.hub import check_repo_id
 from mimicd.errors import HubError
 
 HUB_PREFIX = "hf:"
-# user/name: what the Hub accepts for a namespace and a repo name (letters, digits, -, _, .)
-_REPO_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*/[A-Za-z0-9][A-Za-z0-9_.-]*$")
 # LeRobot's push leaves out image folders; huggingface_hub never commits .git or its cache
 DATASET_PARTS = ("README.md", "data/", "meta/", "videos/")
 
@@ -37,16 +35,6 @@ def _network_errors() -> tuple[type[BaseException], ...]:
     from huggingface_hub.errors import HfHubHTTPError, LocalEntryNotFoundError
 
     return HfHubHTTPError, LocalEntryNotFoundError, httpx.HTTPError, OSError, ValueError
-
-
-def check_repo_id(repo_id: str) -> str:
-    """``repo_id`` itself if it has the Hub's ``user/name`` form, else a :class:`ValueError`."""
-    if not isinstance(repo_id, str) or not _REPO_ID.match(repo_id) or ".." in repo_id:
-        raise ValueError(
-            f"{repo_id!r} is not a Hub repo id of the form user/name (letters, digits, '-', "
-            "'_' and '.', one '/')"
-        )
-    return repo_id
 
 
 def hub_repo(name: str | Path) -> str | None:

@@ -15,8 +15,9 @@ placement, and a seed's count swings between all and nothing).
 
 Placements are held out: placement p is drawn by environment seed ``first_placement + p``, and
 those seeds are checked against every seed the policy's training demos were collected with
-(:func:`mimicd.collect.collected_seeds`) before anything runs. Each episode also records how far
-its pot start is from the nearest demo's (``nearest_demo``, m, over both handles).
+(:func:`mimicd.data.provenance.collected_seeds`) before anything runs. Each episode also
+records how far its pot start is from the nearest demo's (``nearest_demo``, m, over both
+handles).
 """
 
 from __future__ import annotations
@@ -104,7 +105,7 @@ def demo_sides(root: Path | None) -> dict[int, str | None]:
 
 def check_held_out(placements: list[int], root: Path | None) -> None:
     """Refuse placement seeds that a training demo (or a rejected attempt) used."""
-    from mimicd.collect import collected_seeds
+    from mimicd.data.provenance import collected_seeds
 
     if root is None:
         return

@@ -15,6 +15,12 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 Results = Mapping[str, Sequence[dict]]
+# The paper's collision settings of each planar scene: the agent-agent threshold, the
+# obstacles (x, y, radius) and the thresholds of the sweep table
+PAPER = {
+    "swap": {"threshold": 2.7, "obstacles": [(10.0, 0.0, 3.9)], "sweep": (2.7, 2.25, 0.75)},
+    "road": {"threshold": 0.675, "obstacles": [], "sweep": (0.75, 0.74, 0.675, 0.5625, 0.5, 0.375)},
+}
 
 
 def _ms(values: Sequence[float], digits: int) -> str:
@@ -35,8 +41,6 @@ def _per_agent(title: str, values: Mapping[str, Sequence[Sequence[float]]]) -> l
 
 
 def _collisions(results: Results, env: str) -> list[str]:
-    from mimicd.evaluation import PAPER
-
     p = PAPER[env]
     head = (
         "| method | seeds | agent | obstacle | total |"

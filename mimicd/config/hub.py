@@ -2,9 +2,21 @@
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
-from mimicd.hub import check_repo_id
+# user/name: what the Hub accepts for a namespace and a repo name (letters, digits, -, _, .)
+_REPO_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*/[A-Za-z0-9][A-Za-z0-9_.-]*$")
+
+
+def check_repo_id(repo_id: str) -> str:
+    """``repo_id`` itself if it has the Hub's ``user/name`` form, else a :class:`ValueError`."""
+    if not isinstance(repo_id, str) or not _REPO_ID.match(repo_id) or ".." in repo_id:
+        raise ValueError(
+            f"{repo_id!r} is not a Hub repo id of the form user/name (letters, digits, '-', "
+            "'_' and '.', one '/')"
+        )
+    return repo_id
 
 
 def _one_of(cfg, what: str) -> None:

@@ -26,7 +26,7 @@ a local solver keeps the guess's homotopy class (side of the obstacle, who passe
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from typing import Protocol
 
 import numpy as np
@@ -34,24 +34,11 @@ import numpy as np
 from mimicd.config import ROLLOUT_ENVS
 from mimicd.data.schema import AgentSpec, DatasetSpec
 from mimicd.envs import tasks as T
+from mimicd.envs.demo import Demo, ExpertFailure
 from mimicd.envs.trajopt import Problem, fit_guess, solve
 from mimicd.modes import SWAP_MODES, swap_mode_task, swap_modes
 
 XY = ("x", "y")
-
-
-class ExpertFailure(RuntimeError):
-    """The expert could not produce a valid demonstration for this seed."""
-
-
-@dataclass
-class Demo:
-    paths: np.ndarray | None  # [N, T, 2] positions (navigation), or None with ``arrays``
-    task: str  # the episode's task text (its mode)
-    info: dict = field(default_factory=dict)  # solver statistics, etc.
-    # the episode as MultiAgentDatasetWriter.add_episode takes it (state, action, goal,
-    # environment_state); None: derived from ``paths`` (mimicd.data.official.position_episode)
-    arrays: dict | None = None
 
 
 class Expert(Protocol):

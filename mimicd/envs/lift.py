@@ -301,7 +301,7 @@ def _xyzw(quats):
 def collected_config(root, **overrides) -> LiftConfig:
     """The :class:`LiftConfig` a lift dataset at ``root`` was collected with (its card records
     it; the defaults where it does not), with ``overrides``. The camera is not carried over."""
-    from mimicd.collect import collect_provenance
+    from mimicd.data.provenance import collect_provenance
 
     made = (collect_provenance(root).get("config") or {}).get("lift", {})
     fields = {k: v for k, v in made.items() if k not in ("camera", "image_size")}

@@ -33,7 +33,7 @@ from tensordict import TensorDict
 
 from mimicd import keys
 from mimicd.data.schema import AgentSpec, Camera, DatasetSpec, Scene
-from mimicd.envs.experts import Demo
+from mimicd.envs.demo import Demo, ExpertFailure
 from mimicd.envs.lift import (
     GRASP_ORIENTATION,
     LiftConfig,
@@ -273,7 +273,7 @@ HANDLES = tuple(f"handle{h}_{c}" for h in (0, 1) for c in "xyz")
 class LiftDemonstrator:
     """The collector's source of lift demos (:class:`mimicd.envs.experts.Expert`): episode i is
     scripted in mode ``i mod 2``, scored by :func:`mimicd.metrics.lift_success`, and rejected
-    (:class:`~mimicd.envs.experts.ExpertFailure`) unless it succeeds overall on its mode's side.
+    (:class:`~mimicd.envs.demo.ExpertFailure`) unless it succeeds overall on its mode's side.
 
     Frames: T = ``LiftConfig.steps`` states at 20 Hz; ``action`` at t is the command sent at t
     (the last frame repeats the one before). The recorded task is the mode. With a
@@ -316,7 +316,6 @@ class LiftDemonstrator:
         return len(self.tasks)
 
     def demonstrate(self, episode: int, seed: int) -> Demo:
-        from mimicd.envs.experts import ExpertFailure
         from mimicd.metrics import lift_success
 
         mode = self.tasks[episode % len(self.tasks)]

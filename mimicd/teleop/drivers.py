@@ -95,9 +95,9 @@ class PlanarDriver:
 
     def score(self) -> dict:
         """Collisions at the paper's thresholds, and the swap's coordination mode."""
-        from mimicd.evaluation import PAPER
         from mimicd.metrics import count_collisions, goal_reached
         from mimicd.modes import swap_modes
+        from mimicd.tables import PAPER
 
         trajs = np.stack(self.positions, axis=1)[None]  # [1, N, T, 2]
         paper = PAPER[self.name]

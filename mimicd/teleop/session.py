@@ -32,13 +32,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mimicd.collect import (
-    TELEOP_GENERATOR,
-    check_resumed_kind,
-    collect_provenance,
-    episode_seed,
-)
+from mimicd.collect import TELEOP_GENERATOR, check_resumed_kind
 from mimicd.data.lerobot_io import read_log, write_log
+from mimicd.data.provenance import collect_provenance, episode_seed
 from mimicd.data.writer import MultiAgentDatasetWriter
 from mimicd.teleop.devices import Command
 
