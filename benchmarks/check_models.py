@@ -23,8 +23,9 @@ import time
 from pathlib import Path
 
 from benchmarks.common import header
+from mimicd.card_check import NoCardEvaluation, check_card
 from mimicd.hardware import cpu_kind, describe
-from mimicd.pretrained import NoCardEvaluation, check_card, is_pretrained
+from mimicd.pretrained import is_pretrained
 
 
 def main(argv: list[str]) -> int:

@@ -19,7 +19,7 @@ from mimicd.config import ExportConfig
 
 
 def main(cfg: ExportConfig):
-    from mimicd.pretrained import export  # torch: imported where the work starts, not for --help
+    from mimicd.export import export  # torch: imported where the work starts, not for --help
 
     out = export(cfg.run, cfg.out, ema=cfg.ema, overwrite=cfg.overwrite, dataset=cfg.dataset)
     print(f"wrote {out}: " + ", ".join(sorted(p.name for p in out.iterdir())))

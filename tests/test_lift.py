@@ -582,7 +582,9 @@ def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path, capsys
     assert (out / "videos" / f"placement{cfg.first_placement}_seed1.mp4").stat().st_size > 1000
     assert len(list((out / "videos").iterdir())) == 1
 
-    from mimicd.pretrained import CARD, check_card, export
+    from mimicd.card_check import check_card
+    from mimicd.export import export
+    from mimicd.pretrained import CARD
 
     folder = export(run_dir, tmp_path / "pretrained")  # a shipped-model folder, and its card
     evaluate = recipe("recipes/evaluate.py")  # in process: a subprocess costs its imports again

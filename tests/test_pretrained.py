@@ -53,7 +53,7 @@ def test_a_folder_holds_json_safetensors_and_a_card_and_loads_as_the_runs_ema(tr
 
 
 def test_an_unevaluated_card_gives_the_evaluation_command_of_its_scene(exported):
-    from mimicd.pretrained import model_card
+    from mimicd.cards import model_card
 
     config = json.loads((exported / "config.json").read_text())
     planar = model_card(config, exported, env="swap")
@@ -94,7 +94,7 @@ def test_export_can_name_where_the_runs_demos_now_are_and_refuses_other_demos(tr
 def test_export_checks_a_fine_tunes_moved_demos_against_its_own_not_its_inits(
     trained, exported, tmp_path
 ):
-    from mimicd.pretrained import moved_dataset
+    from mimicd.export import moved_dataset
 
     export = recipe("recipes/export.py")["main"]
     demos = tmp_path / "outputs" / "other"  # the same agents and features, other frames
@@ -352,7 +352,8 @@ def test_an_evaluation_written_into_the_card_is_reproduced_and_a_changed_one_is_
 ):
     from huggingface_hub import ModelCard
 
-    from mimicd.pretrained import NoCardEvaluation, card_evaluation, check_card
+    from mimicd.card_check import NoCardEvaluation, check_card
+    from mimicd.pretrained import card_evaluation
 
     with pytest.raises(NoCardEvaluation, match="records no evaluation"):
         check_card(exported, echo=lambda _: None)  # exported, not yet evaluated
@@ -382,14 +383,9 @@ def test_a_card_made_on_another_cpu_kind_records_this_kinds_results_and_checks_a
 ):
     from huggingface_hub import ModelCard
 
+    from mimicd.card_check import check_card, record_other_cpu, results_for_cpu
     from mimicd.hardware import cpu_kind, describe
-    from mimicd.pretrained import (
-        card_evaluation,
-        check_card,
-        record_other_cpu,
-        results_for_cpu,
-        write_evaluation,
-    )
+    from mimicd.pretrained import card_evaluation, write_evaluation
 
     folder, _ = carded(exported, tmp_path / "elsewhere")
     card = card_evaluation(folder)

@@ -1,0 +1,213 @@
+"""The model card of a pretrained-policy folder (its ``README.md``): what trained it, on what,
+for how long, its results as tables and as Hub ``model-index`` metadata, and the command that
+reproduces them. Text only: :mod:`mimicd.pretrained` writes it into a folder,
+:mod:`mimicd.card_check` checks it against a fresh evaluation.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from mimicd.hardware import precision_name
+
+LABELS = {"bc": "MLP BC", "magail": "MA-GAIL", "centralized": "Centralized diffusion"}
+
+
+def label(run: dict) -> str:
+    """The method's name as the paper writes it."""
+    policy = run["policy"]
+    if policy["method"] == "diffusion":
+        return "MIMIC-D" if policy["observation"]["other_states"] else "Vanilla diffusion"
+    return LABELS.get(policy["method"], policy["method"])
+
+
+def model_card(
+    config: dict, out: Path, evaluation: dict | None = None, env: str | None = None
+) -> str:
+    """The README of a pretrained folder (``config``: its config.json): training data, budget,
+    wall time and, with ``evaluation`` (:func:`write_evaluation`), the results, both as tables
+    and as Hub ``model-index`` metadata, and the command that reproduces them. Without an
+    evaluation, the command that makes one for ``env`` (the scene the data was recorded in)."""
+    from huggingface_hub import EvalResult, ModelCardData
+
+    run, history = config["run"], config.get("history", [])
+    policy, train = run["policy"], run["train"]
+    name = label(run)
+    seconds = [h["seconds"] for h in history if h.get("seconds")]
+    datasets = {h["dataset"] for h in history if h.get("dataset")}
+    wall = f"{sum(seconds) / 3600:.2f} h" if seconds and len(seconds) == len(history) else None
+    extra = {}
+    results = []
+    if evaluation is not None:
+        extra["mimicd_evaluation"] = evaluation
+        seeds = len(evaluation["results"])
+        for metric, value in evaluation_metrics(evaluation).items():
+            results.append(
+                EvalResult(
+                    task_type="robotics",
+                    dataset_type=f"mimicd/{evaluation['env']}",
+                    dataset_name=f"{evaluation['env']} ({seeds} seeds x "
+                    f"{evaluation['results'][0]['episodes']} episodes)",
+                    metric_type=metric,
+                    metric_name=metric,
+                    metric_value=value,
+                )
+            )
+    data = ModelCardData(
+        library_name="mimicd",
+        pipeline_tag="robotics",
+        tags=["mimicd", "multi-agent", "imitation-learning", policy["method"]],
+        model_name=f"{name} ({out.name})",
+        eval_results=results or None,
+        **extra,
+    )
+    lines = [
+        "---",
+        data.to_yaml(),
+        "---",
+        "",
+        f"# {name}, trained with mimicd",
+        "",
+        *(
+            [
+                "One policy over all agents' plans, conditioned on their joint state: it needs",
+                "communication at execution, and serves as a reference, not as a deployed policy.",
+            ]
+            if policy["method"] == "centralized"
+            else [
+                "One policy per agent, each planning from its own local observation only",
+                "(decentralized): no agent sees another's plan or talks to it.",
+            ]
+        ),
+        "",
+        f"- training data: `{run['dataset']}`"
+        + (" (the last run's; each run's below)" if len(datasets) > 1 else "")
+        + (
+            " (the official MIMIC-D demonstrations, imported with `recipes/convert.py`)"
+            if str(run["dataset"]).startswith("official:")
+            else ""
+        ),
+        f"- method: `{policy['method']}`, observing {observed(policy['observation'])}",
+        f"- budget: {config.get('trained_steps', 0):,} optimizer steps of batch "
+        f"{train['batch_size']} per agent, seed {train['seed']}, "
+        f"precision {precision_name(train['amp'])}"
+        + (" (the last run's)" if len(history) > 1 else ""),
+        f"- training wall time: {wall or 'not recorded for every run'}",
+        "- weights: the EMA" if train.get("ema_decay", 0) > 0 else "- weights: the trained ones",
+    ]
+    if len(history) > 1:
+        lines += ["", "Trained in runs, each continued from the folder the one before made:", ""]
+        lines += [
+            f"{i}. {h['steps']:,} steps"
+            + (f" in {h['seconds'] / 3600:.2f} h" if h.get("seconds") else "")
+            + (f" from `{h['init_from']}`" if h.get("init_from") else "")
+            + (f" on `{h['dataset']}`" if h.get("dataset") else "")
+            + (f", precision {precision_name(h['amp'])}" if h.get("amp") else "")
+            for i, h in enumerate(history, 1)
+        ]
+    lines += ["", "## Results", ""]
+    if evaluation is None:
+        official = str(run["dataset"]).startswith("official:")
+        lines += [
+            "Not evaluated yet. Evaluate it and write the results into this card:",
+            "",
+            "```bash",
+            f"uv run python recipes/evaluate.py --checkpoint {out} \\",
+            *(
+                ["    --env lift --seeds 0,1,2 --lift.placements 20 --lift.workers 2 --card true"]
+                if env == "lift"
+                else [
+                    "    --seeds 0,10,20,30,40,50,60,70,80,90 --card true \\",
+                    f"    --reference {'official' if official else run['dataset']}",
+                ]
+            ),
+            "```",
+            "",
+        ]
+        return "\n".join(lines)
+    if evaluation["env"] == "lift":
+        lift = evaluation["lift"]
+        against = (
+            f"{lift['placements']} held-out pot placements (environment seeds "
+            f"{lift['first_placement']}…) per seed"
+        )
+    else:
+        against = f"EMD against {evaluation['reference']}"
+    lines += [
+        f"{evaluation['env']}, seeds {','.join(str(r['seed']) for r in evaluation['results'])}, "
+        f"{against}; planning in {precision_name(evaluation['rollout']['amp'])}, "
+        f"compiled {evaluation['rollout']['compile']}; "
+        f"{evaluation['seconds']:.0f} s on {evaluation['machine']}.",
+        "",
+        evaluation["table"].strip(),
+        "",
+        "Reproduce these numbers (the same seeds give the same episodes on a machine of the "
+        "same kind; for a copy pulled from the Hub, `--checkpoint hf:USER/NAME`):",
+        "",
+        "```bash",
+        evaluation["command"],
+        "```",
+        "",
+        *other_cpus_section(evaluation),
+    ]
+    return "\n".join(lines)
+
+
+def other_cpus_section(evaluation: dict) -> list[str]:
+    """The card's lines for the same command's results on other CPU kinds (none without any):
+    a table of the headline numbers on each kind, the card's own first."""
+    others = evaluation.get("other_cpus", [])
+    if not others:
+        return []
+    from mimicd.hardware import cpu_kind
+
+    runs = [evaluation, *others]
+    metrics = [evaluation_metrics(evaluation | {"results": r["results"]}) for r in runs]
+    names = list(metrics[0])
+    lines = [
+        "### The same command on other CPU kinds",
+        "",
+        "Floating-point kernels differ between CPU kinds (bf16 on AMX or AVX-512-BF16 against "
+        "emulated bf16; fp32 on AVX-512 against AVX2), so the same seeds give slightly "
+        "different episodes on another kind, and the same ones again on the same kind. "
+        "`benchmarks.check_models` compares a new evaluation with the results of its own "
+        "CPU kind:",
+        "",
+        "| CPU | seconds | " + " | ".join(names) + " |",
+        "|---" * (len(names) + 2) + "|",
+    ]
+    for i, (run, values) in enumerate(zip(runs, metrics, strict=True)):
+        cpu = cpu_kind(run["machine"]) + (" (this card's)" if i == 0 else "")
+        cells = [f"{values[n]:g}" for n in names]
+        lines.append(f"| {cpu} | {run['seconds']:.0f} | " + " | ".join(cells) + " |")
+    return [*lines, ""]
+
+
+def observed(observation: dict) -> str:
+    parts = {
+        "own_state": "its own state",
+        "other_states": "the other agents' states",
+        "own_goal": "its goal",
+        "environment_state": "the environment state",
+        "environment_start": "the environment state at the episode's start",
+    }
+    return ", ".join(v for k, v in parts.items() if observation.get(k)) or "nothing"
+
+
+def evaluation_metrics(evaluation: dict) -> dict[str, float]:
+    """The headline numbers of an evaluation, means over its seeds (rounded as the card shows
+    them): total / agent / obstacle collisions and the EMD of each agent; for the lift, the
+    lifts and overall successes."""
+    import numpy as np
+
+    rs = evaluation["results"]
+    if evaluation["env"] == "lift":
+        return {k: round(float(np.mean([r[k] for r in rs])), 2) for k in ("lifts", "overall")}
+    out = {
+        f"{k} collisions": round(float(np.mean([r["collisions"][k] for r in rs])), 2)
+        for k in ("total", "agent", "obstacle")
+    }
+    if rs[0].get("emd") is not None:
+        for i, _ in enumerate(rs[0]["emd"]):
+            out[f"EMD agent_{i}"] = round(float(np.mean([r["emd"][i] for r in rs])), 4)
+    return out
