@@ -250,18 +250,12 @@ def load_latest_good(ckpt: Checkpoint, directory: str | Path) -> tuple[Path, dic
     raise CheckpointError(f"every checkpoint in {directory} is corrupt: " + "; ".join(reasons))
 
 
-def resolve_checkpoint(path: str | Path) -> Path:
-    """A checkpoint file, the newest one in a run folder / its ``checkpoints`` folder, a
-    pretrained-policy folder, or ``hf:USER/NAME`` (a pretrained policy on the Hub, pulled into
-    the HF cache)."""
-    from mimicd.hub import hub_repo, pull_policy
-    from mimicd.pretrained import is_pretrained
-
-    repo = hub_repo(path)
-    if repo is not None:
-        return pull_policy(repo)
+def newest_checkpoint(path: str | Path) -> Path:
+    """A checkpoint file as it is, or the newest readable one in a run folder or its
+    ``checkpoints`` folder (:func:`mimicd.sources.resolve_checkpoint` also takes pretrained
+    folders and ``hf:USER/NAME``)."""
     path = Path(path)
-    if path.is_file() or is_pretrained(path):
+    if path.is_file():
         return path
     for d in (path / "checkpoints", path):
         found = checkpoints(d)
@@ -271,18 +265,14 @@ def resolve_checkpoint(path: str | Path) -> Path:
     raise CheckpointError(f"{path} is neither a checkpoint file nor a folder holding checkpoints")
 
 
-def read_run(path: str | Path) -> tuple[dict, dict, dict]:
-    """The JSON parts of a checkpoint: ``(config, dataset, trainer)``.
+def read_checkpoint(path: str | Path) -> tuple[dict, dict, dict]:
+    """The JSON parts of a checkpoint file: ``(config, dataset, trainer)``.
 
     ``config`` is the resolved run config (:func:`mimicd.config.to_dict` of a
     :class:`~mimicd.config.TrainRunConfig`), ``dataset`` holds ``spec`` and ``stats``,
     ``trainer`` the step reached. Raises :class:`CheckpointError` for a file of another
-    :data:`FORMAT_VERSION`. A pretrained-policy folder (:mod:`mimicd.pretrained`) is read too.
+    :data:`FORMAT_VERSION`. (:func:`mimicd.sources.read_run` reads pretrained folders too.)
     """
-    from mimicd.pretrained import is_pretrained, read_pretrained
-
-    if is_pretrained(path):
-        return read_pretrained(path)
     config, dataset, trainer, version = {}, {}, {}, {}
     ckpt = Checkpoint(
         format="archive", config=config, dataset=dataset, trainer=trainer, format_version=version
@@ -344,31 +334,11 @@ def stats_from_json(d: dict) -> TensorDict:
     return td
 
 
-def load_components(path: str | Path, **modules) -> None:
-    """Load the stored components named by the keywords (e.g. ``policy=``, ``ema=``) into the
-    given modules; nothing else of the checkpoint is read. A pretrained-policy folder holds one
-    set of weights (the EMA, where the run kept one), which every module gets."""
-    from mimicd.pretrained import is_pretrained, load_pretrained_weights
-
-    if is_pretrained(path):
-        load_pretrained_weights(path, *modules.values())
-        return
+def load_parts(path: str | Path, **modules) -> None:
+    """Load the stored components of checkpoint file ``path`` named by the keywords (e.g.
+    ``policy=``, ``ema=``) into the given modules; nothing else of the checkpoint is read."""
     ckpt = Checkpoint(format="archive", **_strict(modules))
     load_checkpoint(ckpt, path, components=list(modules))
-
-
-def load_weights(path: str | Path, policy: torch.nn.Module, ema: torch.nn.Module | None = None):
-    """Load the trained weights of checkpoint ``path`` into ``policy`` (and its EMA copy).
-
-    ``ema`` (an ``AveragedModel`` of ``policy``) gets the checkpoint's EMA, or a copy of the
-    loaded weights when that run kept none. Optimizer, schedule and RNG states are not read.
-    """
-    config, _, _ = read_run(path)
-    saved_ema = config.get("train", {}).get("ema_decay", 0) > 0
-    parts = {"policy": policy} | ({"ema": ema} if ema is not None and saved_ema else {})
-    load_components(path, **parts)
-    if ema is not None and not saved_ema:
-        ema.module.load_state_dict(policy.state_dict())
 
 
 class Checkpointer:

@@ -127,8 +127,9 @@ def expert_set(reference: str, env: str, datasets: Sequence[str] = ()):
     ``datasets/<env>_expert``; where none of them is at hand EMD is skipped, and the name says
     why. ``auto`` never reaches the network.
     """
-    from mimicd.data import DatasetError, resolve_dataset
+    from mimicd.data import DatasetError
     from mimicd.reference import ENV_VAR, reference_dir, require_reference_dir
+    from mimicd.sources import resolve_dataset
 
     if reference == "none":
         return None, "none"

@@ -5,10 +5,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from mimicd.checkpoint import resolve_checkpoint, stats_to_json
+from mimicd.checkpoint import stats_to_json
 from mimicd.data import DatasetError, compute_stats, load, read_info
 from mimicd.pretrained import Origin, is_pretrained
 from mimicd.run import load_policy
+from mimicd.sources import resolve_checkpoint
 
 
 def export(

@@ -1,4 +1,4 @@
-"""Sharing on the Hugging Face Hub: push a dataset or a pretrained policy, pull one back.
+"""Sharing on the Hugging Face Hub: push a dataset or a pretrained policy.
 
 Datasets go through LeRobot's own ``LeRobotDataset.push_to_hub`` (its card, tags, license and
 codebase-version tag); pretrained-policy folders (:mod:`mimicd.pretrained`) through
@@ -9,38 +9,30 @@ metadata are fixed. :func:`push` then checks that the Hub can be reached with a 
 first request that writes, and uploads exactly the planned files (each passed as its own
 ``allow_patterns`` entry).
 
-Pulling downloads into the Hugging Face cache (``HF_HUB_CACHE``) with ``snapshot_download`` and
-loads from there; a repo already in the cache loads offline. Recipes and configs name a Hub repo
-as ``hf:USER/NAME`` wherever they take a dataset or a policy folder.
+Pulling is :mod:`mimicd.downloads` (its functions are importable from here too).
 """
 
 from __future__ import annotations
 
 import glob
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from mimicd import pretrained
 from mimicd.config.hub import check_repo_id
+from mimicd.data import load
+from mimicd.data.lerobot_io import card_fields
+from mimicd.downloads import (  # noqa: F401  (the pull side, importable from here as before)
+    DATASET_PARTS,
+    HUB_PREFIX,
+    _network_errors,
+    hub_repo,
+    offline,
+    pull_dataset,
+    pull_policy,
+)
 from mimicd.errors import HubError
-
-HUB_PREFIX = "hf:"
-# LeRobot's push leaves out image folders; huggingface_hub never commits .git or its cache
-DATASET_PARTS = ("README.md", "data/", "meta/", "videos/")
-
-
-def _network_errors() -> tuple[type[BaseException], ...]:
-    """What a Hub request raises when the Hub refuses it or cannot be reached."""
-    import httpx
-    from huggingface_hub.errors import HfHubHTTPError, LocalEntryNotFoundError
-
-    return HfHubHTTPError, LocalEntryNotFoundError, httpx.HTTPError, OSError, ValueError
-
-
-def hub_repo(name: str | Path) -> str | None:
-    """The repo id of ``hf:USER/NAME`` (checked), or None for anything else."""
-    text = str(name)
-    return check_repo_id(text[len(HUB_PREFIX) :]) if text.startswith(HUB_PREFIX) else None
+from mimicd.run import load_policy
 
 
 @dataclass
@@ -107,9 +99,6 @@ def plan_dataset(
     from lerobot.datasets.io_utils import load_info
     from lerobot.datasets.utils import create_lerobot_dataset_card
 
-    from mimicd.data import load
-    from mimicd.data.lerobot_io import card_fields
-
     folder = Path(folder)
     check_repo_id(repo_id)
     if not (folder / "meta/info.json").is_file():
@@ -128,9 +117,6 @@ def plan_policy(folder: str | Path, repo_id: str, private: bool | None = None) -
     rebuilt from them (so what is shared loads)."""
     from huggingface_hub import ModelCard
 
-    from mimicd import pretrained
-    from mimicd.run import load_policy
-
     folder = Path(folder)
     check_repo_id(repo_id)
     if not pretrained.is_pretrained(folder):
@@ -144,14 +130,6 @@ def plan_policy(folder: str | Path, repo_id: str, private: bool | None = None) -
         raise ValueError(f"{folder} lacks {missing}; re-export it with recipes/export.py")
     card = ModelCard.load(folder / pretrained.CARD).data.to_dict()
     return Upload("policy", repo_id, folder, list(pretrained.FILES), card, private)
-
-
-def offline() -> bool:
-    """Whether Hub access is switched off (``HF_HUB_OFFLINE``, read now, not at import)."""
-    from huggingface_hub import constants
-
-    flag = os.environ.get("HF_HUB_OFFLINE") or os.environ.get("TRANSFORMERS_OFFLINE") or ""
-    return constants.HF_HUB_OFFLINE or flag.upper() in {"1", "ON", "YES", "TRUE"}
 
 
 def preflight(upload: Upload, token: str | None = None) -> str:
@@ -201,43 +179,3 @@ def push(upload: Upload, token: str | None = None) -> str:
     except _network_errors() as e:
         raise HubError(f"pushing {upload.folder} to {upload.repo_id} failed: {e}") from e
     return upload.url
-
-
-def _download(repo_id: str, repo_type: str, revision: str | None, patterns=None) -> Path:
-    from huggingface_hub import snapshot_download
-
-    check_repo_id(repo_id)
-    try:
-        path = snapshot_download(
-            repo_id, repo_type=repo_type, revision=revision, allow_patterns=patterns
-        )
-    except _network_errors() as e:
-        why = (
-            "HF_HUB_OFFLINE is set, so it cannot be downloaded"
-            if offline()
-            else "it cannot be downloaded from the Hub"
-        )
-        raise HubError(
-            f"the {repo_type} {repo_id!r} is not in the Hugging Face cache and {why} "
-            f"({type(e).__name__}: {e})"
-        ) from e
-    return Path(path)
-
-
-def pull_policy(repo_id: str, revision: str | None = None) -> Path:
-    """A pretrained-policy folder from the Hub (its four files only), in the HF cache."""
-    from mimicd import pretrained
-
-    path = _download(repo_id, "model", revision, list(pretrained.FILES))
-    if not pretrained.is_pretrained(path):
-        raise HubError(f"{repo_id!r} is not a mimicd pretrained policy (no config.json/weights)")
-    return path
-
-
-def pull_dataset(repo_id: str, revision: str | None = None) -> Path:
-    """A dataset from the Hub, in the HF cache, verified (checksums, frames) before use."""
-    from mimicd.data import read_info
-
-    path = _download(repo_id, "dataset", revision, list(DATASET_PARTS))
-    read_info(path)
-    return path

@@ -45,7 +45,7 @@ from mimicd.workers import ordered_map
 def training_dataset(run: TrainRunConfig) -> Path | None:
     """The local folder of the dataset a run trained on, or None where it is not at hand (a
     dataset on the Hub is not downloaded for an evaluation)."""
-    from mimicd.data import resolve_dataset
+    from mimicd.sources import resolve_dataset
 
     if str(run.dataset).startswith("hf:"):
         return None

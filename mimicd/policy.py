@@ -75,7 +75,8 @@ class MultiAgentPolicy(nn.Module):
         """A trained policy from a pretrained-policy folder (:mod:`mimicd.pretrained`), a run
         folder or checkpoint, or a Hugging Face Hub repo id (``USER/NAME`` that is not a local
         path, or ``hf:USER/NAME``; downloaded once into the HF cache, then loaded from it)."""
-        from mimicd.hub import HUB_PREFIX, HubError, pull_policy
+        from mimicd.downloads import HUB_PREFIX, pull_policy
+        from mimicd.errors import HubError
         from mimicd.run import load_policy
 
         text = str(path_or_repo_id)

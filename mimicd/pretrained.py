@@ -157,7 +157,7 @@ def _json(path: Path) -> dict:
 
 
 def read_pretrained(path: str | Path) -> tuple[dict, dict, dict]:
-    """``(run config, dataset, trainer)`` of a folder, as :func:`mimicd.checkpoint.read_run`
+    """``(run config, dataset, trainer)`` of a folder, as :func:`mimicd.checkpoint.read_checkpoint`
     gives them for a checkpoint."""
     path = Path(path)
     config = _json(path / CONFIG)

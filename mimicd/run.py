@@ -30,9 +30,6 @@ from mimicd import distributed, keys
 from mimicd.checkpoint import (
     Checkpointer,
     CheckpointError,
-    load_components,
-    read_run,
-    resolve_checkpoint,
     stats_from_json,
 )
 from mimicd.config import (
@@ -44,13 +41,14 @@ from mimicd.config import (
     from_dict,
     to_dict,
 )
-from mimicd.data import compute_stats, load, read_info, resolve_dataset
+from mimicd.data import compute_stats, load, read_info
 from mimicd.data.schema import DatasetSpec
 from mimicd.data.windows import WindowSampler, start_weights
 from mimicd.factory import make_policy
 from mimicd.hardware import describe, resolve_amp, resolve_compile
 from mimicd.policy import MultiAgentPolicy
 from mimicd.pretrained import Origin, is_pretrained, record_lineage, run_origin
+from mimicd.sources import load_components, read_run, resolve_checkpoint, resolve_dataset
 from mimicd.trainer import Trainer, resolve_device
 
 # What a fine-tune (``init_from``) may change of the policy settings: how the loss is shaped and

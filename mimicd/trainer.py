@@ -41,7 +41,7 @@ from torch.optim.swa_utils import AveragedModel
 from tqdm.auto import tqdm
 
 from mimicd import distributed
-from mimicd.checkpoint import Checkpointer, generators_state, load_weights, resolve_checkpoint
+from mimicd.checkpoint import Checkpointer, generators_state
 from mimicd.config import TrainConfig, WandbConfig
 from mimicd.data.windows import WindowSampler
 from mimicd.distributed import SINGLE, World
@@ -49,6 +49,7 @@ from mimicd.hardware import available_cores, resolve_amp, resolve_compile
 from mimicd.nn import MLP, DiT
 from mimicd.policy import MultiAgentPolicy
 from mimicd.pretrained import training_seconds
+from mimicd.sources import load_weights, resolve_checkpoint
 
 
 def resolve_device(name: str) -> torch.device:

@@ -114,9 +114,10 @@ def emd_by_mode(cfg: DiagnoseConfig) -> None:
 def main(cfg: DiagnoseConfig) -> None:
     import torch
 
-    from mimicd.data import load, resolve_dataset
+    from mimicd.data import load
     from mimicd.hardware import available_cores
     from mimicd.run import load_policy
+    from mimicd.sources import resolve_dataset
 
     torch.set_num_threads(cfg.threads or available_cores())
     if cfg.diagnostic == "meetings":

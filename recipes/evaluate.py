@@ -178,7 +178,7 @@ def card_record(cfg: EvaluateConfig, ev, execution: dict, text: str) -> dict:
 def policy_env(checkpoint: str, given: str | None = None) -> str:
     """The environment a policy was trained for: the scene stored with it, else that of its
     dataset. ``given`` (``--env``) is refused where the stored scene is another one."""
-    from mimicd.checkpoint import read_run, resolve_checkpoint
+    from mimicd.sources import read_run, resolve_checkpoint
 
     config, stored, _ = read_run(resolve_checkpoint(checkpoint))
     trained = stored["spec"].get("scene", {}).get("env")
@@ -195,7 +195,8 @@ def policy_env(checkpoint: str, given: str | None = None) -> str:
 def dataset_env(dataset: str) -> str:
     """The environment (swap | road | lift) of the scene a run's dataset was recorded in
     (a local folder only: telling the environment never downloads a dataset)."""
-    from mimicd.data import read_info, resolve_dataset
+    from mimicd.data import read_info
+    from mimicd.sources import resolve_dataset
 
     if str(dataset).startswith("hf:"):
         raise ValueError(

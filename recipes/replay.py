@@ -62,8 +62,8 @@ def _seed(root: Path, episode: int) -> int:
 
 def main(cfg: ReplayConfig):
     from mimicd.data import load, read_info
-    from mimicd.data.official import resolve_dataset
     from mimicd.data.schema import DatasetSpec
+    from mimicd.sources import resolve_dataset
 
     root = resolve_dataset(cfg.dataset)
     info = read_info(root)

@@ -97,9 +97,9 @@ def train_or_reuse(rc: TrainRunConfig, out: Path) -> tuple[float, str]:
     the end; an interrupted one is continued); returns the training wall time (nan when
     reused) and what was done. A Ctrl-C (or SIGTERM) stops the recipe once the step in
     progress is saved: nothing half-trained is evaluated."""
-    from mimicd.checkpoint import read_run, resolve_checkpoint
     from mimicd.factory import make_policy
     from mimicd.run import differing_settings, make_dataset, make_trainer, prepare_output
+    from mimicd.sources import read_run, resolve_checkpoint
 
     if (out / "checkpoints").is_dir() and any((out / "checkpoints").iterdir()):
         if (section := differing_settings(out, rc, ("dataset", "policy", "train"))) is not None:

@@ -40,8 +40,8 @@ from mimicd.config import TrainRunConfig
 
 
 def write_config(cfg: TrainRunConfig) -> None:
-    from mimicd.data import resolve_dataset
     from mimicd.run import prepare_output
+    from mimicd.sources import resolve_dataset
 
     out = prepare_output(cfg)
     if not cfg.resume:  # a resumed run keeps the config it was started with

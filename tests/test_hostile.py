@@ -117,7 +117,7 @@ def test_unreadable_checkpoints_are_logged_and_all_corrupt_is_said(trained, tmp_
     assert f"skipping {files[-1]}: its manifest cannot be read" in caplog.text
     files[0].write_bytes(b"not a zip")
     with pytest.raises(CheckpointError, match=r"every checkpoint in .* is corrupt"):
-        ckpt_io.resolve_checkpoint(folder)
+        ckpt_io.newest_checkpoint(folder)
     cp = ckpt_io.make_checkpoint(policy=torch.nn.Linear(1, 1))
     with pytest.raises(CheckpointError, match=r"is corrupt: \['checkpoint-"):
         ckpt_io.load_latest_good(cp, folder)

@@ -15,10 +15,11 @@ import pytest
 from conftest import REPO, make_spec, recipe, write_dataset
 
 from mimicd.config import ExportConfig, PullConfig, PushConfig
-from mimicd.data import DatasetError, load, resolve_dataset
+from mimicd.data import DatasetError, load
 from mimicd.hub import HubError, check_repo_id, plan_dataset, plan_policy, pull_policy, push
 from mimicd.policy import MultiAgentPolicy
 from mimicd.pretrained import FILES
+from mimicd.sources import resolve_dataset
 
 
 @pytest.fixture(scope="module")

@@ -99,8 +99,9 @@ def test_missing_or_bad_official_files(reference, tmp_path):
 def test_official_prefix_imports_once_into_one_cache_whatever_the_directory(
     reference, tmp_path, monkeypatch
 ):
-    from mimicd.data import official_cache, resolve_dataset
+    from mimicd.data import official_cache
     from mimicd.reference import ENV_VAR
+    from mimicd.sources import resolve_dataset
 
     monkeypatch.setenv("MIMICD_CACHE", str(tmp_path / "cache"))
     monkeypatch.setenv(ENV_VAR, str(reference))

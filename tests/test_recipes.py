@@ -211,8 +211,8 @@ def test_ctrl_c_stops_after_the_step_in_progress_and_saves_it_and_stopped_time_i
     from conftest import REPO, make_spec, write_dataset
 
     from mimicd import run as runs
-    from mimicd.checkpoint import resolve_checkpoint
     from mimicd.config import TrainRunConfig, from_dict
+    from mimicd.sources import resolve_checkpoint
 
     write_dataset(tmp_path / "ds", make_spec(2), [30, 40])
     out = tmp_path / "run"

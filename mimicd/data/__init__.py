@@ -5,7 +5,8 @@ Public API (stable names):
 * :func:`load` — a dataset folder -> TensorDict with batch ``[frames]``
 * :func:`read_info` — agents, tasks and episode lengths of a dataset folder
 * :func:`import_official` — official MIMIC-D ``.npy`` files -> a new dataset
-* :func:`resolve_dataset` — a folder, or ``official:<env>`` (imported once, then reused)
+* :func:`resolve_official` — a folder, or ``official:<env>`` (imported once, then reused);
+  :func:`mimicd.sources.resolve_dataset` also takes ``hf:USER/NAME``
 * :func:`official_cache` — where ``official:<env>`` imports go (``$MIMICD_CACHE/official``)
 * :func:`to_hdf5` / :func:`from_hdf5` — robomimic-layout HDF5 interop
 * :func:`seal` / :func:`verify` — per-file checksums that make a damaged file an error
@@ -17,7 +18,7 @@ Public API (stable names):
 from mimicd.data.hdf5 import from_hdf5, to_hdf5
 from mimicd.data.integrity import seal, verify
 from mimicd.data.lerobot_io import recover
-from mimicd.data.official import import_official, official_cache, resolve_dataset
+from mimicd.data.official import import_official, official_cache, resolve_official
 from mimicd.data.reader import DatasetInfo, load, read_info
 from mimicd.data.schema import AgentSpec, DatasetError, DatasetSpec, Obstacle, Scene
 from mimicd.data.stats import compute_stats, load_stats
@@ -41,7 +42,7 @@ __all__ = [
     "official_cache",
     "read_info",
     "recover",
-    "resolve_dataset",
+    "resolve_official",
     "seal",
     "to_hdf5",
     "verify",

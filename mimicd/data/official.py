@@ -30,7 +30,7 @@ from tqdm.auto import tqdm
 from mimicd.data.schema import AgentSpec, DatasetError, DatasetSpec, Obstacle, Scene
 from mimicd.data.writer import MultiAgentDatasetWriter
 from mimicd.modes import SWAP_MODES, swap_mode_task, swap_modes
-from mimicd.reference import ENV_FOLDERS
+from mimicd.reference import ENV_FOLDERS, require_reference_dir
 
 SOURCE = {
     "repository": "labicon/MIMIC-D",
@@ -241,19 +241,14 @@ def official_cache() -> Path:
     return root / "official"
 
 
-def resolve_dataset(name: str | Path, cache_dir: str | Path | None = None) -> Path:
-    """A dataset folder from a path, ``hf:USER/NAME`` for one on the Hugging Face Hub (pulled
-    into the HF cache and verified), or ``official:<env>`` for the official MIMIC-D demos.
+def resolve_official(name: str | Path, cache_dir: str | Path | None = None) -> Path:
+    """The dataset folder ``name`` names: a path as it is, or for ``official:<env>`` the official
+    MIMIC-D demos (:func:`mimicd.sources.resolve_dataset` also takes ``hf:USER/NAME``).
 
     ``official:swap`` (or ``road``, ``road100``, ``lift``, ``lift_hardware``) imports the files of
     the reference folder (``$MIMICD_REFERENCE``) once into ``cache_dir/<env>`` (default
     :func:`official_cache`) and reuses it.
     """
-    from mimicd.hub import hub_repo, pull_dataset
-
-    repo = hub_repo(name)
-    if repo is not None:
-        return pull_dataset(repo)
     text = str(name)
     if not text.startswith(OFFICIAL_PREFIX):
         return Path(name)
@@ -263,8 +258,6 @@ def resolve_dataset(name: str | Path, cache_dir: str | Path | None = None) -> Pa
     cache_dir = Path(cache_dir) if cache_dir is not None else official_cache()
     dst = cache_dir / env
     if not (dst / "meta/info.json").exists():
-        from mimicd.reference import require_reference_dir
-
         cache_dir.mkdir(parents=True, exist_ok=True)
         tmp = cache_dir / f".{env}.importing-{os.getpid()}"
         shutil.rmtree(tmp, ignore_errors=True)
