@@ -149,3 +149,13 @@ def busy_warning() -> str | None:
         f"warning: load average {load:.1f} over the last minute on {cores} cores: other "
         "processes are running, and timings taken now are unreliable"
     )
+
+
+def resolve_device(name: str) -> torch.device:
+    """``"auto"``: CUDA when present, else CPU; anything else as given (checked)."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    device = torch.device(name)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"TrainConfig.device is {name!r} but CUDA is not available here")
+    return device

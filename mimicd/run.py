@@ -45,11 +45,11 @@ from mimicd.data import compute_stats, load, read_info
 from mimicd.data.schema import DatasetSpec
 from mimicd.data.windows import WindowSampler, start_weights
 from mimicd.factory import make_policy
-from mimicd.hardware import describe, resolve_amp, resolve_compile
+from mimicd.hardware import describe, resolve_amp, resolve_compile, resolve_device
 from mimicd.policy import MultiAgentPolicy
 from mimicd.pretrained import Origin, is_pretrained, record_lineage, run_origin
 from mimicd.sources import load_components, read_run, resolve_checkpoint, resolve_dataset
-from mimicd.trainer import Trainer, resolve_device
+from mimicd.trainer import Trainer
 
 # What a fine-tune (``init_from``) may change of the policy settings: how the loss is shaped and
 # how the policy plans. Anything else changes the network or what it was trained to predict.

@@ -129,10 +129,9 @@ def main(cfg: ReproduceConfig) -> Path:
     import torch
 
     from mimicd.evaluation import evaluate_policy, expert_set, save_evaluation, table
-    from mimicd.hardware import available_cores, describe
+    from mimicd.hardware import available_cores, describe, resolve_device
     from mimicd.lift_evaluation import evaluate_lift, save_lift_evaluation
     from mimicd.run import load_policy
-    from mimicd.trainer import resolve_device
 
     t_all = time.time()
     torch.set_num_threads(cfg.threads or available_cores())
@@ -179,8 +178,7 @@ def main(cfg: ReproduceConfig) -> Path:
 
 def write_report(path: Path, cfg, results, facts, seeds, wall, reference_name) -> None:
     from mimicd.evaluation import table
-    from mimicd.hardware import describe, precision_name, resolve_amp
-    from mimicd.trainer import resolve_device
+    from mimicd.hardware import describe, precision_name, resolve_amp, resolve_device
 
     command = "uv run python recipes/reproduce.py " + shlex.join(sys.argv[1:])
     device = describe(resolve_device("auto"))

@@ -67,8 +67,8 @@ def check_resume(cfg: TrainRunConfig) -> None:
 def main(cfg: TrainRunConfig):
     from mimicd import distributed
     from mimicd.factory import make_policy
+    from mimicd.hardware import resolve_device
     from mimicd.run import make_dataset, make_trainer, output_dir
-    from mimicd.trainer import resolve_device
 
     # under torchrun: rank 0 checks and creates the run folder (and imports or downloads the
     # dataset), the others wait for it

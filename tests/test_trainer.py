@@ -32,7 +32,8 @@ from mimicd.config import (
 from mimicd.data import compute_stats, load
 from mimicd.factory import make_policy
 from mimicd.run import init_stats, load_policy, prepare_output, resolved
-from mimicd.trainer import StopRequest, Suspensions, Trainer, ema_update
+from mimicd.signals import StopRequest, Suspensions
+from mimicd.trainer import Trainer, ema_update
 
 TINY = DiTConfig(width=32, depth=1, heads=2, obs_token_width=16)
 
