@@ -28,16 +28,22 @@ def model_card(
     wall time and, with ``evaluation`` (:func:`write_evaluation`), the results, both as tables
     and as Hub ``model-index`` metadata, and the command that reproduces them. Without an
     evaluation, the command that makes one for ``env`` (the scene the data was recorded in)."""
+    run = config["run"]
+    lines = ["---", _metadata(run, out, evaluation), "---", ""]
+    lines += _training_section(config)
+    lines += ["", "## Results", ""]
+    if evaluation is None:
+        lines += _how_to_evaluate(run, out, env)
+    else:
+        lines += _results_section(evaluation)
+    return "\n".join(lines)
+
+
+def _metadata(run: dict, out: Path, evaluation: dict | None) -> str:
+    """The card's YAML header: Hub tags, and the evaluation as ``model-index`` results."""
     from huggingface_hub import EvalResult, ModelCardData
 
-    run, history = config["run"], config.get("history", [])
-    policy, train = run["policy"], run["train"]
-    name = label(run)
-    seconds = [h["seconds"] for h in history if h.get("seconds")]
-    datasets = {h["dataset"] for h in history if h.get("dataset")}
-    wall = f"{sum(seconds) / 3600:.2f} h" if seconds and len(seconds) == len(history) else None
-    extra = {}
-    results = []
+    extra, results = {}, []
     if evaluation is not None:
         extra["mimicd_evaluation"] = evaluation
         seeds = len(evaluation["results"])
@@ -56,17 +62,23 @@ def model_card(
     data = ModelCardData(
         library_name="mimicd",
         pipeline_tag="robotics",
-        tags=["mimicd", "multi-agent", "imitation-learning", policy["method"]],
-        model_name=f"{name} ({out.name})",
+        tags=["mimicd", "multi-agent", "imitation-learning", run["policy"]["method"]],
+        model_name=f"{label(run)} ({out.name})",
         eval_results=results or None,
         **extra,
     )
+    return data.to_yaml()
+
+
+def _training_section(config: dict) -> list[str]:
+    """What the policy is, what trained it, on what and for how long, run by run."""
+    run, history = config["run"], config.get("history", [])
+    policy, train = run["policy"], run["train"]
+    seconds = [h["seconds"] for h in history if h.get("seconds")]
+    datasets = {h["dataset"] for h in history if h.get("dataset")}
+    wall = f"{sum(seconds) / 3600:.2f} h" if seconds and len(seconds) == len(history) else None
     lines = [
-        "---",
-        data.to_yaml(),
-        "---",
-        "",
-        f"# {name}, trained with mimicd",
+        f"# {label(run)}, trained with mimicd",
         "",
         *(
             [
@@ -105,26 +117,32 @@ def model_card(
             + (f", precision {precision_name(h['amp'])}" if h.get("amp") else "")
             for i, h in enumerate(history, 1)
         ]
-    lines += ["", "## Results", ""]
-    if evaluation is None:
-        official = str(run["dataset"]).startswith("official:")
-        lines += [
-            "Not evaluated yet. Evaluate it and write the results into this card:",
-            "",
-            "```bash",
-            f"uv run python recipes/evaluate.py --checkpoint {out} \\",
-            *(
-                ["    --env lift --seeds 0,1,2 --lift.placements 20 --lift.workers 2 --card true"]
-                if env == "lift"
-                else [
-                    "    --seeds 0,10,20,30,40,50,60,70,80,90 --card true \\",
-                    f"    --reference {'official' if official else run['dataset']}",
-                ]
-            ),
-            "```",
-            "",
-        ]
-        return "\n".join(lines)
+    return lines
+
+
+def _how_to_evaluate(run: dict, out: Path, env: str | None) -> list[str]:
+    """An unevaluated card's results: the command that evaluates it into the card."""
+    official = str(run["dataset"]).startswith("official:")
+    return [
+        "Not evaluated yet. Evaluate it and write the results into this card:",
+        "",
+        "```bash",
+        f"uv run python recipes/evaluate.py --checkpoint {out} \\",
+        *(
+            ["    --env lift --seeds 0,1,2 --lift.placements 20 --lift.workers 2 --card true"]
+            if env == "lift"
+            else [
+                "    --seeds 0,10,20,30,40,50,60,70,80,90 --card true \\",
+                f"    --reference {'official' if official else run['dataset']}",
+            ]
+        ),
+        "```",
+        "",
+    ]
+
+
+def _results_section(evaluation: dict) -> list[str]:
+    """An evaluated card's results: the settings, the table, the command that reproduces it."""
     if evaluation["env"] == "lift":
         lift = evaluation["lift"]
         against = (
@@ -133,7 +151,7 @@ def model_card(
         )
     else:
         against = f"EMD against {evaluation['reference']}"
-    lines += [
+    return [
         f"{evaluation['env']}, seeds {','.join(str(r['seed']) for r in evaluation['results'])}, "
         f"{against}; planning in {precision_name(evaluation['rollout']['amp'])}, "
         f"compiled {evaluation['rollout']['compile']}; "
@@ -150,7 +168,6 @@ def model_card(
         "",
         *other_cpus_section(evaluation),
     ]
-    return "\n".join(lines)
 
 
 def other_cpus_section(evaluation: dict) -> list[str]:
