@@ -37,247 +37,29 @@ Offscreen rendering without a GPU needs OSMesa (``apt-get install libosmesa6``) 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import torch
-from scipy.spatial.transform import Rotation
 from tensordict import TensorDict
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from mimicd import keys
 from mimicd.envs.gl import missing_renderer  # sets MUJOCO_GL before robosuite is imported
-
-ROTATIONS = ("6d", "none")
-# The grasp orientation of both arms in their base frames: the arm's home orientation turned
-# about its own axes by Rx(−π/2), then Rz(π/2) (DESIGN.md §7): the gripper points along the
-# base's x, fingers closing along its y. Position-only arms hold it.
-HOME = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
-GRASP_ORIENTATION = (
-    Rotation.from_matrix(HOME)
-    * Rotation.from_euler("x", -np.pi / 2)
-    * Rotation.from_euler("z", np.pi / 2)
+from mimicd.envs.lift_scene import (  # noqa: F401  (the scene and its kinematics, importable from here)
+    GRASP_ORIENTATION,
+    HOME,
+    ROTATIONS,
+    LiftConfig,
+    _scene_class,
+    arm_frames,
+    arm_layout,
+    arm_poses,
+    arm_states,
+    controller_config,
+    matrix_from_rot6d,
+    robosuite_action,
+    rot6d_from_matrix,
 )
-
-
-@dataclass
-class LiftConfig:
-    """Scene, control and observation settings of the two-arm lift."""
-
-    robots: tuple[str, ...] = ("Kinova3", "Kinova3")
-    rotation: tuple[str, ...] = ("6d", "6d")  # per arm: "6d" (pose control) or "none"
-    steps: int = 700  # T, states per episode (at 20 Hz / control_steps)
-    control_steps: int = 1  # controller steps (20 Hz) per environment step: a held target
-    table_full_size: tuple[float, float, float] = (1.2, 0.6, 0.05)
-    pot_offset: tuple[float, float] = (0.3, 0.0)  # the pot's working point from the table centre
-    pot_range: float = 0.05  # pot x, y ~ U(−r, r) around the working point
-    box_half_size: tuple[float, float, float] = (0.07, 0.07, 0.175)
-    kp: float = 300.0  # OSC stiffness
-    damping_ratio: float = 4.0
-    camera: str | None = None  # a robosuite camera ("frontview", "birdview", ...) for "pixels"
-    image_size: int = 128  # square pixels
-    initialization_noise: float = 0.02  # std of the arms' initial joint noise (rad)
-
-    def __post_init__(self):
-        self.robots, self.rotation = tuple(self.robots), tuple(self.rotation)
-        if len(self.robots) != 2:
-            raise ValueError(f"LiftConfig.robots: the lift needs two arms, got {self.robots}")
-        if len(self.rotation) != 2 or any(r not in ROTATIONS for r in self.rotation):
-            raise ValueError(
-                f"LiftConfig.rotation: one of {ROTATIONS} per arm, got {self.rotation}"
-            )
-        if self.steps < 2 or self.control_steps < 1 or self.image_size < 8:
-            raise ValueError("LiftConfig: need steps >= 2, control_steps >= 1, image_size >= 8")
-        if self.pot_range < 0 or min(self.box_half_size) <= 0:
-            raise ValueError("LiftConfig: pot_range must be >= 0 and the box half sizes > 0")
-
-    @property
-    def n_agents(self) -> int:
-        return len(self.robots)
-
-    def state_dim(self, i: int) -> int:
-        return 10 if self.rotation[i] == "6d" else 4
-
-    @property
-    def homogeneous(self) -> bool:
-        return len({self.state_dim(i) for i in range(self.n_agents)}) == 1
-
-
-# -- rotations ------------------------------------------------------------------------------
-def rot6d_from_matrix(mat: np.ndarray) -> np.ndarray:
-    """``[..., 3, 3]`` rotation matrices -> ``[..., 6]``: the first two columns, column-major."""
-    return np.concatenate([mat[..., :, 0], mat[..., :, 1]], axis=-1)
-
-
-def matrix_from_rot6d(v: np.ndarray) -> np.ndarray:
-    """``[..., 6]`` -> rotation matrices ``[..., 3, 3]`` by Gram-Schmidt on the two columns (the
-    6-D representation of Zhou et al., CVPR 2019), so any 6 numbers (a ≠ 0, b ∦ a) give a
-    rotation; on :func:`rot6d_from_matrix`'s output it is the exact inverse."""
-    v = np.asarray(v, dtype=np.float64)
-    a = v[..., :3] / np.linalg.norm(v[..., :3], axis=-1, keepdims=True).clip(1e-12)
-    b = v[..., 3:6] - (a * v[..., 3:6]).sum(-1, keepdims=True) * a
-    b = b / np.linalg.norm(b, axis=-1, keepdims=True).clip(1e-12)
-    return np.stack([a, b, np.cross(a, b)], axis=-1)
-
-
-# -- the robosuite scene --------------------------------------------------------------------
-def _scene_class():
-    """:class:`ObstacleTwoArmLift`, built on first use (importing robosuite takes seconds)."""
-    global ObstacleTwoArmLift
-    if "ObstacleTwoArmLift" in globals():
-        return ObstacleTwoArmLift
-    from robosuite.environments.manipulation.two_arm_lift import TwoArmLift
-    from robosuite.models.objects import BoxObject
-    from robosuite.utils.placement_samplers import UniformRandomSampler
-
-    class ObstacleTwoArmLift(TwoArmLift):
-        """robosuite's ``TwoArmLift`` with a free box obstacle at the table centre and the pot
-        placed around a working point (see the module docstring)."""
-
-        def __init__(self, cfg: LiftConfig, **kwargs):
-            self.cfg = cfg
-            table_top = np.array((0.0, 0.0, 0.8))  # TwoArmLift's table offset
-            sampler = UniformRandomSampler(
-                name="PotSampler",
-                x_range=[-cfg.pot_range, cfg.pot_range],
-                y_range=[-cfg.pot_range, cfg.pot_range],
-                rotation=np.pi,
-                ensure_object_boundary_in_range=False,
-                ensure_valid_placement=True,
-                reference_pos=table_top + np.array((*cfg.pot_offset, 0.0)),
-            )
-            super().__init__(
-                table_full_size=cfg.table_full_size, placement_initializer=sampler, **kwargs
-            )
-
-        def _load_model(self):
-            super()._load_model()
-            self.box = BoxObject(
-                name="obstacle", size=list(self.cfg.box_half_size), rgba=[0.85, 0.1, 0.1, 1]
-            )
-            self.model.merge_objects([self.box])
-
-        def _setup_references(self):
-            super()._setup_references()
-            self.box_body_id = self.sim.model.body_name2id(self.box.root_body)
-
-        def _reset_internal(self):
-            super()._reset_internal()
-            if not self.deterministic_reset:  # the box stands upright on the table centre
-                z = self.table_offset[2] + self.cfg.box_half_size[2]
-                qpos = np.array([0.0, 0.0, z, 1.0, 0.0, 0.0, 0.0])
-                self.sim.data.set_joint_qpos(self.box.joints[0], qpos)
-
-        def pot_height(self) -> float:
-            """The pot bottom's height above the table top (TwoArmLift's own measure)."""
-            bottom = self.sim.data.site_xpos[self.pot_center_id][2] - self.pot.top_offset[2]
-            return float(bottom - self.sim.data.site_xpos[self.table_top_id][2])
-
-        def eef_positions(self) -> list[np.ndarray]:
-            """Each arm's controlled end-effector site, world frame."""
-            return [
-                np.array(self.sim.data.site_xpos[r.eef_site_id[r.arms[0]]]) for r in self.robots
-            ]
-
-        def grasping(self) -> np.ndarray:
-            """``[2]`` bool: arm k grasps handle k (robosuite's finger-pad contact test)."""
-            handles = (self.pot.handle0_geoms, self.pot.handle1_geoms)
-            return np.array(
-                [
-                    self._check_grasp(gripper=r.gripper[r.arms[0]], object_geoms=h)
-                    for r, h in zip(self.robots, handles, strict=True)
-                ]
-            )
-
-    return ObstacleTwoArmLift
-
-
-def controller_config(robot: str, kp: float, damping_ratio: float) -> dict:
-    """robosuite's ``BASIC`` composite controller for ``robot`` with its arm switched to
-    absolute OSC pose targets in the base frame (no interpolation). Only the robot's own arms
-    keep a part (robosuite would warn about every other one, at every reset)."""
-    from robosuite.controllers import load_composite_controller_config
-    from robosuite.models.robots.robot_model import create_robot
-
-    cfg = load_composite_controller_config(controller="BASIC", robot=robot)
-    arms = set(create_robot(robot).arms)
-    cfg["body_parts"] = {k: v for k, v in cfg["body_parts"].items() if k in arms}
-    for part in cfg["body_parts"].values():  # the arm(s); the gripper config is nested inside
-        part.update(
-            type="OSC_POSE",
-            input_type="absolute",
-            input_ref_frame="base",
-            kp=kp,
-            damping_ratio=damping_ratio,
-            impedance_mode="fixed",
-            uncouple_pos_ori=True,
-            interpolation=None,
-            ramp_ratio=0.2,
-        )
-    return cfg
-
-
-def arm_frames(scene):
-    """Per arm of a robosuite scene: the robot, its OSC controller, its base pose (position,
-    rotation matrix: the frame its absolute targets are read in) and the site it drives."""
-    for robot in scene.robots:
-        arm = robot.arms[0]
-        ctrl = robot.part_controllers[arm]
-        pos, rot = robot.composite_controller.get_controller_base_pose(controller_name=arm)
-        yield robot, ctrl, np.asarray(pos), np.asarray(rot)
-
-
-def arm_layout(scene) -> list[tuple]:
-    """Per arm: (controlled site id, base position, base rotation, finger joint qpos address,
-    its range) — fixed for a fixed-base robot, so an environment looks them up once a reset."""
-    model = scene.sim.model
-    out = []
-    for robot, ctrl, base_pos, base_rot in arm_frames(scene):
-        joint = model.joint_name2id(robot.gripper[robot.arms[0]].joints[0])
-        lo, hi = model.jnt_range[joint]
-        site = model.site_name2id(ctrl.ref_name)
-        out.append((site, base_pos, base_rot, model.jnt_qposadr[joint], lo, hi))
-    return out
-
-
-def arm_poses(scene, layout=None) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Per arm: the controlled site's position and rotation matrix in the arm's base frame."""
-    data = scene.sim.data
-    out = []
-    for site, base_pos, base_rot, *_ in layout or arm_layout(scene):
-        pos = base_rot.T @ (data.site_xpos[site] - base_pos)
-        out.append((pos, base_rot.T @ data.site_xmat[site].reshape(3, 3)))
-    return out
-
-
-def arm_states(scene, rotation: tuple[str, ...], layout=None) -> list[np.ndarray]:
-    """Each arm's state vector (position, 6-D rotation unless ``rotation[i] == "none"``,
-    gripper opening in [−1, 1] from the first finger joint's range), base frames, float32."""
-    layout = layout or arm_layout(scene)
-    qpos = scene.sim.data.qpos
-    out = []
-    for i, ((pos, rot), (*_, adr, lo, hi)) in enumerate(
-        zip(arm_poses(scene, layout), layout, strict=True)
-    ):
-        opening = 2.0 * (qpos[adr] - lo) / max(hi - lo, 1e-9) - 1.0
-        parts = [pos, rot6d_from_matrix(rot)] if rotation[i] == "6d" else [pos]
-        out.append(np.concatenate([*parts, [opening]]).astype(np.float32))
-    return out
-
-
-def robosuite_action(actions: list[np.ndarray], rotation: tuple[str, ...]) -> np.ndarray:
-    """Per-arm mimicd actions -> robosuite's action vector (per arm: position, rotation vector,
-    gripper, all in the base frame); position-only arms hold :data:`GRASP_ORIENTATION`."""
-    out = []
-    for i, a in enumerate(actions):
-        a = np.asarray(a, dtype=np.float64)
-        if rotation[i] == "6d":
-            rotvec = Rotation.from_matrix(matrix_from_rot6d(a[3:9])).as_rotvec()
-        else:
-            rotvec = GRASP_ORIENTATION.as_rotvec()
-        out.append(np.concatenate([a[:3], rotvec, [np.clip(a[-1], -1.0, 1.0)]]))
-    return np.concatenate(out)
 
 
 def _check_renderer():
