@@ -284,8 +284,9 @@ def test_two_rank_evaluation_equals_one_process(tmp_path, trained):
 def test_two_rank_collection_merges_to_the_one_process_dataset(tmp_path):
     """Each rank collects a block of the episodes into its shard, rank 0 merges them: the
     dataset one process collects with the same seeds, frame for frame."""
-    from mimicd.collect import collect, collected_seeds
+    from mimicd.collect import collect
     from mimicd.data import load, read_info
+    from mimicd.data.provenance import collected_seeds
 
     one = tmp_path / "one"
     collect("swap", 4, one, seed=5, progress=False)

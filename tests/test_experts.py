@@ -92,7 +92,7 @@ def test_collect_is_deterministic_across_workers(tmp_path):
 
 
 def test_paired_starts_demonstrate_every_start_in_each_mode(tmp_path):
-    from mimicd.collect import collected_seeds
+    from mimicd.data.provenance import collected_seeds
 
     out = tmp_path / "paired"
     collect("swap", 8, out, progress=False, paired_starts=True, seed=3)

@@ -502,8 +502,8 @@ def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path, capsys
     written."""
     from pathlib import Path
 
-    from mimicd.collect import collected_seeds
     from mimicd.config import LiftEvalConfig, RolloutConfig
+    from mimicd.data.provenance import collected_seeds
     from mimicd.lift_evaluation import (
         check_held_out,
         episode_seed,
