@@ -185,16 +185,7 @@ class Trainer:
         noise_seed = distributed.rank_seed(cfg.seed + 1, world.rank)
         self.noise_gen = torch.Generator(self.device).manual_seed(noise_seed)
         self.params = [p for p in policy.parameters() if p.requires_grad]
-        self.ddp = None
-        if world.distributed:  # after compiling: DDP wraps the compiled networks
-            from torch.nn.parallel import DistributedDataParallel
-
-            ids = [self.device.index] if self.device.type == "cuda" else None
-            # find_unused_parameters: a head's null token, say, gets no gradient in a step
-            # without condition dropout
-            self.ddp = DistributedDataParallel(
-                JointLoss(self.policy), device_ids=ids, find_unused_parameters=True
-            )
+        self.ddp = self._ddp() if world.distributed else None  # after compiling: it wraps them
         self.optimizer = torch.optim.AdamW(
             self.params, lr=cfg.lr, weight_decay=cfg.weight_decay, betas=cfg.betas, fused=True
         )
@@ -206,9 +197,25 @@ class Trainer:
             )
         self.step = 0
         self.state = {"step": 0, "run_id": uuid.uuid4().hex[:8]}
-        gens = {"sampler": sampler.generator, "noise": self.noise_gen}
-        if world.distributed:
-            self.generators = RankGenerators(gens, world)
+        self._attach(checkpointer)
+
+    def _ddp(self):
+        """One DistributedDataParallel module over every head's joint loss."""
+        from torch.nn.parallel import DistributedDataParallel
+
+        ids = [self.device.index] if self.device.type == "cuda" else None
+        # find_unused_parameters: a head's null token, say, gets no gradient in a step
+        # without condition dropout
+        return DistributedDataParallel(
+            JointLoss(self.policy), device_ids=ids, find_unused_parameters=True
+        )
+
+    def _attach(self, checkpointer: Checkpointer) -> None:
+        """Give the checkpointer everything a checkpoint holds: weights, optimizer, schedule,
+        generators (each rank's, under torchrun), the step, and the EMA where there is one."""
+        gens = {"sampler": self.sampler.generator, "noise": self.noise_gen}
+        if self.world.distributed:
+            self.generators = RankGenerators(gens, self.world)
         else:
             self.generators = generators_state(gens)
         checkpointer.attach(
@@ -322,15 +329,8 @@ class Trainer:
                     signal_now = stop.signal or "SIGTERM"
                 last = self.step == end or signal_now is not None
                 if self.step % cfg.log_every == 0 or last:
-                    mean = distributed.mean_over_ranks(
-                        {k: v / count for k, v in sums.items()}, self.world
-                    )
-                    record = {"step": self.step, **mean}
-                    record["lr"] = self.optimizer.param_groups[0]["lr"]
                     now, suspended = stopped.lap(), stopped.take()
-                    record["steps_per_s"] = count / max(now - t0 - suspended, 1e-9)
-                    if suspended:
-                        record["suspended_s"] = suspended
+                    record = self._record(sums, count, now - t0 - suspended, suspended)
                     if main:
                         log.write(json.dumps(record) + "\n")
                         log.flush()
@@ -346,15 +346,31 @@ class Trainer:
             run.finish()
         self.stopped_by = signal_now
         if main:
-            losses = ", ".join(f"{k} {v:.4f}" for k, v in record.items() if k.startswith("loss"))
-            print(f"step {self.step}: {losses}; checkpoints in {self.checkpoint_dir}")
-            if signal_now:
-                print(
-                    f"stopped by {signal_now} at step {self.step} of {cfg.steps}, saved; "
-                    "continue with: uv run python recipes/train.py --resume true --output_dir "
-                    f"{self.out}"
-                )
+            self._report(record, signal_now)
         return record
+
+    def _record(self, sums: dict, count: int, seconds: float, suspended: float) -> dict:
+        """One metrics record: the step, the losses and grad norm averaged over the ``count``
+        steps since the last record (and over the ranks), the lr, the steps per second of the
+        ``seconds`` spent training, and the time suspended where there was any."""
+        mean = distributed.mean_over_ranks({k: v / count for k, v in sums.items()}, self.world)
+        record = {"step": self.step, **mean}
+        record["lr"] = self.optimizer.param_groups[0]["lr"]
+        record["steps_per_s"] = count / max(seconds, 1e-9)
+        if suspended:
+            record["suspended_s"] = suspended
+        return record
+
+    def _report(self, record: dict, signal_now: str | None) -> None:
+        """The lines a finished (or stopped) train() prints: the last losses, and how to go on."""
+        losses = ", ".join(f"{k} {v:.4f}" for k, v in record.items() if k.startswith("loss"))
+        print(f"step {self.step}: {losses}; checkpoints in {self.checkpoint_dir}")
+        if signal_now:
+            print(
+                f"stopped by {signal_now} at step {self.step} of {self.cfg.steps}, saved; "
+                "continue with: uv run python recipes/train.py --resume true --output_dir "
+                f"{self.out}"
+            )
 
     def _truncate_metrics(self) -> None:
         """Drop metric records past the restored step (written after the checkpoint)."""
