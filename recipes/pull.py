@@ -16,10 +16,11 @@ repos are named ``hf:USER/NAME`` in the other recipes, which pull them the same 
 from __future__ import annotations
 
 from mimicd.config import PullConfig
-from mimicd.hub import pull_dataset, pull_policy
 
 
 def main(cfg: PullConfig):
+    from mimicd.downloads import pull_dataset, pull_policy  # torch: not for --help
+
     if cfg.policy:
         from mimicd.run import load_policy
 

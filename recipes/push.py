@@ -20,10 +20,11 @@ pushed is pulled back with ``recipes/pull.py``, or named ``hf:USER/NAME`` wherev
 from __future__ import annotations
 
 from mimicd.config import PushConfig
-from mimicd.hub import plan_dataset, plan_policy, push
 
 
 def main(cfg: PushConfig):
+    from mimicd.hub import plan_dataset, plan_policy, push  # torch: not for --help
+
     if cfg.dataset:
         upload = plan_dataset(cfg.dataset, cfg.repo_id, cfg.private, cfg.license, cfg.tags)
     else:
