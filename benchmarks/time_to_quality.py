@@ -51,8 +51,8 @@ def run_config(preset: str, out: Path, seed: int):
 def train_for(preset: str, out: Path, budget_s: float, marks_s: list[float], seed: int) -> dict:
     """Train ``preset`` into ``out/run`` for ``budget_s`` seconds, exporting the EMA at each of
     ``marks_s``; returns the snapshots (minutes, step, folder) and the steps per second."""
+    from mimicd.export import export
     from mimicd.factory import make_policy
-    from mimicd.pretrained import export
     from mimicd.run import make_dataset, make_trainer, prepare_output
 
     cfg = run_config(preset, out / "run", seed)
@@ -84,7 +84,8 @@ def train_for(preset: str, out: Path, budget_s: float, marks_s: list[float], see
 
 
 def env_of(cfg) -> str:
-    from mimicd.data import read_info, resolve_dataset
+    from mimicd.data import read_info
+    from mimicd.sources import resolve_dataset
 
     return read_info(resolve_dataset(cfg.dataset)).spec.scene.env
 
