@@ -21,6 +21,7 @@ ENV_FOLDERS = {
     "lift": "lift",
     "lift_hardware": "lift_hardware",
 }
+ENVS = tuple(ENV_FOLDERS)  # the official importers' environments
 
 
 def reference_dir() -> Path | None:

@@ -16,9 +16,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from mimicd.reference import ENV_FOLDERS, require_reference_dir
-
-ENVS = tuple(ENV_FOLDERS)  # the official importers' environments
+from mimicd.reference import ENV_FOLDERS, ENVS, require_reference_dir
 
 HDF5_SUFFIXES = (".hdf5", ".h5")
 

@@ -30,7 +30,7 @@ from tqdm.auto import tqdm
 from mimicd.data.schema import AgentSpec, DatasetError, DatasetSpec, Obstacle, Scene
 from mimicd.data.writer import MultiAgentDatasetWriter
 from mimicd.modes import SWAP_MODES, swap_mode_task, swap_modes
-from mimicd.reference import ENV_FOLDERS, require_reference_dir
+from mimicd.reference import ENV_FOLDERS, ENVS, require_reference_dir
 
 SOURCE = {
     "repository": "labicon/MIMIC-D",
@@ -41,7 +41,6 @@ SOURCE = {
 XY = ("x", "y")
 POSE7 = ("x", "y", "z", "rx", "ry", "rz", "gripper")
 POSE10 = ("x", "y", "z", "r00", "r10", "r20", "r01", "r11", "r21", "gripper")
-ENVS = tuple(ENV_FOLDERS)  # swap, road, road100, lift, lift_hardware
 
 
 def _load(src: Path, name: str, shape_tail: tuple[int, ...]) -> np.ndarray:
