@@ -33,8 +33,9 @@ FINAL_SEEDS = "0,10,20,30,40,50,60,70,80,90"
 QUALITY = {"swap": "total collisions", "road": "collisions at 0.675", "lift": "lifts of 20"}
 
 
-def run_config(preset: str, out: Path, seed: int):
-    """The preset's training run, writing into ``out``, with this benchmark's checkpointing."""
+def run_config(preset: str, out: Path, seed: int, extra: list[str] = ()):
+    """The preset's training run, writing into ``out``, with this benchmark's checkpointing
+    and ``extra`` train-recipe flags on top (a lever changed alone)."""
     import draccus
 
     from mimicd.config import TrainRunConfig
@@ -44,18 +45,20 @@ def run_config(preset: str, out: Path, seed: int):
         names = sorted(p.stem for p in CONFIGS.glob("*.yaml"))
         raise SystemExit(f"error: no preset {preset!r} in {CONFIGS} (there are: {names})")
     args = ["--output_dir", str(out), "--train.seed", str(seed), "--train.progress", "false"]
-    args += ["--train.checkpoint_every", str(10**9), "--train.keep_last", "2"]
+    args += ["--train.checkpoint_every", str(10**9), "--train.keep_last", "2", *extra]
     return draccus.parse(TrainRunConfig, config_path=str(path), args=args)
 
 
-def train_for(preset: str, out: Path, budget_s: float, marks_s: list[float], seed: int) -> dict:
+def train_for(
+    preset: str, out: Path, budget_s: float, marks_s: list[float], seed: int, extra=()
+) -> dict:
     """Train ``preset`` into ``out/run`` for ``budget_s`` seconds, exporting the EMA at each of
     ``marks_s``; returns the snapshots (minutes, step, folder) and the steps per second."""
     from mimicd.export import export
     from mimicd.factory import make_policy
     from mimicd.run import make_dataset, make_trainer, prepare_output
 
-    cfg = run_config(preset, out / "run", seed)
+    cfg = run_config(preset, out / "run", seed, extra)
     prepare_output(cfg)
     data = make_dataset(cfg)
     policy = make_policy(cfg.policy, data.spec, data.stats, data.frames, seed=cfg.train.seed)
@@ -77,10 +80,11 @@ def train_for(preset: str, out: Path, budget_s: float, marks_s: list[float], see
         folder = out / "snapshots" / f"{round(mark / 60)}min"
         export(str(out / "run"), str(folder), overwrite=True)
         snapshots.append({"minutes": elapsed / 60, "step": trainer.step, "folder": str(folder)})
-        print(f"[{preset}] {elapsed / 60:5.1f} min: step {trainer.step}", flush=True)
+        print(f"[{out.name}] {elapsed / 60:5.1f} min: step {trainer.step}", flush=True)
         if trainer.step >= cfg.train.steps:
             break
-    return {"snapshots": snapshots, "steps_per_s": rate, "env": env_of(cfg)}
+    flags = " ".join(extra)
+    return {"snapshots": snapshots, "steps_per_s": rate, "env": env_of(cfg), "flags": flags}
 
 
 def env_of(cfg) -> str:
@@ -99,8 +103,18 @@ def quality(env: str, result: dict) -> float:
     return result["collisions"]["total"]
 
 
-def evaluate(env: str, folder: str, seeds: str) -> list[float]:
-    """The quality of the policy in ``folder`` on each of ``seeds``, evaluated as the cards."""
+def details(env: str, result: dict) -> str:
+    """What lies under a seed's quality: the swap's agent/obstacle split and EMD, ..."""
+    if env == "lift":
+        return ""
+    c = result["collisions"]
+    emd = "/".join(f"{e:.2f}" for e in result.get("emd") or [])
+    return f"agent {c['agent']}, obstacle {c.get('obstacle', 0)}, EMD {emd}"
+
+
+def evaluate(env: str, folder: str, seeds: str) -> tuple[list[float], list[str]]:
+    """The quality of the policy in ``folder`` on each of ``seeds``, evaluated as the cards,
+    and what lies under each seed's number."""
     from mimicd.config import LiftEvalConfig, RolloutConfig, parse_seeds
     from mimicd.evaluation import evaluate_policy, expert_set
     from mimicd.run import load_policy
@@ -115,7 +129,7 @@ def evaluate(env: str, folder: str, seeds: str) -> list[float]:
         reference, _ = expert_set("auto", env, [run.dataset])
         ev = evaluate_policy(policy, env, seeds, rollout, reference, "p", echo=lambda _: None)
     (results,) = ev.results.values()
-    return [quality(env, r) for r in results]
+    return [quality(env, r) for r in results], [details(env, r) for r in results]
 
 
 def plot(path: Path, curves: dict, env: str) -> None:
@@ -137,10 +151,33 @@ def plot(path: Path, curves: dict, env: str) -> None:
     plt.close(fig)
 
 
+def runs_of(args) -> dict[str, tuple[str, list[str]]]:
+    """label -> (preset, extra flags): ``--preset``, each ``--compare`` preset, each ``--run``."""
+    import shlex
+
+    runs = {p: (p, []) for p in [args.preset, *args.compare.split(",")] if p}
+    for spec in args.run:
+        label, preset, *extra = shlex.split(spec)
+        if label in runs:
+            raise SystemExit(f"error: --run {spec!r}: the label {label!r} is taken")
+        runs[label] = (preset, extra)
+    if not runs:
+        raise SystemExit("error: name a --preset or a --run")
+    return runs
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--preset", required=True, help="a recipes/configs/ name")
+    parser.add_argument("--preset", default="", help="a recipes/configs/ name")
     parser.add_argument("--compare", default="", help="comma-separated presets to run beside it")
+    parser.add_argument(
+        "--run",
+        action="append",
+        default=[],
+        metavar="'LABEL PRESET [FLAGS]'",
+        help="one more run: a label, a preset and train-recipe flags on top of it, "
+        "e.g. --run 'b64 swap_mimicd_fast --train.batch_size 64' (repeatable)",
+    )
     parser.add_argument("--budget_min", type=float, default=30.0)
     parser.add_argument("--snapshots", default="5,10,20,30,60,90,120", help="minutes")
     parser.add_argument("--proxy_seeds", default="0,10", help="seeds of every snapshot")
@@ -152,40 +189,45 @@ def main() -> None:
 
     from benchmarks.common import header
 
+    runs = runs_of(args)
     header()
-    presets = [args.preset, *[p for p in args.compare.split(",") if p]]
     budget = args.budget_min * 60
     marks = sorted({float(m) * 60 for m in args.snapshots.split(",") if float(m) * 60 < budget})
     marks.append(budget)
     curves = {}
-    for preset in presets:  # every training first, alone; then the evaluations, alone
-        out = args.out / preset
+    for label, (preset, extra) in runs.items():  # every training first, alone; then the evaluations
+        out = args.out / label
         if out.exists():
             shutil.rmtree(out)
-        curves[preset] = train_for(preset, out, budget, marks, args.seed)
-    for preset, c in curves.items():
+        curves[label] = train_for(preset, out, budget, marks, args.seed, extra)
+        curves[label]["preset"] = preset
+    args.out.mkdir(parents=True, exist_ok=True)
+    for label, c in curves.items():
         for k, snap in enumerate(c["snapshots"]):
             last = k == len(c["snapshots"]) - 1
             t0 = time.perf_counter()
-            values = evaluate(
-                c["env"], snap["folder"], args.final_seeds if last else args.proxy_seeds
-            )
+            seeds = args.final_seeds if last else args.proxy_seeds
+            values, under = evaluate(c["env"], snap["folder"], seeds)
             snap |= {"values": values, "mean": float(np.mean(values)), "std": float(np.std(values))}
-            snap["eval_s"] = time.perf_counter() - t0
-            print(f"[{preset}] {snap['minutes']:5.1f} min: {snap['mean']:.1f} ± {snap['std']:.1f}")
-    env = next(iter(curves.values()))["env"]
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "results.json").write_text(json.dumps(curves, indent=2))
-    plot(args.out / "curve.png", curves, env)
-    print(f"\n| preset | minutes | step | {QUALITY[env]} (mean ± std over seeds) | seeds |")
-    print("|---|---|---|---|---|")
-    for preset, c in curves.items():
-        for s in c["snapshots"]:
+            snap |= {"details": under, "eval_s": time.perf_counter() - t0}
             print(
-                f"| {preset} | {s['minutes']:.1f} | {s['step']:,} | {s['mean']:.1f} ± "
-                f"{s['std']:.1f} | {len(s['values'])} |"
+                f"[{label}] {snap['minutes']:5.1f} min, step {snap['step']}: "
+                f"{snap['mean']:.1f} ± {snap['std']:.1f} ({'; '.join(under)})",
+                flush=True,
             )
-    print(f"\nwrote {args.out}/results.json and curve.png")
+            (args.out / "results.json").write_text(json.dumps(curves, indent=2))
+    env = next(iter(curves.values()))["env"]
+    plot(args.out / "curve.png", curves, env)
+    print(f"\n| run | preset and flags | minutes | step | {QUALITY[env]} (mean ± std) | seeds |")
+    print("|---|---|---|---|---|---|")
+    for label, c in curves.items():
+        for s in c["snapshots"]:
+            how = f"{c['preset']} {c['flags']}".strip()
+            print(
+                f"| {label} | `{how}` | {s['minutes']:.1f} | {s['step']:,} | "
+                f"{s['mean']:.1f} ± {s['std']:.1f} | {len(s['values'])} |"
+            )
+    print(f"\nwrote {args.out}/results.json and curve.png", flush=True)
 
 
 if __name__ == "__main__":
