@@ -306,12 +306,7 @@ def evaluate_lift(
     stride = run.policy.frame_stride
     every = max(1, round(cfg.video_every / stride))
     film = (cfg.camera, cfg.video_size, every)
-    jobs = []
-    for s in seeds:
-        for k, p in enumerate(placements):
-            filmed = out is not None and s == seeds[0] and k < cfg.videos
-            video = str(out / "videos" / f"placement{p}_seed{s}.mp4") if filmed else None
-            jobs.append((p, s, film if filmed else None, video))
+    jobs = lift_jobs(seeds, placements, cfg, film, out)
     ranks = f" on each of {world.size} processes" if world.distributed else ""
     where = f"placements (seeds {placements[0]}..{placements[-1]})"
     if sides is not None:
@@ -325,10 +320,46 @@ def evaluate_lift(
     jobs = distributed.shard(jobs, world)
     args = (str(checkpoint), ema, execution or {}, dataclasses.asdict(scene), amp)
     t0 = time.perf_counter()
+    episodes = run_lift_episodes(jobs, args, cfg.workers, rollout_cfg.progress, starts, sides)
+    seconds = time.perf_counter() - t0
+    episodes = distributed.gather_shards(episodes, world)  # in the jobs' order, on rank 0
+    if episodes is None:
+        return None
+    return lift_result(run, episodes, seeds, seconds, amp, cfg, scene, root)
+
+
+def save_lift_evaluation(out: Path, ev: LiftEvaluation) -> str:
+    """Write ``metrics.json``, ``table.md`` and ``episodes.jsonl`` (one record per episode)."""
+    out.mkdir(parents=True, exist_ok=True)
+    record = {"env": ev.env, "results": ev.results, "rollout_seconds": ev.seconds, **ev.info}
+    (out / "metrics.json").write_text(json.dumps(record, indent=2))
+    text = table(ev.results, ev.env)
+    (out / "table.md").write_text(text)
+    lines = "".join(json.dumps(e) + "\n" for e in ev.episodes)
+    (out / "episodes.jsonl").write_text(lines)
+    return text
+
+
+def lift_jobs(seeds, placements, cfg: LiftEvalConfig, film, out: Path | None) -> list[tuple]:
+    """One job per placement and noise seed: ``(placement, seed, film, video path)``; the
+    first ``cfg.videos`` placements of the first seed are filmed into ``out/videos``."""
+    jobs = []
+    for s in seeds:
+        for k, p in enumerate(placements):
+            filmed = out is not None and s == seeds[0] and k < cfg.videos
+            video = str(out / "videos" / f"placement{p}_seed{s}.mp4") if filmed else None
+            jobs.append((p, s, film if filmed else None, video))
+    return jobs
+
+
+def run_lift_episodes(jobs, args, workers: int, progress: bool, starts, sides) -> list[dict]:
+    """Every job's episode, ``workers`` at a time (each worker set up with ``args``), in the
+    jobs' order; each records its distance to the nearest demo start (and the demo's side
+    where the placements are the demos' own)."""
     episodes = []
-    bar = tqdm(total=len(jobs), disable=not rollout_cfg.progress, desc="lift episodes")
+    bar = tqdm(total=len(jobs), disable=not progress, desc="lift episodes")
     name = lambda job: f"placement {job[0]} seed {job[1]}"  # noqa: E731
-    results = ordered_map(_run, jobs, cfg.workers, initializer=_setup, initargs=args, describe=name)
+    results = ordered_map(_run, jobs, workers, initializer=_setup, initargs=args, describe=name)
     try:
         for result, _ in results:
             if starts is not None:
@@ -344,30 +375,19 @@ def evaluate_lift(
         if "env" in _WORKER:  # the episodes ran here: close this process's simulator
             _WORKER["env"].close()
         _WORKER.clear()
-    seconds = time.perf_counter() - t0
-    episodes = distributed.gather_shards(episodes, world)  # in the jobs' order, on rank 0
-    if episodes is None:
-        return None
+    return episodes
+
+
+def lift_result(run, episodes, seeds, seconds, amp, cfg, scene, root) -> LiftEvaluation:
+    """The evaluation of the gathered episodes, with what it ran under in its ``info``."""
     label = run.policy.label
     ev = LiftEvaluation("lift", {label: [summarize(episodes, s) for s in seeds]}, episodes, seconds)
     ev.info["rollout"] = {"amp": amp, "compile": "false"}
     length = scene.steps * scene.control_steps  # as run (from the demos where not given)
     ev.info["lift"] = dataclasses.asdict(cfg) | {"control_steps": length}
-    ev.info["frame_stride"] = stride
+    ev.info["frame_stride"] = run.policy.frame_stride
     ev.info["dataset"] = run.dataset
     ev.info["demos"] = None if root is None else str(root)  # held-out check and scene from it
     plans = [e["plan_seconds"] for e in episodes]
     ev.info["plan_seconds_per_episode"] = {"median": float(np.median(plans)), "max": max(plans)}
     return ev
-
-
-def save_lift_evaluation(out: Path, ev: LiftEvaluation) -> str:
-    """Write ``metrics.json``, ``table.md`` and ``episodes.jsonl`` (one record per episode)."""
-    out.mkdir(parents=True, exist_ok=True)
-    record = {"env": ev.env, "results": ev.results, "rollout_seconds": ev.seconds, **ev.info}
-    (out / "metrics.json").write_text(json.dumps(record, indent=2))
-    text = table(ev.results, ev.env)
-    (out / "table.md").write_text(text)
-    lines = "".join(json.dumps(e) + "\n" for e in ev.episodes)
-    (out / "episodes.jsonl").write_text(lines)
-    return text

@@ -287,11 +287,7 @@ def lift_success(
     to_goal = np.linalg.norm(pot[:, :2] - goal, axis=-1)
     grasp_losses = int((grasp[:-1] & ~grasp[1:]).sum())  # both grasped at t-1, not at t
     drops = _drops(height, to_goal, rules)
-    far = np.flatnonzero(pot[:, 0] < box[:, 0])  # the pot's centre past the box's centre line
-    side = None
-    if len(far) and pot[0, 0] > box[0, 0]:
-        t = far[0]
-        side = "agent_0" if pot[t, 1] < box[t, 1] else "agent_1"
+    side = _side_passed(pot, box)
     rests = height[-1] < rules.resting_height and tilt[-1] < rules.max_tilt
     box_ok = float(box_tilt.max()) < rules.box_max_tilt
     overall = bool(
@@ -303,9 +299,7 @@ def lift_success(
         and box_ok
     )
     eef = np.asarray(episode["eef_pos"], dtype=np.float64)
-    apart = np.linalg.norm(eef[:, 0] - eef[:, 1], axis=-1)  # [T]
-    up = np.flatnonzero(height > rules.drop_height)
-    spread = float(np.abs(apart[up] - apart[up[0]]).max()) if len(up) else None
+    spread = _eef_spread(eef, height > rules.drop_height)
     return {
         "lift": first is not None,
         "overall": overall,
@@ -319,6 +313,24 @@ def lift_success(
         "goal_distance": float(to_goal[-1]),
         "box_tilt": float(box_tilt.max()),
     }
+
+
+def _side_passed(pot: np.ndarray, box: np.ndarray) -> str | None:
+    """The agent whose side of the box the pot passed (``"agent_0"``: the arm at negative y),
+    the first time its centre crossed the box's centre line; None if it never did."""
+    far = np.flatnonzero(pot[:, 0] < box[:, 0])
+    if not (len(far) and pot[0, 0] > box[0, 0]):
+        return None
+    t = far[0]
+    return "agent_0" if pot[t, 1] < box[t, 1] else "agent_1"
+
+
+def _eef_spread(eef: np.ndarray, off_table: np.ndarray) -> float | None:
+    """The largest change of the distance between the grippers (``eef`` [T, 2, 3]) over the
+    steps the pot is off the table, from its value at the first; None if it never left."""
+    apart = np.linalg.norm(eef[:, 0] - eef[:, 1], axis=-1)  # [T]
+    up = np.flatnonzero(off_table)
+    return float(np.abs(apart[up] - apart[up[0]]).max()) if len(up) else None
 
 
 # The side of the box an arm's reach sends the pot to (mimicd.envs.lift_expert.MODES): an arm

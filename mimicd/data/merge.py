@@ -53,17 +53,7 @@ def merge_datasets(
     from lerobot.datasets.aggregate import aggregate_datasets
 
     roots, out = [Path(s) for s in sources], Path(out)
-    if len(roots) < 2:
-        raise DatasetError(f"merging needs two or more datasets, got {len(roots)}")
-    if out.exists():
-        raise DatasetError(f"{out} already exists; merge into a new folder")
-    seen: dict[Path, Path] = {}
-    for r in roots:
-        if (same := seen.setdefault(r.resolve(), r)) is not r:
-            raise DatasetError(
-                f"{r} is named twice among the sources ({same} is the same folder); each "
-                "episode would be merged twice"
-            )
+    _check_sources(roots, out)
     infos = [read_info(r) for r in roots]  # a clear error for anything that does not load
     spec = _same_spec(roots)
     aggregate_datasets(
@@ -73,19 +63,7 @@ def merge_datasets(
         aggr_root=out,
     )
     spec.write_meta(out)
-    lines, offset, provenance = [], 0, []
-    for root, info in zip(roots, infos, strict=True):
-        for line in read_log(root, keep_below=info.num_episodes):
-            rec = json.loads(line)
-            lines.append(
-                json.dumps(rec | {"episode": rec["episode"] + offset, "source": str(root)})
-            )
-        source_card = root / CARD_META_PATH
-        meta = json.loads(source_card.read_text()) if source_card.exists() else {}
-        provenance.append({"source": str(root), "episodes": info.num_episodes, **meta})
-        offset += info.num_episodes
-    if lines:
-        write_log(out, lines)
+    provenance, offset = _merge_logs(roots, infos, out)
     tags = sorted({t for p in provenance for t in p.get("tags", [])})
     card = card or {
         "description": "Multi-agent demonstrations merged by mimicd from "
@@ -103,3 +81,38 @@ def merge_datasets(
         shutil.rmtree(out)
         raise DatasetError(f"merging wrote {got.num_episodes} episodes, expected {offset}")
     return out
+
+
+def _check_sources(roots: list[Path], out: Path) -> None:
+    """Two or more sources, each named once, and a new folder to merge them into."""
+    if len(roots) < 2:
+        raise DatasetError(f"merging needs two or more datasets, got {len(roots)}")
+    if out.exists():
+        raise DatasetError(f"{out} already exists; merge into a new folder")
+    seen: dict[Path, Path] = {}
+    for r in roots:
+        if (same := seen.setdefault(r.resolve(), r)) is not r:
+            raise DatasetError(
+                f"{r} is named twice among the sources ({same} is the same folder); each "
+                "episode would be merged twice"
+            )
+
+
+def _merge_logs(roots: list[Path], infos, out: Path) -> tuple[list[dict], int]:
+    """Write the sources' collection logs as one (episode numbers offset, each line naming its
+    source); returns each source's provenance (its path, episodes and card metadata) and the
+    episodes of all."""
+    lines, offset, provenance = [], 0, []
+    for root, info in zip(roots, infos, strict=True):
+        for line in read_log(root, keep_below=info.num_episodes):
+            rec = json.loads(line)
+            lines.append(
+                json.dumps(rec | {"episode": rec["episode"] + offset, "source": str(root)})
+            )
+        source_card = root / CARD_META_PATH
+        meta = json.loads(source_card.read_text()) if source_card.exists() else {}
+        provenance.append({"source": str(root), "episodes": info.num_episodes, **meta})
+        offset += info.num_episodes
+    if lines:
+        write_log(out, lines)
+    return provenance, offset

@@ -259,6 +259,15 @@ def load(root: str | Path, group: str = "auto") -> TensorDict:
         raise ValueError(f"group must be 'auto', 'stack' or 'per_agent', got {group!r}")
     info = read_info(root)
     spec, root = info.spec, info.root
+    stack = group == "stack" or (group == "auto" and spec.homogeneous)
+    if stack and not spec.homogeneous:
+        raise DatasetError(f"{root}: agents have different feature dims and cannot be stacked")
+    return _frames_tensordict(_read_frames(info), spec, stack)
+
+
+def _read_frames(info: DatasetInfo) -> dict[str, np.ndarray]:
+    """Every column of every frame file, in frame-index order, checked."""
+    root = info.root
     for episode, rel in enumerate(info.episode_files):
         if not (root / rel).is_file():
             raise DatasetError(
@@ -268,7 +277,7 @@ def load(root: str | Path, group: str = "auto") -> TensorDict:
     files = sorted((root / "data").glob("chunk-*/file-*.parquet"))
     if not files:
         raise DatasetError(f"{root / 'data'} holds no parquet files")
-    dims = spec.feature_dims()
+    dims = info.spec.feature_dims()
     columns: dict[str, list[np.ndarray]] = {k: [] for k in [*dims, *_ROOT_COLUMNS]}
     source = []  # the file of every frame, to name it in errors
     for k, path in enumerate(files):
@@ -284,7 +293,11 @@ def load(root: str | Path, group: str = "auto") -> TensorDict:
     order = np.argsort(data["index"], kind="stable")
     data = {k: v[order] for k, v in data.items()}
     _check_frames(data, info, dims, [files[k] for k in np.concatenate(source)[order]])
+    return data
 
+
+def _frames_tensordict(data: dict[str, np.ndarray], spec: DatasetSpec, stack: bool) -> TensorDict:
+    """The frames as a TensorDict: the agents stacked under ``"agents"`` or one group each."""
     n = len(data["index"])
     td = TensorDict({}, batch_size=[n])
     for name, key in _ROOT_COLUMNS.items():
@@ -292,9 +305,6 @@ def load(root: str | Path, group: str = "auto") -> TensorDict:
     if spec.environment_state_names is not None:
         env = data[keys.FEATURE_ENVIRONMENT_STATE]
         td[keys.SHARED_FEATURES[keys.FEATURE_ENVIRONMENT_STATE]] = torch.from_numpy(env)
-    stack = group == "stack" or (group == "auto" and spec.homogeneous)
-    if stack and not spec.homogeneous:
-        raise DatasetError(f"{root}: agents have different feature dims and cannot be stacked")
     kinds = list(spec.agents[0].feature_names())
     if stack:
         agents = TensorDict({}, batch_size=[n, len(spec.agents)])
