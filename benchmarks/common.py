@@ -15,8 +15,8 @@ import numpy as np
 
 from mimicd.config import PolicyConfig, TrainConfig, TrainRunConfig
 from mimicd.data import AgentSpec, DatasetSpec, MultiAgentDatasetWriter, load
-from mimicd.factory import make_policy
 from mimicd.hardware import busy_warning, describe
+from mimicd.policy import make_policy
 from mimicd.run import TrainingData, make_trainer
 from mimicd.trainer import Trainer
 

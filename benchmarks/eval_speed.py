@@ -25,9 +25,8 @@ from benchmarks.common import header
 from mimicd.config import PolicyConfig, RolloutConfig
 from mimicd.data import compute_stats, load, read_info
 from mimicd.evaluation import dataset_reference, score
-from mimicd.factory import make_policy
+from mimicd.policy import load_policy, make_policy
 from mimicd.rollout import make_eval_env, rollout
-from mimicd.run import load_policy
 
 
 @dataclass

@@ -51,7 +51,7 @@ from mimicd.config import LiftEvalConfig
 from mimicd.envs.lift import LiftEnv
 from mimicd.envs.lift_expert import POSE10
 from mimicd.lift_evaluation import demo_sides, scene_config, training_dataset
-from mimicd.run import load_policy
+from mimicd.policy import load_policy
 
 
 @dataclass
@@ -148,7 +148,8 @@ def paired_starts(root: Path, limit: int) -> list[tuple[int, list[int]]]:
 def denoise_at_start(cfg: Config, policy, run, root: Path) -> None:
     from mimicd import edm, keys
     from mimicd.data import WindowSampler, load
-    from mimicd.policy import STATE_KEY, agent_entry
+    from mimicd.observation import agent_entry
+    from mimicd.policy import STATE_KEY
 
     if not hasattr(policy, "heads"):
         raise ValueError(f"--denoise_sigmas needs a diffusion policy; {cfg.checkpoint} is not one")

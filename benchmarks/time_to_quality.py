@@ -55,7 +55,7 @@ def train_for(
     """Train ``preset`` into ``out/run`` for ``budget_s`` seconds, exporting the EMA at each of
     ``marks_s``; returns the snapshots (minutes, step, folder) and the steps per second."""
     from mimicd.export import export
-    from mimicd.factory import make_policy
+    from mimicd.policy import make_policy
     from mimicd.run import make_dataset, make_trainer, prepare_output
 
     cfg = run_config(preset, out / "run", seed, extra)
@@ -117,7 +117,7 @@ def evaluate(env: str, folder: str, seeds: str) -> tuple[list[float], list[str]]
     and what lies under each seed's number."""
     from mimicd.config import LiftEvalConfig, RolloutConfig, parse_seeds
     from mimicd.evaluation import evaluate_policy, expert_set
-    from mimicd.run import load_policy
+    from mimicd.policy import load_policy
 
     seeds, rollout = parse_seeds(seeds), RolloutConfig(progress=False)
     if env == "lift":

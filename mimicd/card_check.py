@@ -13,8 +13,8 @@ import torch
 from mimicd.config import LiftEvalConfig, RolloutConfig
 from mimicd.evaluation import evaluate_policy, expert_set
 from mimicd.hardware import cpu_kind, describe
+from mimicd.policy import load_policy
 from mimicd.pretrained import CARD, card_evaluation, write_evaluation
-from mimicd.run import load_policy
 
 
 def results_for_cpu(card: dict, machine: str) -> tuple[list[dict], str] | None:

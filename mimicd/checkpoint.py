@@ -17,7 +17,7 @@ What mimicd adds by hand:
 * :class:`StateOf` wraps the torch generators so they checkpoint like modules;
 * a format version (:data:`FORMAT_VERSION`) in every file, checked on load;
 * :class:`Checkpointer`, what the trainer saves through: its components, the run config and
-  the dataset's spec and statistics (from which :func:`mimicd.run.load_policy` rebuilds the
+  the dataset's spec and statistics (from which :func:`mimicd.policy.load_policy` rebuilds the
   policy: no code is stored in the file).
 
 This module only reads and writes files; what a run folder holds and how a policy is rebuilt

@@ -7,8 +7,8 @@ from pathlib import Path
 
 from mimicd.checkpoint import stats_to_json
 from mimicd.data import DatasetError, compute_stats, load, read_info
+from mimicd.policy import load_policy
 from mimicd.pretrained import Origin, is_pretrained
-from mimicd.run import load_policy
 from mimicd.sources import resolve_checkpoint
 
 

@@ -32,7 +32,7 @@ from mimicd.downloads import (  # noqa: F401  (the pull side, importable from he
     pull_policy,
 )
 from mimicd.errors import HubError
-from mimicd.run import load_policy
+from mimicd.policy import load_policy
 
 
 @dataclass

@@ -196,7 +196,7 @@ _WORKER: dict = {}
 def _setup(checkpoint: str, ema: bool, execution: dict, scene: dict, amp: str) -> None:
     """Per process: one torch thread, the policy and one simulator, built once."""
     from mimicd.envs.lift import LiftConfig, LiftEnv
-    from mimicd.run import load_policy
+    from mimicd.policy import load_policy
 
     torch.set_num_threads(1)
     policy, _ = load_policy(checkpoint, ema=ema, execution=execution or None)
@@ -292,7 +292,7 @@ def evaluate_lift(
     Under torchrun (``world``) the episodes are shared out over the ranks (each a pure
     function of its placement and seed); rank 0 gathers them and returns the evaluation, the
     others None."""
-    from mimicd.run import load_policy
+    from mimicd.policy import load_policy
 
     _, run = load_policy(checkpoint, ema=ema, execution=execution or None)  # checks it loads
     amp = resolve_amp(rollout_cfg.amp, "cpu")

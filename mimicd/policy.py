@@ -1,7 +1,9 @@
-"""Multi-agent policies with decentralized execution, and MIMIC-D's per-agent diffusion heads.
+"""Multi-agent policies with decentralized execution: the base every method shares, how a
+method's policy is built for a dataset, and how a trained one is loaded back.
 
-Every method (MIMIC-D, Vanilla, BC, MA-GAIL, the centralized reference) shares LeRobot's policy
-API through :class:`MultiAgentPolicy`:
+Every method (MIMIC-D and Vanilla in :mod:`mimicd.diffusion`; BC, MA-GAIL and the centralized
+reference in :mod:`mimicd.baselines`) shares LeRobot's policy API through
+:class:`MultiAgentPolicy`:
 
 =============================  ===========================================================
 ``forward(batch)``             TensorDict of ``loss_<agent>`` terms and ``loss`` = their sum
@@ -19,24 +21,67 @@ observation at one time step.
 
 Decentralization is structural: agent i's plan is computed from ``ObservationFunction`` i alone,
 by head i, with agent i's own generator; nothing is shared between agents at execution time.
+
+Methods are plugins: each is a :class:`MultiAgentPolicy` subclass that builds itself from its
+config (:meth:`MultiAgentPolicy.build`), registered under its ``PolicyConfig.method`` name as an
+entry point of the group ``mimicd.methods`` (``pyproject.toml``). :func:`make_policy` and
+:func:`load_policy` find the class there, so this module never imports a method.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import functools
+from dataclasses import dataclass
+from importlib.metadata import entry_points
 from pathlib import Path
 
 import torch
 from tensordict import TensorDict
 from torch import nn
+from torch.optim.swa_utils import AveragedModel
 
-from mimicd import edm, keys
-from mimicd.config import DiffusionConfig
-from mimicd.nn.dit import DiT
+from mimicd import keys
+from mimicd.checkpoint import stats_from_json
+from mimicd.config import (
+    EXECUTION_SETTINGS,
+    ExecutionConfig,
+    PolicyConfig,
+    TrainRunConfig,
+    from_dict,
+    to_dict,
+)
+from mimicd.data.schema import DatasetSpec
+from mimicd.errors import CheckpointError
 from mimicd.nn.normalizer import Normalizer
-from mimicd.observation import ObservationFunction, agent_entry, perturb_states
+from mimicd.observation import ObservationFunction, Part, parts_stats
+from mimicd.pretrained import Origin, is_pretrained, run_origin
 from mimicd.replanning import ActionQueues, PlanBound
+from mimicd.sources import load_components, read_run, resolve_checkpoint
 
 STATE_KEY = (keys.OBSERVATION, keys.STATE)
+METHOD_GROUP = "mimicd.methods"  # the entry-point group every method registers in
+
+
+@dataclass
+class AgentInputs:
+    """What every method builds on: agent i's observation function, its observation
+    normaliser, and the dataset parts that make up its actions."""
+
+    agents: list[str]
+    obs_fns: list[ObservationFunction]
+    obs_norms: list[Normalizer]
+    actions: list[list[Part]]
+
+    @classmethod
+    def of(cls, cfg: PolicyConfig, spec: DatasetSpec, stats: TensorDict) -> AgentInputs:
+        agents, n = spec.agent_names, len(spec.agents)
+        obs_fns = [
+            ObservationFunction(agents, i, cfg.observation, spec.feature_dims()) for i in range(n)
+        ]
+        obs_norms = [Normalizer(*parts_stats(stats, agents, f.parts)) for f in obs_fns]
+        actions = [[Part(keys.FEATURE_ACTION, i)] for i in range(n)]
+        return cls(agents, obs_fns, obs_norms, actions)
 
 
 class MultiAgentPolicy(nn.Module):
@@ -77,7 +122,6 @@ class MultiAgentPolicy(nn.Module):
         path, or ``hf:USER/NAME``; downloaded once into the HF cache, then loaded from it)."""
         from mimicd.downloads import HUB_PREFIX, pull_policy
         from mimicd.errors import HubError
-        from mimicd.run import load_policy
 
         text = str(path_or_repo_id)
         path = Path(text)
@@ -94,7 +138,7 @@ class MultiAgentPolicy(nn.Module):
         """Write this policy as a pretrained-policy folder (:mod:`mimicd.pretrained`): its
         weights as they are now, with the run and data it came from and a model card.
 
-        A policy knows where it came from when it was loaded (:func:`mimicd.run.load_policy`,
+        A policy knows where it came from when it was loaded (:func:`load_policy`,
         :meth:`from_pretrained`) or is being trained (its trainer's ``policy``, or
         ``ema.module`` for the averaged weights; the step is the last checkpoint's)."""
         from mimicd.pretrained import save_pretrained
@@ -103,10 +147,23 @@ class MultiAgentPolicy(nn.Module):
         if origin is None:
             raise ValueError(
                 "this policy was built, not loaded or trained, so nothing records its run and "
-                "data: load it with mimicd.run.load_policy, or export its run with "
+                "data: load it with mimicd.policy.load_policy, or export its run with "
                 "recipes/export.py"
             )
         return save_pretrained(directory, self.state_dict(), origin)
+
+    @classmethod
+    def build(
+        cls,
+        cfg: PolicyConfig,
+        spec: DatasetSpec,
+        stats: TensorDict,
+        inputs: AgentInputs,
+        data: TensorDict | None,
+        measure: bool,
+    ) -> MultiAgentPolicy:
+        """A freshly initialised policy of this method (see :func:`make_policy`)."""
+        raise NotImplementedError
 
     @property
     def n_action_steps(self) -> int:
@@ -183,10 +240,11 @@ class MultiAgentPolicy(nn.Module):
         return self.queues.pop(agents)
 
     def compile_planner(self, enable: bool = True) -> None:
-        """Compile every diffusion head's denoiser for planning (see
-        :meth:`DiffusionHead.compile_planner`); methods without one plan eagerly."""
+        """Compile every head's denoiser that can be compiled for planning (see
+        :meth:`mimicd.diffusion.DiffusionHead.compile_planner`); methods without one plan
+        eagerly."""
         for m in self.modules():
-            if isinstance(m, DiffusionHead):
+            if m is not self and callable(getattr(m, "compile_planner", None)):
                 m.compile_planner(enable)
 
     def reset(self, seed: int | None = None) -> None:
@@ -212,159 +270,114 @@ class MultiAgentPolicy(nn.Module):
         )
 
 
-class DiffusionHead(nn.Module):
-    """One agent's conditional EDM denoiser over its plan, with its own normalisers and σd.
+# --- building and loading: the method classes come from their entry points ---------------------
 
-    The plan is the agent's next ``H`` actions, or with ``inpaint_state`` its current state
-    followed by its next ``H − 1`` actions (state normalised with the action statistics: in the
-    navigation tasks both are positions).
 
-    ``plan_frame="absolute"`` (the official choice) normalises the plan per dim with the
-    dataset's action statistics. ``"relative"`` subtracts the current state first and
-    normalises each plan step with its own statistics (``action_norm`` then holds ``[H, D]``):
-    the next waypoint, a small step in the scene's units, is resolved at unit scale.
-    """
-
-    def __init__(
-        self, cfg: DiffusionConfig, obs_norm: Normalizer, action_norm: Normalizer, sigma_data: float
-    ):
-        super().__init__()
-        self.cfg = cfg
-        self.obs_norm, self.action_norm = obs_norm, action_norm
-        self.action_dim = action_norm.mean.shape[-1]
-        self.register_buffer("sigma_data", torch.tensor(float(sigma_data)))
-        self.net = DiT(cfg.network, self.action_dim, obs_norm.mean.numel(), cfg.horizon)
-        self._planner = None  # a torch.compile-d denoiser for planning (compile_planner)
-
-    def clean_plan(self, actions: torch.Tensor, state: torch.Tensor | None) -> torch.Tensor:
-        """Normalised training plan ``[B, H, D]`` from raw actions ``[B, H, D]`` and state."""
-        if self.cfg.inpaint_state:
-            actions = torch.cat([state.unsqueeze(1), actions[:, : self.cfg.horizon - 1]], dim=1)
-        if self.cfg.plan_frame == "relative":
-            actions = actions - state.unsqueeze(1)
-        return self.action_norm(actions)
-
-    def raw_plan(self, x: torch.Tensor, state: torch.Tensor | None) -> torch.Tensor:
-        """Inverse of :meth:`clean_plan` on a normalised plan ``[B, H, D]``."""
-        actions = self.action_norm.unnormalize(x)
-        if self.cfg.plan_frame == "relative":
-            actions = actions + state.unsqueeze(1)
-        return actions
-
-    def loss(
-        self,
-        obs: torch.Tensor,
-        actions: torch.Tensor,
-        is_pad: torch.Tensor,
-        state: torch.Tensor | None,
-        generator: torch.Generator | None = None,
-    ) -> torch.Tensor:
-        """Mean EDM loss (+ endpoint term) of raw ``obs`` [B, Do], ``actions`` [B, H, D]."""
-        cfg, lc = self.cfg, self.cfg.loss
-        y = self.clean_plan(actions, state)  # [B, H, D]
-        mask = ~is_pad
-        if cfg.inpaint_state:  # the first plan step is the (never padded) current state
-            mask = torch.cat([torch.ones_like(mask[:, :1]), mask[:, : cfg.horizon - 1]], dim=1)
-        o = self.obs_norm(obs)  # [B, Do]
-        keep = None
-        if self.training and lc.condition_dropout > 0:
-            u = torch.rand(o.shape, generator=generator, device=o.device)
-            keep = u >= lc.condition_dropout  # [B, Do]
-
-        def net(x, c_noise, obs_):
-            return self.net(x, c_noise, obs_, keep)
-
-        e = cfg.edm
-        loss, d = edm.edm_loss(net, y, o, self.sigma_data, generator, mask, e.P_mean, e.P_std)
-        if cfg.inpaint_state and lc.endpoint_loss_weight > 0:
-            loss = loss + lc.endpoint_loss_weight * endpoint_loss(d, y)
-        return loss.mean()
-
-    def compile_planner(self, enable: bool = True) -> None:
-        """Plan through a ``torch.compile``-d denoiser (Inductor, weights frozen into the graph
-        as constants at the first plan, C++ wrapper): for inference with final weights only.
-        Training, or any call with gradients enabled, keeps using the eager network. Calling it
-        again is a no-op; ``enable=False`` goes back to eager planning. Each new batch size
-        compiles once (seconds)."""
-        if not enable:
-            self._planner = None
-        elif self._planner is None:
-            options = {"freezing": True, "cpp_wrapper": True}
-            self._planner = torch.compile(self.net.forward_embedded, options=options, dynamic=False)
-
-    def conditioned(self, obs: torch.Tensor) -> edm.Net:
-        """F for sampling given normalised ``obs`` [B, Do]: the conditional network, or
-        classifier-free guided when ``guidance_scale`` ≠ 1. The observation is embedded once
-        per plan, not once per sampler step."""
-        f = self.net.forward_embedded
-        if self._planner is not None and not self.training and not torch.is_grad_enabled():
-            f = self._planner
-        e = self.net.obs_embed(obs)  # [B, W]
-
-        def cond(x, c_noise, _obs):
-            return f(x, c_noise, e)
-
-        w = self.cfg.execution.guidance_scale
-        if w == 1:
-            return cond
-        e_u = self.net.obs_embed(obs, torch.zeros(obs.shape, dtype=torch.bool, device=obs.device))
-        return edm.guided(cond, lambda x, c_noise, _obs: f(x, c_noise, e_u), w)
-
-    def sample(self, obs: torch.Tensor, state: torch.Tensor | None, generator=None) -> torch.Tensor:
-        """Raw actions ``[B, plan_actions, D]`` for raw observations ``[B, Do]``: noise ->
-        sampler (first step inpainted with the current state) -> unnormalise."""
-        cfg, e, ex = self.cfg, self.cfg.edm, self.cfg.execution
-        o = self.obs_norm(obs)
-        inpaint = None
-        if cfg.inpaint_state:  # the plan's first step is the current state, as in training
-            held = state.unsqueeze(1).expand(-1, cfg.horizon, -1)  # a plan that stays put
-            inpaint = self.clean_plan(held, state)[:, 0]
-        sigmas = edm.karras_sigmas(ex.num_inference_steps, e.sigma_min, e.sigma_max, e.rho)
-        shape = (cfg.horizon, self.action_dim)
-        x = edm.sample(
-            self.conditioned(o), o, shape, self.sigma_data, sigmas, generator, ex.sampler, inpaint
+@functools.cache  # reading the installed packages' entry points takes ~10 ms
+def method_class(method: str) -> type[MultiAgentPolicy]:
+    """The policy class registered for ``method`` (a ``PolicyConfig.method``) in the
+    ``mimicd.methods`` entry-point group."""
+    found = entry_points(group=METHOD_GROUP, name=method)
+    if not found:
+        known = sorted(e.name for e in entry_points(group=METHOD_GROUP))
+        raise ValueError(
+            f"no policy class is registered for method {method!r} (entry-point group "
+            f"{METHOD_GROUP!r} holds {known}); where mimicd is installed from a checkout, "
+            "`uv sync` registers them again"
         )
-        actions = self.raw_plan(x, state)  # [B, H, D]
-        return actions[:, 1:] if cfg.inpaint_state else actions
+    cls = next(iter(found)).load()
+    if not (isinstance(cls, type) and issubclass(cls, MultiAgentPolicy)):
+        raise TypeError(f"the entry point {method!r} of {METHOD_GROUP!r} is not a policy class")
+    return cls
 
 
-def endpoint_loss(denoised: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-    """MIMIC-D's endpoint term: the squared error of the denoised first plan step (the
-    inpainted current state), mean over dims: ``[B]``."""
-    return ((denoised[:, 0] - y[:, 0]) ** 2).mean(-1)
+def make_policy(
+    cfg: PolicyConfig,
+    spec: DatasetSpec,
+    stats: TensorDict,
+    data: TensorDict | None = None,
+    measure: bool = True,
+    seed: int | None = None,
+) -> MultiAgentPolicy:
+    """A freshly initialised policy of ``cfg.method`` for the agents of ``spec``: the one place
+    a config becomes a policy module (observation functions, normalisers, σd, heads). Training
+    builds it here, and loading a checkpoint rebuilds it here from the stored config, spec and
+    statistics, so no code is ever unpickled.
 
-
-class DiffusionPolicy(MultiAgentPolicy):
-    """MIMIC-D (and Vanilla diffusion): one :class:`DiffusionHead` per agent, trained jointly.
-
-    The two methods differ only in the observation functions (DESIGN.md §1).
+    Args:
+        stats: per-agent statistics (:func:`mimicd.data.compute_stats` or ``load_stats``).
+        data: the training frames, needed to measure σd (when ``sigma_data`` is None) and the
+            statistics of relative plans.
+        measure: measure them (False when the weights, σd included, come from a checkpoint).
+        seed: seeds the global torch RNG the initial weights are drawn from.
     """
+    if seed is not None:
+        torch.manual_seed(seed)
+    inputs = AgentInputs.of(cfg, spec, stats)
+    return method_class(cfg.method).build(cfg, spec, stats, inputs, data, measure)
 
-    def __init__(
-        self,
-        cfg: DiffusionConfig,
-        agents: list[str],
-        obs_fns: list[ObservationFunction],
-        heads: list[DiffusionHead],
-        bounds: list[PlanBound | None] | None = None,
-    ):
-        super().__init__(agents, obs_fns, cfg.n_action_steps, bounds)
-        self.cfg = cfg
-        self.heads = nn.ModuleList(heads)
 
-    def agent_loss(self, i, batch, generator=None):
-        if self.training and self.cfg.loss.state_noise > 0:
-            batch = perturb_states(batch, self.agents, self.cfg.loss.state_noise, generator)
-        state = agent_entry(batch, self.agents, i, STATE_KEY) if self.cfg.uses_state else None
-        loss = self.heads[i].loss(
-            self.obs_fns[i](batch),
-            agent_entry(batch, self.agents, i, (keys.ACTION,)),
-            agent_entry(batch, self.agents, i, (keys.ACTION_IS_PAD,)),
-            state,
-            generator,
+def load_policy(
+    path: str | Path,
+    ema: bool = True,
+    device: str | torch.device = "cpu",
+    execution: dict | ExecutionConfig | None = None,
+) -> tuple[MultiAgentPolicy, TrainRunConfig]:
+    """Rebuild the trained policy stored at ``path`` (a checkpoint file, a run folder, a
+    pretrained-policy folder or ``hf:USER/NAME``), in eval mode.
+
+    Args:
+        ema: load the EMA weights (what the paper evaluates) rather than the raw ones.
+        execution: how a diffusion policy plans instead of as trained: an
+            :class:`~mimicd.config.ExecutionConfig`, or a dict of some of its fields (e.g.
+            ``{"num_inference_steps": 20}``). The weights do not depend on it; the returned run
+            config records it.
+
+    Returns ``(policy, run_config)`` where ``run_config`` is a
+    :class:`~mimicd.config.TrainRunConfig`.
+    """
+    path = resolve_checkpoint(path)
+    config, dataset, trainer = read_run(path)
+    run = from_dict(TrainRunConfig, config)
+    if execution:
+        run.policy = with_execution(run.policy, execution, path)
+    spec = DatasetSpec.from_json(dataset["spec"])
+    try:
+        policy = make_policy(run.policy, spec, stats_from_json(dataset["stats"]), measure=False)
+    except (RuntimeError, KeyError, IndexError, TypeError) as e:  # stats that do not fit
+        raise CheckpointError(
+            f"{path}: its normaliser statistics do not fit its agents and features ({e!r})"
+        ) from e
+    if ema and run.train.ema_decay > 0:
+        averaged = AveragedModel(policy, use_buffers=True)
+        load_components(path, ema=averaged)
+        policy = averaged.module
+    else:
+        load_components(path, policy=policy)
+    for name, t in policy.state_dict().items():
+        if t.is_floating_point() and not torch.isfinite(t).all():
+            raise CheckpointError(f"{path}: weight {name!r} holds NaN or infinite values")
+    run_config = to_dict(run) | {"output_dir": config.get("output_dir")}
+    step = int(trainer.get("step", 0))
+    if is_pretrained(path):
+        policy.origin = Origin(run_config, dataset, step, list(trainer.get("history", [])))
+    else:
+        policy.origin = run_origin(run_config, dataset, step, path.parent.parent)
+    return policy.to(device).eval(), run
+
+
+def with_execution(policy: PolicyConfig, execution, path) -> PolicyConfig:
+    """``policy`` with its diffusion execution settings replaced (all, or the dict's fields)."""
+    if isinstance(execution, ExecutionConfig):
+        execution = dataclasses.asdict(execution)
+    unknown = sorted(set(execution) - set(EXECUTION_SETTINGS))
+    if unknown:
+        raise ValueError(f"not execution settings: {unknown}; allowed: {EXECUTION_SETTINGS}")
+    if policy.method not in ("diffusion", "centralized"):
+        raise ValueError(
+            f"execution settings {sorted(execution)} apply to diffusion policies; {path} holds "
+            f"a {policy.label!r} policy"
         )
-        return {f"loss_{self.agents[i]}": loss}
-
-    def plan(self, i, obs, generator=None):
-        state = agent_entry(obs, self.agents, i, STATE_KEY) if self.cfg.uses_state else None
-        return self.heads[i].sample(self.obs_fns[i](obs), state, generator)
+    dc = policy.diffusion
+    new = dataclasses.replace(dc.execution, **execution)
+    return dataclasses.replace(policy, diffusion=dataclasses.replace(dc, execution=new))

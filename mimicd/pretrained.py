@@ -10,7 +10,7 @@ A folder holds exactly::
     README.md           the model card: data, budget, results, the command that evaluates it
 
 Nothing in it is code or a pickle: JSON and safetensors only, and only these files are read.
-:func:`mimicd.run.load_policy`, ``--init_from``, ``evaluate.py --checkpoint`` and
+:func:`mimicd.policy.load_policy`, ``--init_from``, ``evaluate.py --checkpoint`` and
 :meth:`mimicd.policy.MultiAgentPolicy.from_pretrained` accept such a folder wherever they accept
 a run, or ``hf:USER/NAME`` for one on the Hugging Face Hub (:mod:`mimicd.hub`);
 ``recipes/export.py`` makes one from a training run and ``recipes/push.py`` shares it.
@@ -44,7 +44,7 @@ LINEAGE = "init_from.json"
 class Origin:
     """Where a policy module comes from: what :meth:`MultiAgentPolicy.save_pretrained
     <mimicd.policy.MultiAgentPolicy.save_pretrained>` writes beside its weights. Set by
-    :func:`mimicd.run.load_policy` and by the trainer (``trained_steps`` at each save)."""
+    :func:`mimicd.policy.load_policy` and by the trainer (``trained_steps`` at each save)."""
 
     run: dict  # the run config (mimicd.config.to_dict of a TrainRunConfig)
     dataset: dict  # {"spec": ..., "stats": ...[, "demo_stats": ...]} of the training data

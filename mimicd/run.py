@@ -16,7 +16,6 @@ and ``checkpoints/`` (:mod:`mimicd.checkpoint`).
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -24,7 +23,6 @@ from pathlib import Path
 
 import torch
 from tensordict import TensorDict
-from torch.optim.swa_utils import AveragedModel
 
 from mimicd import distributed, keys
 from mimicd.checkpoint import (
@@ -33,8 +31,6 @@ from mimicd.checkpoint import (
     stats_from_json,
 )
 from mimicd.config import (
-    EXECUTION_SETTINGS,
-    ExecutionConfig,
     PolicyConfig,
     TrainRunConfig,
     flatten,
@@ -44,11 +40,13 @@ from mimicd.config import (
 from mimicd.data import compute_stats, load, read_info
 from mimicd.data.schema import DatasetSpec
 from mimicd.data.windows import WindowSampler, start_weights
-from mimicd.factory import make_policy
-from mimicd.hardware import describe, resolve_amp, resolve_compile, resolve_device
+from mimicd.hardware import describe
 from mimicd.policy import MultiAgentPolicy
-from mimicd.pretrained import Origin, is_pretrained, record_lineage, run_origin
-from mimicd.sources import load_components, read_run, resolve_checkpoint, resolve_dataset
+from mimicd.policy import load_policy as load_policy  # where callers have found it
+from mimicd.policy import make_policy as make_policy
+from mimicd.pretrained import record_lineage, run_origin
+from mimicd.runtime import Runtime
+from mimicd.sources import read_run, resolve_checkpoint, resolve_dataset
 from mimicd.trainer import Trainer
 
 # What a fine-tune (``init_from``) may change of the policy settings: how the loss is shaped and
@@ -191,13 +189,15 @@ def make_trainer(
     data: TrainingData,
     out: Path,
     echo: Callable[[str], None] = print,
+    runtime: Runtime | None = None,
 ) -> Trainer:
     """The joint trainer of ``policy`` on ``data``, checkpointing into ``out/checkpoints``;
     restored from the run's newest checkpoint on ``resume``, or from the weights of
-    ``init_from``."""
+    ``init_from``. ``runtime``: the recipe's, resolved from ``cfg.train`` when not given."""
     n_params = sum(p.numel() for p in policy.parameters())
+    runtime = runtime or Runtime.for_training(cfg.train)
     # under torchrun: each rank its share of the global batch, from its own generator
-    world = distributed.init(cfg.train.dist_backend, resolve_device(cfg.train.device))
+    world = runtime.world
     if not world.main:
         echo = lambda _: None  # noqa: E731  (rank 0 speaks for the run)
     echo(
@@ -205,7 +205,7 @@ def make_trainer(
         f"{data.frames.batch_size[0]} frames, agents {data.spec.agent_names}; "
         f"{n_params / 1e6:.2f} M parameters"
     )
-    cfg = resolved(cfg)  # the run config records the precision and compilation chosen
+    cfg = runtime.record(cfg)  # the run config records the precision and compilation chosen
     run_config = to_dict(cfg) | {"output_dir": str(out)}
     batch = distributed.split_batch(cfg.train.batch_size, world)
     sampler_gen = torch.Generator().manual_seed(distributed.rank_seed(cfg.train.seed, world.rank))
@@ -224,7 +224,7 @@ def make_trainer(
         record_lineage(out, data.init_from)
     # what save_pretrained writes; the trainer advances it at every checkpoint
     policy.origin = run_origin(run_config, checkpointer.dataset, 0, out)
-    trainer = Trainer(policy, sampler, cfg.train, checkpointer, cfg.wandb, world)
+    trainer = Trainer(policy, sampler, cfg.train, checkpointer, cfg.wandb, runtime)
     if cfg.resume:
         echo(f"resumed from {trainer.resume()} (step {trainer.step})")
     elif data.init_from is not None:
@@ -242,74 +242,4 @@ def make_trainer(
 def resolved(cfg: TrainRunConfig) -> TrainRunConfig:
     """``cfg`` with ``train.amp`` and ``train.compile`` resolved for this machine (``"auto"``
     becomes what :mod:`mimicd.hardware` chooses for the run's device)."""
-    t = cfg.train
-    device = resolve_device(t.device)
-    amp = resolve_amp(t.amp, device)
-    compiled = resolve_compile(t.compile, device, "train", t.steps)
-    train = dataclasses.replace(t, amp=amp, compile="true" if compiled else "false")
-    return dataclasses.replace(cfg, train=train)
-
-
-def load_policy(
-    path: str | Path,
-    ema: bool = True,
-    device: str | torch.device = "cpu",
-    execution: dict | ExecutionConfig | None = None,
-) -> tuple[MultiAgentPolicy, TrainRunConfig]:
-    """Rebuild the trained policy stored at ``path`` (a file or a run folder), in eval mode.
-
-    Args:
-        ema: load the EMA weights (what the paper evaluates) rather than the raw ones.
-        execution: how a diffusion policy plans instead of as trained: an
-            :class:`~mimicd.config.ExecutionConfig`, or a dict of some of its fields (e.g.
-            ``{"num_inference_steps": 20}``). The weights do not depend on it; the returned run
-            config records it.
-
-    Returns ``(policy, run_config)`` where ``run_config`` is a
-    :class:`~mimicd.config.TrainRunConfig`.
-    """
-    path = resolve_checkpoint(path)
-    config, dataset, trainer = read_run(path)
-    run = from_dict(TrainRunConfig, config)
-    if execution:
-        run.policy = with_execution(run.policy, execution, path)
-    spec = DatasetSpec.from_json(dataset["spec"])
-    try:
-        policy = make_policy(run.policy, spec, stats_from_json(dataset["stats"]), measure=False)
-    except (RuntimeError, KeyError, IndexError, TypeError) as e:  # stats that do not fit
-        raise CheckpointError(
-            f"{path}: its normaliser statistics do not fit its agents and features ({e!r})"
-        ) from e
-    if ema and run.train.ema_decay > 0:
-        averaged = AveragedModel(policy, use_buffers=True)
-        load_components(path, ema=averaged)
-        policy = averaged.module
-    else:
-        load_components(path, policy=policy)
-    for name, t in policy.state_dict().items():
-        if t.is_floating_point() and not torch.isfinite(t).all():
-            raise CheckpointError(f"{path}: weight {name!r} holds NaN or infinite values")
-    run_config = to_dict(run) | {"output_dir": config.get("output_dir")}
-    step = int(trainer.get("step", 0))
-    if is_pretrained(path):
-        policy.origin = Origin(run_config, dataset, step, list(trainer.get("history", [])))
-    else:
-        policy.origin = run_origin(run_config, dataset, step, path.parent.parent)
-    return policy.to(device).eval(), run
-
-
-def with_execution(policy: PolicyConfig, execution, path) -> PolicyConfig:
-    """``policy`` with its diffusion execution settings replaced (all, or the dict's fields)."""
-    if isinstance(execution, ExecutionConfig):
-        execution = dataclasses.asdict(execution)
-    unknown = sorted(set(execution) - set(EXECUTION_SETTINGS))
-    if unknown:
-        raise ValueError(f"not execution settings: {unknown}; allowed: {EXECUTION_SETTINGS}")
-    if policy.method not in ("diffusion", "centralized"):
-        raise ValueError(
-            f"execution settings {sorted(execution)} apply to diffusion policies; {path} holds "
-            f"a {policy.label!r} policy"
-        )
-    dc = policy.diffusion
-    new = dataclasses.replace(dc.execution, **execution)
-    return dataclasses.replace(policy, diffusion=dataclasses.replace(dc, execution=new))
+    return Runtime.for_training(cfg.train).record(cfg)

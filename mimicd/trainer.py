@@ -39,11 +39,11 @@ from mimicd import distributed
 from mimicd.checkpoint import Checkpointer, generators_state
 from mimicd.config import TrainConfig, WandbConfig
 from mimicd.data.windows import WindowSampler
-from mimicd.distributed import SINGLE, World
-from mimicd.hardware import available_cores, resolve_amp, resolve_compile, resolve_device
+from mimicd.distributed import World
 from mimicd.nn import MLP, DiT
 from mimicd.policy import MultiAgentPolicy
 from mimicd.pretrained import training_seconds
+from mimicd.runtime import Runtime
 from mimicd.signals import StopRequest, Suspensions
 from mimicd.sources import load_weights, resolve_checkpoint
 
@@ -148,10 +148,11 @@ class Trainer:
     The run folder is the checkpointer's (``config.json``, ``metrics.jsonl`` and
     ``checkpoints/`` inside it). ``wandb_cfg``: optional Weights & Biases logging.
 
-    Under ``torchrun`` (``world``, :mod:`mimicd.distributed`) each rank trains on its own
-    ``sampler`` (its share of the global batch, its own generator) through one
-    DistributedDataParallel module over all heads; rank 0 alone writes the folder, and a
-    checkpoint holds every rank's generators.
+    ``runtime`` (:class:`~mimicd.runtime.Runtime`) is where and how it runs, resolved from
+    ``cfg`` when not given. Under ``torchrun`` (its ``world``, :mod:`mimicd.distributed`) each
+    rank trains on its own ``sampler`` (its share of the global batch, its own generator)
+    through one DistributedDataParallel module over all heads; rank 0 alone writes the
+    folder, and a checkpoint holds every rank's generators.
     """
 
     def __init__(
@@ -161,20 +162,18 @@ class Trainer:
         cfg: TrainConfig,
         checkpointer: Checkpointer,
         wandb_cfg: WandbConfig | None = None,
-        world: World = SINGLE,
+        runtime: Runtime | None = None,
     ):
-        self.cfg, self.checkpointer, self.world = cfg, checkpointer, world
+        runtime = runtime or Runtime.for_training(cfg)
+        self.cfg, self.checkpointer, self.world = cfg, checkpointer, runtime.world
         self.out = checkpointer.run_dir
         self.stopped_by: str | None = None  # the signal that ended the last train(), if any
         self.wandb_cfg = wandb_cfg or WandbConfig()
-        self.device = resolve_device(cfg.device)
-        if world.distributed and self.device.type == "cuda":
-            self.device = torch.device("cuda", world.local_rank)  # one GPU per process
+        self.device, self.amp, self.compiled = runtime.device, runtime.amp, runtime.compiled
+        if self.world.distributed and self.device.type == "cuda":
             torch.cuda.set_device(self.device)
-        # processes on one machine share its cores
-        torch.set_num_threads(cfg.num_threads or max(available_cores() // world.local_size, 1))
-        self.amp = resolve_amp(cfg.amp, self.device)  # "auto" -> what this hardware runs fastest
-        self.compiled = resolve_compile(cfg.compile, self.device, "train", cfg.steps)
+        torch.set_num_threads(runtime.threads)  # processes on one machine share its cores
+        world = self.world
         # dropout and anything else on the global RNG (each rank its own stream)
         torch.manual_seed(distributed.rank_seed(cfg.seed, world.rank))
         self.policy = policy.to(self.device).train()

@@ -116,7 +116,7 @@ def main(cfg: DiagnoseConfig) -> None:
 
     from mimicd.data import load
     from mimicd.hardware import available_cores
-    from mimicd.run import load_policy
+    from mimicd.policy import load_policy
     from mimicd.sources import resolve_dataset
 
     torch.set_num_threads(cfg.threads or available_cores())

@@ -60,8 +60,8 @@ def main(cfg: EvaluateConfig, given: set[str] = frozenset()) -> Path:
         score_runs,
     )
     from mimicd.hardware import available_cores, describe
+    from mimicd.policy import load_policy
     from mimicd.pretrained import is_pretrained
-    from mimicd.run import load_policy
 
     t0 = time.time()
     world = distributed.init()  # under torchrun: the seeds are shared out over the processes

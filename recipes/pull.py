@@ -22,7 +22,7 @@ def main(cfg: PullConfig):
     from mimicd.downloads import pull_dataset, pull_policy  # torch: not for --help
 
     if cfg.policy:
-        from mimicd.run import load_policy
+        from mimicd.policy import load_policy
 
         path = pull_policy(cfg.policy, cfg.revision)
         policy, run = load_policy(path)

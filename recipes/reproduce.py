@@ -97,7 +97,7 @@ def train_or_reuse(rc: TrainRunConfig, out: Path) -> tuple[float, str]:
     the end; an interrupted one is continued); returns the training wall time (nan when
     reused) and what was done. A Ctrl-C (or SIGTERM) stops the recipe once the step in
     progress is saved: nothing half-trained is evaluated."""
-    from mimicd.factory import make_policy
+    from mimicd.policy import make_policy
     from mimicd.run import differing_settings, make_dataset, make_trainer, prepare_output
     from mimicd.sources import read_run, resolve_checkpoint
 
@@ -131,7 +131,7 @@ def main(cfg: ReproduceConfig) -> Path:
     from mimicd.evaluation import evaluate_policy, expert_set, save_evaluation, table
     from mimicd.hardware import available_cores, describe, resolve_device
     from mimicd.lift_evaluation import evaluate_lift, save_lift_evaluation
-    from mimicd.run import load_policy
+    from mimicd.policy import load_policy
 
     t_all = time.time()
     torch.set_num_threads(cfg.threads or available_cores())

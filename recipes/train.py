@@ -19,7 +19,7 @@
     uv run python recipes/train.py --config_path=RUN/config.yaml --init_from=RUN --output_dir=NEW
 
 Writes ``output_dir``: ``config.yaml`` (reusable as ``--config_path``), ``config.json``,
-``metrics.jsonl`` and ``checkpoints/``. Load a result with ``mimicd.run.load_policy(DIR)``.
+``metrics.jsonl`` and ``checkpoints/``. Load a result with ``mimicd.policy.load_policy(DIR)``.
 Ctrl-C (SIGINT) or SIGTERM stops after the step in progress and saves it, so ``--resume true``
 loses nothing; a second one stops at once, or, while a checkpoint is being written, as soon as
 it is written.
@@ -66,19 +66,19 @@ def check_resume(cfg: TrainRunConfig) -> None:
 
 def main(cfg: TrainRunConfig):
     from mimicd import distributed
-    from mimicd.factory import make_policy
-    from mimicd.hardware import resolve_device
+    from mimicd.policy import make_policy
     from mimicd.run import make_dataset, make_trainer, output_dir
+    from mimicd.runtime import Runtime
 
     # under torchrun: rank 0 checks and creates the run folder (and imports or downloads the
     # dataset), the others wait for it
     check_resume(cfg)
-    world = distributed.init(cfg.train.dist_backend, resolve_device(cfg.train.device))
-    distributed.on_main_first(lambda: write_config(cfg), world)
+    runtime = Runtime.for_training(cfg.train)  # device, world, threads, precision: once
+    distributed.on_main_first(lambda: write_config(cfg), runtime.world)
     out = output_dir(cfg)
     data = make_dataset(cfg)
     policy = make_policy(cfg.policy, data.spec, data.stats, data.frames, seed=cfg.train.seed)
-    trainer = make_trainer(cfg, policy, data, out)
+    trainer = make_trainer(cfg, policy, data, out, runtime=runtime)
     trainer.train()
     if trainer.stopped_by:  # Ctrl-C or SIGTERM: the step reached is saved
         sys.exit(130 if trainer.stopped_by == "SIGINT" else 143)

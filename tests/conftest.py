@@ -33,11 +33,14 @@ _pin_to_own_cores()  # before torch is imported: its thread pool is sized to the
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
+from mimicd.config import DiTConfig  # noqa: E402
 from mimicd.data import AgentSpec, DatasetSpec, MultiAgentDatasetWriter, Obstacle, Scene  # noqa: E402
 from mimicd.reference import ENV_VAR, reference_dir  # noqa: E402
 
 XY = ("x", "y")
 REPO = Path(__file__).resolve().parents[1]
+# the tiny denoiser of the unit tests (seconds of CPU, not what any preset trains)
+TINY = DiTConfig(width=32, depth=1, heads=2, obs_token_width=16)
 
 
 def _missing_renderer() -> str | None:

@@ -10,8 +10,8 @@ import pytest
 from mimicd import diagnostics as diag
 from mimicd.config import DiagnoseConfig, PolicyConfig
 from mimicd.data import compute_stats, load, read_info
-from mimicd.factory import make_policy
 from mimicd.metrics import frechet_emd
+from mimicd.policy import make_policy
 
 SWAP = Path(__file__).resolve().parents[1] / "datasets/swap_expert"
 

@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import torch
-from conftest import cli, needs_renderer, recipe
+from conftest import TINY, cli, needs_renderer, recipe
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from scipy.spatial.transform import Rotation
 from torchrl.envs.utils import check_env_specs
@@ -367,10 +367,10 @@ def test_lift_heads_plan_only_from_their_observation_function(tmp_path, other_st
     anything else changes."""
     from conftest import random_episode
 
-    from mimicd.config import DiffusionConfig, DiTConfig, ObservationConfig, PolicyConfig
+    from mimicd.config import DiffusionConfig, ObservationConfig, PolicyConfig
     from mimicd.data import MultiAgentDatasetWriter, compute_stats
     from mimicd.envs.lift_expert import LiftDemonstrator
-    from mimicd.factory import make_policy
+    from mimicd.policy import make_policy
 
     spec = LiftDemonstrator().spec
     rng = np.random.default_rng(0)
@@ -389,9 +389,7 @@ def test_lift_heads_plan_only_from_their_observation_function(tmp_path, other_st
         observation=ObservationConfig(
             other_states=other_states, environment_state=True, environment_start=True
         ),
-        diffusion=DiffusionConfig(
-            horizon=6, network=DiTConfig(width=32, depth=1, heads=2, obs_token_width=16)
-        ),
+        diffusion=DiffusionConfig(horizon=6, network=TINY),
     )
     torch.manual_seed(0)
     policy = make_policy(cfg, spec, compute_stats(data), data)
@@ -512,7 +510,7 @@ def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path, capsys
         scene_config,
         training_dataset,
     )
-    from mimicd.run import load_policy
+    from mimicd.policy import load_policy
 
     root = Path(__file__).resolve().parents[1] / "datasets/lift_expert"
     code, _, err = cli(  # trains MIMIC-D and BC on the shipped demos, 5x subsampled, evaluates

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 import torch
-from conftest import make_spec, write_dataset
+from conftest import TINY, make_spec, write_dataset
 
 from mimicd import keys
 from mimicd.config import (
@@ -20,12 +22,11 @@ from mimicd.config import (
     to_dict,
 )
 from mimicd.data import WindowSampler, compute_stats, load
-from mimicd.factory import make_policy
 from mimicd.observation import ObservationFunction, perturb_states
+from mimicd.policy import make_policy
 
 METHODS = ["diffusion", "centralized", "bc", "magail"]
-TINY = DiTConfig(width=32, depth=1, heads=2, obs_token_width=16)
-TINY_NO_DROPOUT = DiTConfig(width=32, depth=1, heads=2, obs_token_width=16, dropout=0.0)
+TINY_NO_DROPOUT = dataclasses.replace(TINY, dropout=0.0)
 GROUPS = {"edm": EDMConfig, "loss": DiffusionLossConfig, "execution": ExecutionConfig}
 
 
@@ -484,8 +485,9 @@ def test_plan_bound_clamps_plans_to_the_demonstrated_action_range(dataset, metho
 
 def test_the_endpoint_term_is_its_weight_times_the_first_steps_squared_error(dataset):
     from mimicd import edm
+    from mimicd.diffusion import endpoint_loss
     from mimicd.observation import agent_entry
-    from mimicd.policy import STATE_KEY, endpoint_loss
+    from mimicd.policy import STATE_KEY
 
     batch = windows(dataset, 6, batch=16).sample()
     losses = {}
@@ -523,3 +525,28 @@ def test_the_endpoint_term_is_its_weight_times_the_first_steps_squared_error(dat
         cfg = policy_cfg(inpaint_state=False, network=TINY_NO_DROPOUT, endpoint_loss_weight=w)
         free[w] = build(dataset, cfg)(batch, generator=torch.Generator().manual_seed(4))["loss"]
     assert torch.equal(free[0.0], free[2.0])
+
+
+def test_every_method_is_a_registered_plugin_that_the_base_module_never_imports():
+    """Each PolicyConfig.method names a policy class in the ``mimicd.methods`` entry points,
+    and building or loading one needs no import of the method modules from ``mimicd.policy``
+    (they are loaded from their entry points, so the base sits below every method)."""
+    import subprocess
+    import sys
+
+    from mimicd.config.policy import METHODS
+    from mimicd.policy import MultiAgentPolicy, method_class
+
+    for m in METHODS:
+        cls = method_class(m)
+        assert issubclass(cls, MultiAgentPolicy) and cls is not MultiAgentPolicy
+        assert cls.build.__func__ is not MultiAgentPolicy.build.__func__, m
+    with pytest.raises(ValueError, match="no policy class is registered for method 'nope'"):
+        method_class("nope")
+    code = (
+        "import sys, mimicd.policy; "
+        "print(sorted(m for m in sys.modules if m.startswith(('mimicd.baselines', "
+        "'mimicd.diffusion'))))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"

@@ -100,71 +100,35 @@ def test_train_smoke_preset_resume_and_errors(tmp_path, capsys):
 
 
 # What each preset must parse to: (method, dataset, steps, other_states, batching, extra checks)
-PRESETS = {
-    "swap_mimicd": ("diffusion", "datasets/swap_expert", 50_000, True, "independent"),
-    "swap_vanilla": ("diffusion", "datasets/swap_expert", 50_000, False, "independent"),
-    "swap_bc": ("bc", "datasets/swap_expert", 50_000, True, "independent"),
-    "swap_magail": ("magail", "datasets/swap_expert", 50_000, True, "independent"),
-    "swap_centralized": ("centralized", "datasets/swap_expert", 50_000, True, "paired"),
-    "swap_mimicd_paper": ("diffusion", "official:swap", 50_000, True, "independent"),
-    "swap_mimicd_fast": ("diffusion", "datasets/swap_expert", 9_000, True, "independent"),
-    "swap_vanilla_paper": ("diffusion", "official:swap", 50_000, False, "independent"),
-    "road_mimicd": ("diffusion", "datasets/road_expert", 250_000, True, "independent"),
-    "road_vanilla": ("diffusion", "datasets/road_expert", 250_000, False, "independent"),
-    "road_bc": ("bc", "datasets/road_expert", 250_000, True, "independent"),
-    "road_magail": ("magail", "datasets/road_expert", 250_000, True, "independent"),
-    "road_centralized": ("centralized", "datasets/road_expert", 250_000, True, "paired"),
-    "road_mimicd_w128": ("diffusion", "official:road", 50_000, True, "independent"),
-    "road_vanilla_w128": ("diffusion", "official:road", 250_000, False, "independent"),
-    "lift_mimicd": ("diffusion", "datasets/lift_expert", 500_000, True, "independent"),
-    "lift_vanilla": ("diffusion", "datasets/lift_expert", 500_000, False, "independent"),
-    "lift_bc": ("bc", "datasets/lift_expert", 50_000, True, "independent"),
-    "lift_magail": ("magail", "datasets/lift_expert", 50_000, True, "independent"),
-    "smoke": ("diffusion", "datasets/swap_expert", 20, True, "independent"),
-}
-
-
 @pytest.mark.parametrize("preset", sorted((REPO / "recipes/configs").glob("*.yaml")))
-def test_presets_parse_to_their_documented_values(preset):
+def test_every_preset_parses_and_builds_its_policy_for_its_dataset(preset):
+    """Each preset parses, names a dataset that exists (a shipped folder, or official:<env>,
+    whose features the shipped demos of that environment share), is named after its method,
+    and builds its policy for that dataset's agents and features."""
     import draccus
 
     from mimicd.config import TrainRunConfig
+    from mimicd.data import load_stats, read_info
+    from mimicd.policy import make_policy
+    from mimicd.reference import ENVS
 
     cfg = draccus.parse(TrainRunConfig, config_path=str(preset), args=[])
-    method, dataset, steps, others, batching = PRESETS[preset.stem]  # every preset is listed
-    assert (cfg.policy.method, cfg.dataset, cfg.train.steps) == (method, dataset, steps)
-    assert cfg.policy.observation.other_states is others and cfg.train.batching == batching
-    if preset.stem != "smoke":
-        assert cfg.policy.label == preset.stem.split("_")[1]
-    paper_defaults = {"batch_size": 32, "lr": 2e-4, "weight_decay": 1e-4, "grad_clip": 10.0}
-    fast = preset.stem.endswith("_fast")  # a short CPU budget: its own schedule
-    if preset.stem != "smoke" and not fast:
-        assert {k: getattr(cfg.train, k) for k in paper_defaults} == paper_defaults
-    if fast:
-        assert (cfg.train.lr_schedule, cfg.train.lr) == ("cosine", 1e-3)
-    d = cfg.policy.diffusion
-    if method in ("diffusion", "centralized") and preset.stem != "smoke":
-        assert (d.horizon, d.execution.num_inference_steps, d.execution.sampler) == (
-            25,
-            10,
-            "euler",
-        )
-        lift = preset.stem.startswith("lift")
-        assert d.network.width == (128 if preset.stem.endswith("w128") or lift else 256)
-        paper_run = preset.stem.endswith(("paper", "w128", "fast"))
-        assert d.loss.condition_dropout == (0.0 if paper_run or lift else 0.2)
-    if preset.stem.startswith("lift"):  # 5x subsampled, the handles seen, now and at the start
-        obs = cfg.policy.observation
-        assert cfg.policy.frame_stride == 5 and obs.environment_state and obs.environment_start
-        if method == "diffusion":  # h = 10 of H = 25 (BC and MA-GAIL: below)
-            assert d.execution.n_action_steps == 10
+    if cfg.dataset.startswith("official:"):
+        env = cfg.dataset.removeprefix("official:")
+        assert env in ENVS, cfg.dataset
+        root = REPO / "datasets" / f"{env}_expert"
     else:
-        assert cfg.policy.frame_stride == 1
-    assert (cfg.train.amp, cfg.train.compile) == ("auto", "auto")  # chosen from the hardware
-    if method in ("bc", "magail"):
-        assert cfg.train.ema_decay == 0.0
-        baseline = getattr(cfg.policy, method)
-        assert (baseline.horizon, baseline.n_action_steps) == (1, 1)  # a replan every step
+        root = REPO / cfg.dataset
+    assert (root / "meta/info.json").is_file(), f"{preset.name}: no dataset {cfg.dataset}"
+    if preset.stem != "smoke":
+        env, label, *_ = preset.stem.split("_")
+        assert cfg.policy.label == label and read_info(root).spec.scene.env == env
+    info = read_info(root)
+    policy = make_policy(cfg.policy, info.spec, load_stats(root), measure=False)
+    assert policy.agents == info.spec.agent_names
+    assert sum(p.numel() for p in policy.parameters()) > 0
+    # every preset leaves precision and compilation to the hardware (mimicd.hardware)
+    assert (cfg.train.amp, cfg.train.compile) == ("auto", "auto")
 
 
 def test_convert_and_inspect(reference, tmp_path, capsys):

@@ -8,19 +8,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from conftest import cli, recipe, run_recipe
+from conftest import TINY, cli, recipe, run_recipe
 
-from mimicd.config import DiffusionConfig, DiTConfig, PolicyConfig, RolloutConfig
+from mimicd.config import DiffusionConfig, PolicyConfig, RolloutConfig
 from mimicd.data import compute_stats, load
 from mimicd.envs import make_env
 from mimicd.evaluation import evaluate_policy
-from mimicd.factory import make_policy
+from mimicd.policy import load_policy, make_policy
 from mimicd.rollout import rollout
-from mimicd.run import load_policy
 
 REPO = Path(__file__).resolve().parents[1]
 SWAP = REPO / "datasets/swap_expert"
-TINY = DiTConfig(width=32, depth=1, heads=2, obs_token_width=16)
 # eager planning: compiling the planner costs seconds per shape, and has its own test
 QUIET = RolloutConfig(n_episodes=6, compile="false", progress=False)
 

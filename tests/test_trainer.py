@@ -12,7 +12,7 @@ import time
 
 import pytest
 import torch
-from conftest import make_spec, write_dataset
+from conftest import TINY, make_spec, write_dataset
 
 from mimicd import run
 from mimicd.checkpoint import (
@@ -23,19 +23,16 @@ from mimicd.checkpoint import (
 from mimicd.config import (
     DiffusionConfig,
     DiffusionLossConfig,
-    DiTConfig,
     PolicyConfig,
     TrainConfig,
     TrainRunConfig,
     WandbConfig,
 )
 from mimicd.data import compute_stats, load
-from mimicd.factory import make_policy
+from mimicd.policy import make_policy
 from mimicd.run import init_stats, load_policy, prepare_output, resolved
 from mimicd.signals import StopRequest, Suspensions
 from mimicd.trainer import Trainer, ema_update
-
-TINY = DiTConfig(width=32, depth=1, heads=2, obs_token_width=16)
 
 
 @pytest.fixture(scope="module")

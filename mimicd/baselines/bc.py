@@ -14,8 +14,8 @@ from mimicd.config import BCConfig
 from mimicd.edm import masked_mse
 from mimicd.nn.mlp import MLP
 from mimicd.nn.normalizer import Normalizer
-from mimicd.observation import ObservationFunction, agent_entry
-from mimicd.policy import MultiAgentPolicy
+from mimicd.observation import ObservationFunction, agent_entry, parts_stats
+from mimicd.policy import AgentInputs, MultiAgentPolicy
 
 
 class BCHead(nn.Module):
@@ -47,6 +47,12 @@ class BCPolicy(MultiAgentPolicy):
         super().__init__(agents, obs_fns, cfg.n_action_steps)
         self.cfg = cfg
         self.heads = nn.ModuleList(heads)
+
+    @classmethod
+    def build(cls, cfg, spec, stats, inputs: AgentInputs, data, measure: bool):
+        norms = [Normalizer(*parts_stats(stats, inputs.agents, a)) for a in inputs.actions]
+        heads = [BCHead(cfg.bc, o, a) for o, a in zip(inputs.obs_norms, norms, strict=True)]
+        return cls(cfg.bc, inputs.agents, inputs.obs_fns, heads)
 
     def agent_loss(self, i, batch, generator=None):
         loss = self.heads[i].loss(

@@ -11,14 +11,16 @@ from __future__ import annotations
 import torch
 
 from mimicd import keys
-from mimicd.config import DiffusionConfig
-from mimicd.observation import ObservationFunction, agent_entry, perturb_states
-from mimicd.policy import STATE_KEY, DiffusionHead, MultiAgentPolicy
+from mimicd.config import DiffusionConfig, PolicyConfig
+from mimicd.diffusion import DiffusionHead, diffusion_heads, plan_bound
+from mimicd.nn.normalizer import Normalizer
+from mimicd.observation import ObservationFunction, agent_entry, parts_stats, perturb_states
+from mimicd.policy import STATE_KEY, AgentInputs, MultiAgentPolicy
 from mimicd.replanning import PlanBound
 
 
 class CentralizedDiffusionPolicy(MultiAgentPolicy):
-    """One :class:`~mimicd.policy.DiffusionHead` for all agents jointly."""
+    """One :class:`~mimicd.diffusion.DiffusionHead` for all agents jointly."""
 
     def __init__(
         self,
@@ -33,6 +35,17 @@ class CentralizedDiffusionPolicy(MultiAgentPolicy):
         self.cfg = cfg
         self.head = head
         self.action_dims = list(action_dims)
+
+    @classmethod
+    def build(cls, cfg: PolicyConfig, spec, stats, inputs: AgentInputs, data, measure: bool):
+        dc, agents = cfg.diffusion, inputs.agents
+        build = diffusion_heads(dc, spec, stats, inputs, data, measure, cfg.frame_stride)
+        bounds = [plan_bound(dc, stats, agents, a) for a in inputs.actions]
+        joint = ObservationFunction(agents, None, cfg.observation, spec.feature_dims())
+        everyone = [p for a in inputs.actions for p in a]  # every agent's actions: one plan
+        head = build(Normalizer(*parts_stats(stats, agents, joint.parts)), everyone)
+        dims = [len(a.action_names) for a in spec.agents]
+        return cls(dc, agents, joint, head, dims, bounds)
 
     def _joint(self, td, key) -> torch.Tensor:
         return torch.cat(

@@ -24,8 +24,8 @@ from mimicd import keys
 from mimicd.config import GAILConfig
 from mimicd.nn.mlp import MLP
 from mimicd.nn.normalizer import Normalizer
-from mimicd.observation import ObservationFunction, agent_entry
-from mimicd.policy import MultiAgentPolicy
+from mimicd.observation import ObservationFunction, agent_entry, parts_stats
+from mimicd.policy import AgentInputs, MultiAgentPolicy
 
 
 class GeneratorHead(nn.Module):
@@ -61,6 +61,14 @@ class GAILPolicy(MultiAgentPolicy):
         self.action_width = cfg.horizon * max(h.action_dim for h in heads)
         in_dim = self.obs_width + self.action_width + len(agents)
         self.discriminator = MLP(in_dim, cfg.discriminator_hidden, 1)
+
+    @classmethod
+    def build(cls, cfg, spec, stats, inputs: AgentInputs, data, measure: bool):
+        norms = [Normalizer(*parts_stats(stats, inputs.agents, a)) for a in inputs.actions]
+        heads = [
+            GeneratorHead(cfg.magail, o, a) for o, a in zip(inputs.obs_norms, norms, strict=True)
+        ]
+        return cls(cfg.magail, inputs.agents, inputs.obs_fns, heads)
 
     def _disc_input(self, i: int, obs_n: torch.Tensor, actions_n: torch.Tensor) -> torch.Tensor:
         b = obs_n.shape[0]
