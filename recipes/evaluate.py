@@ -18,10 +18,10 @@ any the EMD without them; mean ± std over seeds), ``trajectories.png`` and, for
 ``--reference`` picks the expert set for EMD: ``auto`` (default: the official set where
 ``$MIMICD_REFERENCE`` finds it, else the run's own demos or the shipped ``datasets/<env>_expert``,
 else none, said so), ``official`` (the reference README's deterministic sets), a dataset folder,
-or ``none``. ``--execution.<field>`` given on the command line replaces
-that setting of the run; the others stay as trained. ``--card true`` (a pretrained-policy folder
-only) writes the results into the folder's model card, with the settings and the command that
-reproduces them:
+or ``none``. Each ``--execution.<field>`` given replaces that setting of the run; the others
+stay as trained (``--execution.plan_bound -1`` turns a trained plan bound off). ``--card true``
+(a pretrained-policy folder only) writes the results into the folder's model card, with the
+settings and the command that reproduces them:
 
     uv run python recipes/evaluate.py --checkpoint models/swap_mimicd \\
         --seeds 0,10,20,30,40,50,60,70,80,90 --reference datasets/swap_expert --card true
@@ -35,7 +35,6 @@ import time
 from pathlib import Path
 
 from mimicd.config import (
-    EXECUTION_SETTINGS,
     ROLLOUT_ENVS,
     EvaluateConfig,
     RolloutConfig,
@@ -46,8 +45,7 @@ from mimicd.config import (
 # --help and a bad flag answer at once.
 
 
-def main(cfg: EvaluateConfig, given: set[str] = frozenset()) -> Path:
-    """``given``: the execution settings named on the command line (they replace the run's)."""
+def main(cfg: EvaluateConfig) -> Path:
     import torch
 
     from mimicd import distributed
@@ -78,7 +76,7 @@ def main(cfg: EvaluateConfig, given: set[str] = frozenset()) -> Path:
             "--card true records held-out results, and --lift.demo_placements evaluates on the "
             "training demos' own placements: run it without --card"
         )
-    execution = {k: getattr(cfg.execution, k) for k in given}
+    execution = cfg.execution.given()  # these replace the run's; the others stay as trained
     env = policy_env(cfg.checkpoint, cfg.env) if cfg.checkpoint else cfg.env
     if cfg.checkpoint and env == "lift":
         ev, out, text = lift(cfg, execution, world)
@@ -209,14 +207,7 @@ def dataset_env(dataset: str) -> str:
     return scene_env
 
 
-def given_execution(argv: list[str]) -> set[str]:
-    """The ``--execution.<field>`` names in ``argv`` (``--execution.h 5`` or ``=5`` forms)."""
-    prefix = "--execution."
-    names = {a.removeprefix(prefix).split("=")[0] for a in argv if a.startswith(prefix)}
-    return names & set(EXECUTION_SETTINGS)
-
-
 if __name__ == "__main__":
     from _cli import run  # recipes/_cli.py: one error line, exit status 2
 
-    run(lambda cfg: main(cfg, given_execution(sys.argv[1:])), EvaluateConfig)
+    run(main, EvaluateConfig)

@@ -31,6 +31,34 @@ def test_help_explains_every_setting(config, flag, capsys):
     assert "usage" in out.lower() and flag in out
 
 
+def test_evaluate_replaces_only_the_execution_settings_given():
+    import draccus
+
+    from mimicd.config import EvaluateConfig
+
+    def given(*flags):
+        args = ["--checkpoint", "models/swap_mimicd", *flags]
+        return draccus.parse(EvaluateConfig, args=args).execution.given()
+
+    assert given() == {}
+    assert given("--execution.num_inference_steps", "4") == {"num_inference_steps": 4}
+    assert given("--execution.sampler=heun", "--execution.plan_bound", "0.1") == {
+        "sampler": "heun",
+        "plan_bound": 0.1,
+    }
+    assert given("--execution.plan_bound", "-1") == {"plan_bound": None}  # off
+    for flags, why in (
+        (["--execution.sampler", "ddim"], "sampler must be one of"),
+        (["--execution.plan_bound", "-0.5"], "plan_bound must be >= 0, or -1"),
+    ):
+        with pytest.raises(Exception) as e:
+            given(*flags)
+        root = e.value
+        while root.__cause__ is not None:  # draccus wraps the config's own error
+            root = root.__cause__
+        assert why in str(root)
+
+
 RECIPES = sorted(p.stem for p in (REPO / "recipes").glob("*.py") if not p.stem.startswith("_"))
 HEAVY = ("torch", "lerobot", "robosuite", "mujoco", "tensordict", "torchrl", "ot")
 # Runs a recipe's --help (and then a bad flag) as ``python recipes/<name>.py`` would, and

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -79,6 +80,32 @@ def parse_seeds(seeds: str) -> list[int]:
 
 
 @dataclass
+class ExecutionOverrides:
+    """The diffusion execution settings (:class:`~mimicd.config.ExecutionConfig`) an
+    evaluation replaces: each one given replaces the run's, each left out (None) stays as the
+    run was trained. ``plan_bound -1`` turns off a plan bound the run was trained with."""
+
+    n_action_steps: int | None = None  # h, plan steps executed before the agent replans
+    num_inference_steps: int | None = None  # N, sampler steps
+    sampler: str | None = None  # "euler" or "heun"
+    guidance_scale: float | None = None  # classifier-free guidance w (needs condition dropout)
+    plan_bound: float | None = None  # m >= 0: plans clamped to the demos' range ± m x its span
+
+    def __post_init__(self):
+        bound = self.plan_bound
+        if bound is not None and bound != -1 and not bound >= 0:
+            raise ValueError(f"--execution.plan_bound must be >= 0, or -1 (off), got {bound}")
+        ExecutionConfig(**self.given())  # the same checks as a trained run's settings
+
+    def given(self) -> dict:
+        """The settings given, as ExecutionConfig values (``plan_bound -1``: None, off)."""
+        out = {k: v for k, v in dataclasses.asdict(self).items() if v is not None}
+        if out.get("plan_bound") == -1:
+            out["plan_bound"] = None
+        return out
+
+
+@dataclass
 class EvaluateConfig:
     """``recipes/evaluate.py``: roll a trained run out, or score stored trajectories."""
 
@@ -98,9 +125,9 @@ class EvaluateConfig:
     card: bool = False
     rollout: RolloutConfig = field(default_factory=RolloutConfig)
     lift: LiftEvalConfig = field(default_factory=LiftEvalConfig)  # --env lift only
-    # Diffusion execution settings. Each one given on the command line replaces the run's;
-    # the others stay as the run was trained.
-    execution: ExecutionConfig = field(default_factory=ExecutionConfig)
+    # Diffusion execution settings. Each one given replaces the run's; the others stay as the
+    # run was trained.
+    execution: ExecutionOverrides = field(default_factory=ExecutionOverrides)
 
     def __post_init__(self):
         if (self.checkpoint is None) == (self.trajectories is None):
