@@ -201,61 +201,23 @@ class LiftEnv(EnvBase):
         return robosuite_action(actions, self.cfg.rotation)
 
     def _observe(self, raw: dict, count: int, reward: float | None = None) -> TensorDict:
-        cfg, scene = self.cfg, self.scene
-        states = [torch.from_numpy(s) for s in self.arm_states()]
-        grasping = torch.from_numpy(scene.grasping())
-        groups = {}
-        if cfg.homogeneous:
-            groups[keys.AGENTS] = TensorDict(
-                {
-                    keys.OBSERVATION: TensorDict({keys.STATE: torch.stack(states)}, [cfg.n_agents]),
-                    "grasping": grasping,
-                },
-                batch_size=[cfg.n_agents],
-            )
-        else:
-            for k, name in enumerate(self.agent_names):
-                groups[name] = TensorDict(
-                    {
-                        keys.OBSERVATION: TensorDict({keys.STATE: states[k]}, []),
-                        "grasping": grasping[k],
-                    },
-                    batch_size=[],
-                )
+        cfg = self.cfg
+        groups = self._agent_groups()
         if reward is not None:  # a step, not a reset: every arm gets the task's reward
             for group in groups.values():
                 group[keys.REWARD] = torch.full((*group.batch_size, 1), float(reward))
-        data = scene.sim.data
-        handles = self._handles()
-        quat = _xyzw(data.body_xquat)
         done = torch.tensor([count >= cfg.steps - 1])
         out = TensorDict(
             {
                 **groups,
                 keys.OBSERVATION: TensorDict(
                     {
-                        keys.ENVIRONMENT_STATE: torch.from_numpy(handles),
+                        keys.ENVIRONMENT_STATE: torch.from_numpy(self._handles()),
                         keys.ENVIRONMENT_START: torch.from_numpy(self._start.copy()),
                     },
                     [],
                 ),
-                "scene": TensorDict(
-                    {
-                        "pot_pos": torch.tensor(
-                            data.body_xpos[scene.pot_body_id], dtype=torch.float32
-                        ),
-                        "pot_quat": torch.tensor(quat(scene.pot_body_id), dtype=torch.float32),
-                        "box_pos": torch.tensor(
-                            data.body_xpos[scene.box_body_id], dtype=torch.float32
-                        ),
-                        "box_quat": torch.tensor(quat(scene.box_body_id), dtype=torch.float32),
-                        "pot_height": torch.tensor([scene.pot_height()], dtype=torch.float32),
-                        "eef_pos": torch.tensor(
-                            np.stack(scene.eef_positions()), dtype=torch.float32
-                        ),
-                    },
-                    [],
-                ),
+                "scene": self._scene_record(),
                 "step_count": torch.tensor([count]),
                 "done": done,
                 "terminated": torch.zeros_like(done),
@@ -267,6 +229,48 @@ class LiftEnv(EnvBase):
             image = raw[f"{cfg.camera}_image"][::-1].copy()  # MuJoCo renders bottom-up
             out["pixels"] = torch.from_numpy(image)
         return out
+
+    def _agent_groups(self) -> dict[str, TensorDict]:
+        """Each arm's state and grasp: stacked under ``"agents"``, or one group per arm."""
+        cfg = self.cfg
+        states = [torch.from_numpy(s) for s in self.arm_states()]
+        grasping = torch.from_numpy(self.scene.grasping())
+        if cfg.homogeneous:
+            group = {
+                keys.OBSERVATION: TensorDict({keys.STATE: torch.stack(states)}, [cfg.n_agents]),
+                "grasping": grasping,
+            }
+            return {keys.AGENTS: TensorDict(group, batch_size=[cfg.n_agents])}
+        return {
+            name: TensorDict(
+                {
+                    keys.OBSERVATION: TensorDict({keys.STATE: states[k]}, []),
+                    "grasping": grasping[k],
+                },
+                batch_size=[],
+            )
+            for k, name in enumerate(self.agent_names)
+        }
+
+    def _scene_record(self) -> TensorDict:
+        """What the lift's scorer reads of the scene (:func:`mimicd.metrics.lift_success`)."""
+        scene = self.scene
+        data, quat = scene.sim.data, _xyzw(scene.sim.data.body_xquat)
+
+        def f32(x):
+            return torch.tensor(x, dtype=torch.float32)
+
+        return TensorDict(
+            {
+                "pot_pos": f32(data.body_xpos[scene.pot_body_id]),
+                "pot_quat": f32(quat(scene.pot_body_id)),
+                "box_pos": f32(data.body_xpos[scene.box_body_id]),
+                "box_quat": f32(quat(scene.box_body_id)),
+                "pot_height": f32([scene.pot_height()]),
+                "eef_pos": f32(np.stack(scene.eef_positions())),
+            },
+            [],
+        )
 
     # -- episodes -------------------------------------------------------------------------
     def episode_record(self, rollout: TensorDict) -> dict[str, np.ndarray]:
