@@ -1,7 +1,8 @@
 """Training runs: the run folder, the builders a recipe calls, resume and fine-tune checks, and
 loading a trained policy back.
 
-A recipe trains in this order (TorchRL sota-script style)::
+A run trains in this order (TorchRL sota-script style), which :func:`build_trainer` does and
+:func:`train` finishes::
 
     out = prepare_output(cfg)              # the run folder; refuses to mix runs
     data = make_dataset(cfg)               # frames, spec and normalisation statistics
@@ -181,6 +182,30 @@ def make_dataset(cfg: TrainRunConfig) -> TrainingData:
     if stats is None:
         stats, demo_stats = demo_stats, None
     return TrainingData(root, info.spec, frames, stats, info.num_episodes, init, demo_stats)
+
+
+def build_trainer(
+    cfg: TrainRunConfig, runtime: Runtime | None = None, echo: Callable[[str], None] = print
+) -> Trainer:
+    """The trainer of the run ``cfg``, ready to train: its folder (checked and created by the
+    first process under torchrun, :func:`prepare_output`), its data, its freshly initialised
+    policy (seeded by ``train.seed``) and the trainer, restored on ``resume`` or from
+    ``init_from``. ``runtime``: the recipe's, resolved from ``cfg.train`` when not given."""
+    runtime = runtime or Runtime.for_training(cfg.train)
+    distributed.on_main_first(lambda: prepare_output(cfg), runtime.world)
+    data = make_dataset(cfg)
+    policy = make_policy(cfg.policy, data.spec, data.stats, data.frames, seed=cfg.train.seed)
+    return make_trainer(cfg, policy, data, output_dir(cfg), echo, runtime)
+
+
+def train(
+    cfg: TrainRunConfig, runtime: Runtime | None = None, echo: Callable[[str], None] = print
+) -> Trainer:
+    """Train the run ``cfg`` (:func:`build_trainer`) to its last step, or until a Ctrl-C or
+    SIGTERM (then ``trainer.stopped_by`` names it and the step reached is saved)."""
+    trainer = build_trainer(cfg, runtime, echo)
+    trainer.train()
+    return trainer
 
 
 def make_trainer(

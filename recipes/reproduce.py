@@ -97,8 +97,7 @@ def train_or_reuse(rc: TrainRunConfig, out: Path) -> tuple[float, str]:
     the end; an interrupted one is continued); returns the training wall time (nan when
     reused) and what was done. A Ctrl-C (or SIGTERM) stops the recipe once the step in
     progress is saved: nothing half-trained is evaluated."""
-    from mimicd.policy import make_policy
-    from mimicd.run import differing_settings, make_dataset, make_trainer, prepare_output
+    from mimicd.run import differing_settings, train
     from mimicd.sources import read_run, resolve_checkpoint
 
     if (out / "checkpoints").is_dir() and any((out / "checkpoints").iterdir()):
@@ -111,10 +110,7 @@ def train_or_reuse(rc: TrainRunConfig, out: Path) -> tuple[float, str]:
             return float("nan"), f"reusing {out}"
         rc = dataclasses.replace(rc, resume=True)
     t0 = time.time()
-    data = make_dataset(rc)
-    policy = make_policy(rc.policy, data.spec, data.stats, data.frames, seed=rc.train.seed)
-    trainer = make_trainer(rc, policy, data, prepare_output(rc))
-    trainer.train()
+    trainer = train(rc)
     if trainer.stopped_by:
         print(
             f"stopped by {trainer.stopped_by}: {out} is saved at step {trainer.step}; the same "

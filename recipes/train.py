@@ -66,8 +66,7 @@ def check_resume(cfg: TrainRunConfig) -> None:
 
 def main(cfg: TrainRunConfig):
     from mimicd import distributed
-    from mimicd.policy import make_policy
-    from mimicd.run import make_dataset, make_trainer, output_dir
+    from mimicd.run import output_dir, train
     from mimicd.runtime import Runtime
 
     # under torchrun: rank 0 checks and creates the run folder (and imports or downloads the
@@ -75,14 +74,10 @@ def main(cfg: TrainRunConfig):
     check_resume(cfg)
     runtime = Runtime.for_training(cfg.train)  # device, world, threads, precision: once
     distributed.on_main_first(lambda: write_config(cfg), runtime.world)
-    out = output_dir(cfg)
-    data = make_dataset(cfg)
-    policy = make_policy(cfg.policy, data.spec, data.stats, data.frames, seed=cfg.train.seed)
-    trainer = make_trainer(cfg, policy, data, out, runtime=runtime)
-    trainer.train()
+    trainer = train(cfg, runtime)
     if trainer.stopped_by:  # Ctrl-C or SIGTERM: the step reached is saved
         sys.exit(130 if trainer.stopped_by == "SIGINT" else 143)
-    return out
+    return output_dir(cfg)
 
 
 def _flag(argv: list[str], name: str) -> str | None:

@@ -190,10 +190,7 @@ def trained(tmp_path_factory):
         ),
         train=TrainConfig(steps=4, batch_size=4, checkpoint_every=2, log_every=2, progress=False),
     )
-    out = run.prepare_output(cfg)
-    data = run.make_dataset(cfg)
-    policy = run.make_policy(cfg.policy, data.spec, data.stats, data.frames, seed=0)
-    run.make_trainer(cfg, policy, data, out, echo=lambda _: None).train()
+    run.train(cfg, echo=lambda _: None)
     return cfg
 
 
