@@ -1,7 +1,8 @@
 # MIMIC-D on the swap demos, for a 30-minute CPU budget (benchmarks/time_to_quality.py): the
 # paper's network and data, a 5x peak learning rate with warm-up and cosine decay to 0 over
 # the steps a 2-core CPU runs in 30 minutes, and condition dropout off (the evaluation samples
-# without guidance). A candidate: its measured curve is in benchmarks/README.md.
+# without guidance). A candidate, short of its target so far (benchmarks/results/time_to_quality.md:
+# 90.0 total collisions after 30 minutes with relative plans, against <= 18.0).
 dataset: datasets/swap_expert
 policy:
   method: diffusion
