@@ -285,28 +285,20 @@ def lift_success(
     first = int(np.argmax(lifted)) if lifted.any() else None
     goal = np.array([2 * box[0, 0] - pot[0, 0], pot[0, 1]])
     to_goal = np.linalg.norm(pot[:, :2] - goal, axis=-1)
-    grasp_losses = int((grasp[:-1] & ~grasp[1:]).sum())  # both grasped at t-1, not at t
     drops = _drops(height, to_goal, rules)
     side = _side_passed(pot, box)
     rests = height[-1] < rules.resting_height and tilt[-1] < rules.max_tilt
-    box_ok = float(box_tilt.max()) < rules.box_max_tilt
-    overall = bool(
-        first is not None
-        and side is not None
-        and rests
-        and to_goal[-1] <= rules.goal_radius
-        and drops == 0
-        and box_ok
-    )
+    done = rests and to_goal[-1] <= rules.goal_radius and drops == 0  # set down at the goal
+    overall = bool(first is not None and side is not None and done)
+    overall = overall and float(box_tilt.max()) < rules.box_max_tilt  # the box left standing
     eef = np.asarray(episode["eef_pos"], dtype=np.float64)
-    spread = _eef_spread(eef, height > rules.drop_height)
     return {
         "lift": first is not None,
         "overall": overall,
         "time_to_lift": None if first is None else first / rules.fps,
         "drops": drops,
-        "grasp_losses": grasp_losses,
-        "eef_spread": spread,
+        "grasp_losses": int((grasp[:-1] & ~grasp[1:]).sum()),  # both grasped at t-1, not at t
+        "eef_spread": _eef_spread(eef, height > rules.drop_height),
         "side": side,
         "box_clearance": float(_box_gap(pot, pot_half_size, box, box_half_size).min()),
         "eef_clearance": float(_box_gap(eef, (0.0, 0.0, 0.0), box, box_half_size).min()),
