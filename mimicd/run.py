@@ -188,11 +188,17 @@ def build_trainer(
     cfg: TrainRunConfig, runtime: Runtime | None = None, echo: Callable[[str], None] = print
 ) -> Trainer:
     """The trainer of the run ``cfg``, ready to train: its folder (checked and created by the
-    first process under torchrun, :func:`prepare_output`), its data, its freshly initialised
-    policy (seeded by ``train.seed``) and the trainer, restored on ``resume`` or from
-    ``init_from``. ``runtime``: the recipe's, resolved from ``cfg.train`` when not given."""
+    first process under torchrun, :func:`prepare_output`, which also imports or downloads the
+    dataset once before the others read it), its data, its freshly initialised policy (seeded
+    by ``train.seed``) and the trainer, restored on ``resume`` or from ``init_from``.
+    ``runtime``: the recipe's, resolved from ``cfg.train`` when not given."""
     runtime = runtime or Runtime.for_training(cfg.train)
-    distributed.on_main_first(lambda: prepare_output(cfg), runtime.world)
+
+    def prepare():
+        prepare_output(cfg)
+        resolve_dataset(cfg.dataset)
+
+    distributed.on_main_first(prepare, runtime.world)
     data = make_dataset(cfg)
     policy = make_policy(cfg.policy, data.spec, data.stats, data.frames, seed=cfg.train.seed)
     return make_trainer(cfg, policy, data, output_dir(cfg), echo, runtime)

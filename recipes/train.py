@@ -40,14 +40,13 @@ from mimicd.config import TrainRunConfig
 
 
 def write_config(cfg: TrainRunConfig) -> None:
-    from mimicd.run import prepare_output
-    from mimicd.sources import resolve_dataset
+    """The run's ``config.yaml`` (reusable as ``--config_path``); a resumed run keeps the one
+    it was started with."""
+    from mimicd.run import output_dir
 
-    out = prepare_output(cfg)
-    if not cfg.resume:  # a resumed run keeps the config it was started with
-        with open(out / "config.yaml", "w") as f:  # reusable as --config_path
+    if not cfg.resume:
+        with open(output_dir(cfg) / "config.yaml", "w") as f:
             draccus.dump(cfg, f)
-    resolve_dataset(cfg.dataset)  # an import or download happens once, before the others read
 
 
 def check_resume(cfg: TrainRunConfig) -> None:
@@ -65,16 +64,17 @@ def check_resume(cfg: TrainRunConfig) -> None:
 
 
 def main(cfg: TrainRunConfig):
-    from mimicd import distributed
-    from mimicd.run import output_dir, train
+    from mimicd.run import build_trainer, output_dir
     from mimicd.runtime import Runtime
 
-    # under torchrun: rank 0 checks and creates the run folder (and imports or downloads the
-    # dataset), the others wait for it
     check_resume(cfg)
     runtime = Runtime.for_training(cfg.train)  # device, world, threads, precision: once
-    distributed.on_main_first(lambda: write_config(cfg), runtime.world)
-    trainer = train(cfg, runtime)
+    # under torchrun: rank 0 checks and creates the run folder (and imports or downloads the
+    # dataset), the others wait for it
+    trainer = build_trainer(cfg, runtime)
+    if runtime.world.main:
+        write_config(cfg)
+    trainer.train()
     if trainer.stopped_by:  # Ctrl-C or SIGTERM: the step reached is saved
         sys.exit(130 if trainer.stopped_by == "SIGINT" else 143)
     return output_dir(cfg)
