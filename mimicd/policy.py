@@ -83,6 +83,10 @@ class AgentInputs:
         actions = [[Part(keys.FEATURE_ACTION, i)] for i in range(n)]
         return cls(agents, obs_fns, obs_norms, actions)
 
+    def action_norms(self, stats: TensorDict) -> list[Normalizer]:
+        """Agent i's action normaliser, per dim from the dataset's statistics."""
+        return [Normalizer(*parts_stats(stats, self.agents, a)) for a in self.actions]
+
 
 class MultiAgentPolicy(nn.Module):
     """Base of every method: agent bookkeeping, the summed loss, action queues, noise generators.

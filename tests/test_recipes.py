@@ -32,9 +32,14 @@ def test_help_explains_every_setting(config, flag, capsys):
 
 
 def test_evaluate_replaces_only_the_execution_settings_given():
+    import dataclasses
+
     import draccus
 
-    from mimicd.config import EvaluateConfig
+    from mimicd.config import EXECUTION_SETTINGS, EvaluateConfig, ExecutionOverrides
+
+    # every execution setting can be replaced, and nothing else
+    assert [f.name for f in dataclasses.fields(ExecutionOverrides)] == list(EXECUTION_SETTINGS)
 
     def given(*flags):
         args = ["--checkpoint", "models/swap_mimicd", *flags]

@@ -14,7 +14,7 @@ from mimicd.config import BCConfig
 from mimicd.edm import masked_mse
 from mimicd.nn.mlp import MLP
 from mimicd.nn.normalizer import Normalizer
-from mimicd.observation import ObservationFunction, agent_entry, parts_stats
+from mimicd.observation import ObservationFunction, agent_entry
 from mimicd.policy import AgentInputs, MultiAgentPolicy
 
 
@@ -50,7 +50,7 @@ class BCPolicy(MultiAgentPolicy):
 
     @classmethod
     def build(cls, cfg, spec, stats, inputs: AgentInputs, data, measure: bool):
-        norms = [Normalizer(*parts_stats(stats, inputs.agents, a)) for a in inputs.actions]
+        norms = inputs.action_norms(stats)
         heads = [BCHead(cfg.bc, o, a) for o, a in zip(inputs.obs_norms, norms, strict=True)]
         return cls(cfg.bc, inputs.agents, inputs.obs_fns, heads)
 

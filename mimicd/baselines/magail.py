@@ -24,7 +24,7 @@ from mimicd import keys
 from mimicd.config import GAILConfig
 from mimicd.nn.mlp import MLP
 from mimicd.nn.normalizer import Normalizer
-from mimicd.observation import ObservationFunction, agent_entry, parts_stats
+from mimicd.observation import ObservationFunction, agent_entry
 from mimicd.policy import AgentInputs, MultiAgentPolicy
 
 
@@ -64,7 +64,7 @@ class GAILPolicy(MultiAgentPolicy):
 
     @classmethod
     def build(cls, cfg, spec, stats, inputs: AgentInputs, data, measure: bool):
-        norms = [Normalizer(*parts_stats(stats, inputs.agents, a)) for a in inputs.actions]
+        norms = inputs.action_norms(stats)
         heads = [
             GeneratorHead(cfg.magail, o, a) for o, a in zip(inputs.obs_norms, norms, strict=True)
         ]
