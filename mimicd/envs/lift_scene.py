@@ -87,6 +87,23 @@ def matrix_from_rot6d(v: np.ndarray) -> np.ndarray:
 
 
 # -- the robosuite scene --------------------------------------------------------------------
+def pot_sampler(cfg: LiftConfig):
+    """robosuite's sampler of the pot placement: uniform within ``pot_range`` of the working
+    point ``pot_offset`` on the table top, the pot turned by π."""
+    from robosuite.utils.placement_samplers import UniformRandomSampler
+
+    table_top = np.array((0.0, 0.0, 0.8))  # TwoArmLift's table offset
+    return UniformRandomSampler(
+        name="PotSampler",
+        x_range=[-cfg.pot_range, cfg.pot_range],
+        y_range=[-cfg.pot_range, cfg.pot_range],
+        rotation=np.pi,
+        ensure_object_boundary_in_range=False,
+        ensure_valid_placement=True,
+        reference_pos=table_top + np.array((*cfg.pot_offset, 0.0)),
+    )
+
+
 def _scene_class():
     """:class:`ObstacleTwoArmLift`, built on first use (importing robosuite takes seconds)."""
     global ObstacleTwoArmLift
@@ -94,7 +111,6 @@ def _scene_class():
         return ObstacleTwoArmLift
     from robosuite.environments.manipulation.two_arm_lift import TwoArmLift
     from robosuite.models.objects import BoxObject
-    from robosuite.utils.placement_samplers import UniformRandomSampler
 
     class ObstacleTwoArmLift(TwoArmLift):
         """robosuite's ``TwoArmLift`` with a free box obstacle at the table centre and the pot
@@ -102,18 +118,10 @@ def _scene_class():
 
         def __init__(self, cfg: LiftConfig, **kwargs):
             self.cfg = cfg
-            table_top = np.array((0.0, 0.0, 0.8))  # TwoArmLift's table offset
-            sampler = UniformRandomSampler(
-                name="PotSampler",
-                x_range=[-cfg.pot_range, cfg.pot_range],
-                y_range=[-cfg.pot_range, cfg.pot_range],
-                rotation=np.pi,
-                ensure_object_boundary_in_range=False,
-                ensure_valid_placement=True,
-                reference_pos=table_top + np.array((*cfg.pot_offset, 0.0)),
-            )
             super().__init__(
-                table_full_size=cfg.table_full_size, placement_initializer=sampler, **kwargs
+                table_full_size=cfg.table_full_size,
+                placement_initializer=pot_sampler(cfg),
+                **kwargs,
             )
 
         def _load_model(self):

@@ -96,6 +96,27 @@ def robots_standin(n: int) -> SimpleNamespace:
     return SimpleNamespace(robots=[SimpleNamespace(arms=["right"]) for _ in range(n)])
 
 
+def drain(events: queue.SimpleQueue) -> list:
+    """Everything queued in ``events`` now, in order."""
+    out = []
+    while True:
+        try:
+            out.append(events.get_nowait())
+        except queue.Empty:
+            return out
+
+
+def held_command(held: set[str], motion_keys: dict[str, tuple[int, int]], grasp: bool) -> Command:
+    """The held motion keys as rates (opposite keys cancel), with the gripper's state."""
+    rates = np.zeros(6)
+    for name in tuple(held):
+        if name in motion_keys:
+            axis, sign = motion_keys[name]
+            rates[axis] += sign
+    rates = np.clip(rates, -1.0, 1.0)
+    return Command(rates[:3], rates[3:], grasp)
+
+
 def keyboard_class():
     """:class:`HeldKeyboard`, a subclass of ``robosuite.devices.Keyboard`` built on first use."""
     global HeldKeyboard
@@ -144,22 +165,10 @@ def keyboard_class():
 
         def poll(self) -> list[str]:
             """The session events since the last call, in order."""
-            out = []
-            while True:
-                try:
-                    out.append(self.events.get_nowait())
-                except queue.Empty:
-                    return out
+            return drain(self.events)
 
         def command(self) -> Command:
-            """The held motion keys as rates (opposite keys cancel)."""
-            rates = np.zeros(6)
-            for name in tuple(self.held):
-                if name in self.motion_keys:
-                    axis, sign = self.motion_keys[name]
-                    rates[axis] += sign
-            rates = np.clip(rates, -1.0, 1.0)
-            return Command(rates[:3], rates[3:], bool(self.grasp))
+            return held_command(self.held, self.motion_keys, bool(self.grasp))
 
         def close(self) -> None:
             self.listener.stop()
