@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from contextlib import nullcontext
 from dataclasses import dataclass
 
 import draccus
@@ -24,7 +23,8 @@ import torch
 from benchmarks.common import header
 from mimicd.config import PolicyConfig, RolloutConfig
 from mimicd.data import compute_stats, load, read_info
-from mimicd.evaluation import dataset_reference, score
+from mimicd.hardware import autocast
+from mimicd.navigation_evaluation import dataset_reference, score
 from mimicd.policy import load_policy, make_policy
 from mimicd.rollout import make_eval_env, rollout
 
@@ -96,7 +96,7 @@ def warm_up(policy, cfg: RolloutConfig) -> float:
     policy.compile_planner()
     policy.reset(seed=0)
     obs = make_eval_env("swap", 0, cfg).reset()
-    amp = torch.autocast("cpu", dtype=torch.bfloat16) if cfg.amp == "bf16" else nullcontext()
+    amp = autocast(cfg.amp)
     with amp:
         policy.predict_action_chunk(obs)
     return time.perf_counter() - t0

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import tempfile
 import time
-from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,6 +26,7 @@ import torch
 
 from benchmarks.common import header, interleaved, make_data, paper_trainer
 from mimicd.data import compute_stats
+from mimicd.hardware import autocast
 
 
 @dataclass
@@ -67,11 +67,7 @@ def main(cfg: Config):
             obs = data[:b]
             plans = {}
             for name in ("fp32", "bf16", "fp32+compile", "bf16+compile"):
-                ctx = (
-                    torch.autocast("cpu", dtype=torch.bfloat16)
-                    if name.startswith("bf16")
-                    else nullcontext()
-                )
+                ctx = autocast("bf16" if name.startswith("bf16") else "none")
                 policy = compiled if name.endswith("compile") else eager
 
                 def plan(obs=obs, ctx=ctx, policy=policy):

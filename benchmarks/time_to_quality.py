@@ -94,42 +94,22 @@ def env_of(cfg) -> str:
     return read_info(resolve_dataset(cfg.dataset)).spec.scene.env
 
 
-def quality(env: str, result: dict) -> float:
-    """The one number of a seed's result the curve shows."""
-    if env == "lift":
-        return result["lifts"]
-    if env == "road":
-        return result["sweep"]["0.675"]
-    return result["collisions"]["total"]
-
-
-def details(env: str, result: dict) -> str:
-    """What lies under a seed's quality: the swap's agent/obstacle split and EMD, ..."""
-    if env == "lift":
-        return ""
-    c = result["collisions"]
-    emd = "/".join(f"{e:.2f}" for e in result.get("emd") or [])
-    return f"agent {c['agent']}, obstacle {c.get('obstacle', 0)}, EMD {emd}"
-
-
 def evaluate(env: str, folder: str, seeds: str) -> tuple[list[float], list[str]]:
-    """The quality of the policy in ``folder`` on each of ``seeds``, evaluated as the cards,
-    and what lies under each seed's number."""
-    from mimicd.config import LiftEvalConfig, RolloutConfig, parse_seeds
-    from mimicd.evaluation import evaluate_policy, expert_set
-    from mimicd.policy import load_policy
+    """The quality of the policy in ``folder`` on each of ``seeds``, evaluated as the cards
+    (:meth:`mimicd.evaluation.Evaluator.quality`), and what lies under each seed's number."""
+    from mimicd.config import EvaluateConfig, LiftEvalConfig, RolloutConfig
+    from mimicd.evaluation import evaluator
 
-    seeds, rollout = parse_seeds(seeds), RolloutConfig(progress=False)
-    if env == "lift":
-        from mimicd.lift_evaluation import evaluate_lift
-
-        ev = evaluate_lift(folder, seeds, LiftEvalConfig(videos=0), rollout, echo=lambda _: None)
-    else:
-        policy, run = load_policy(folder)
-        reference, _ = expert_set("auto", env, [run.dataset])
-        ev = evaluate_policy(policy, env, seeds, rollout, reference, "p", echo=lambda _: None)
+    scorer = evaluator(env)
+    cfg = EvaluateConfig(
+        checkpoint=folder,
+        seeds=seeds,
+        rollout=RolloutConfig(progress=False),
+        lift=LiftEvalConfig(videos=0),
+    )
+    ev = scorer.evaluate(cfg, echo=lambda _: None)
     (results,) = ev.results.values()
-    return [quality(env, r) for r in results], [details(env, r) for r in results]
+    return [scorer.quality(r) for r in results], [scorer.details(r) for r in results]
 
 
 def plot(path: Path, curves: dict, env: str) -> None:
@@ -164,6 +144,19 @@ def runs_of(args) -> dict[str, tuple[str, list[str]]]:
     if not runs:
         raise SystemExit("error: name a --preset or a --run")
     return runs
+
+
+def print_table(curves: dict, env: str) -> None:
+    """Every snapshot of every run, one markdown row each."""
+    print(f"\n| run | preset and flags | minutes | step | {QUALITY[env]} (mean ± std) | seeds |")
+    print("|---|---|---|---|---|---|")
+    for label, c in curves.items():
+        for s in c["snapshots"]:
+            how = f"{c['preset']} {c['flags']}".strip()
+            print(
+                f"| {label} | `{how}` | {s['minutes']:.1f} | {s['step']:,} | "
+                f"{s['mean']:.1f} ± {s['std']:.1f} | {len(s['values'])} |"
+            )
 
 
 def main() -> None:
@@ -218,15 +211,7 @@ def main() -> None:
             (args.out / "results.json").write_text(json.dumps(curves, indent=2))
     env = next(iter(curves.values()))["env"]
     plot(args.out / "curve.png", curves, env)
-    print(f"\n| run | preset and flags | minutes | step | {QUALITY[env]} (mean ± std) | seeds |")
-    print("|---|---|---|---|---|---|")
-    for label, c in curves.items():
-        for s in c["snapshots"]:
-            how = f"{c['preset']} {c['flags']}".strip()
-            print(
-                f"| {label} | `{how}` | {s['minutes']:.1f} | {s['step']:,} | "
-                f"{s['mean']:.1f} ± {s['std']:.1f} | {len(s['values'])} |"
-            )
+    print_table(curves, env)
     print(f"\nwrote {args.out}/results.json and curve.png", flush=True)
 
 

@@ -27,6 +27,7 @@ import torch
 
 from benchmarks.common import header, interleaved, make_data, paper_trainer
 from mimicd.data import compute_stats
+from mimicd.hardware import autocast
 
 
 @dataclass
@@ -51,7 +52,7 @@ def main(cfg: Config):
         batch = tr.next_batch()
 
         def forward():
-            with torch.autocast("cpu", dtype=torch.bfloat16):
+            with autocast("bf16"):
                 return tr.policy(batch, generator=tr.noise_gen)
 
         def forward_backward():
@@ -64,7 +65,7 @@ def main(cfg: Config):
         c, o = torch.randn(32), torch.randn(32, net.cfg.obs_dim)
 
         def dit_forward():
-            with torch.autocast("cpu", dtype=torch.bfloat16):
+            with autocast("bf16"):
                 return net(x, c, o)
 
         def dit_forward_backward():

@@ -10,10 +10,9 @@ from pathlib import Path
 
 import torch
 
-from mimicd.config import LiftEvalConfig, RolloutConfig
-from mimicd.evaluation import evaluate_policy, expert_set
+from mimicd.config import EvaluateConfig, LiftEvalConfig, RolloutConfig
+from mimicd.evaluation import evaluator
 from mimicd.hardware import cpu_kind, describe
-from mimicd.policy import load_policy
 from mimicd.pretrained import CARD, card_evaluation, write_evaluation
 
 
@@ -94,22 +93,19 @@ def check_card(folder: str | Path, echo=print, record: bool = False) -> CardChec
 
 def _reevaluate(folder: str | Path, card: dict, echo) -> tuple[list[dict], float]:
     """The per-seed scores and rollout seconds of ``folder`` evaluated as ``card`` records."""
-    execution = card.get("execution") or None
-    seeds = [r["seed"] for r in card["results"]]
-    if card["env"] == "lift":
-        from mimicd.lift_evaluation import evaluate_lift
-
-        rollout = RolloutConfig(amp=card["rollout"]["amp"], progress=False)
-        lift = LiftEvalConfig(**{**card["lift"], "videos": 0})
-        ev = evaluate_lift(str(folder), seeds, lift, rollout, card["ema"], execution, echo=echo)
-        (label,) = ev.results
-        return ev.results[label], ev.seconds
-    policy, run = load_policy(folder, ema=card["ema"], execution=execution)
-    reference, _ = expert_set(card["reference"], card["env"])
+    cfg = EvaluateConfig(
+        checkpoint=str(folder),
+        env=card["env"],
+        seeds=",".join(str(r["seed"]) for r in card["results"]),
+        ema=card["ema"],
+        reference=card["reference"],
+        rollout=RolloutConfig(**card["rollout"], progress=False),
+        lift=LiftEvalConfig(**{**card.get("lift", {}), "videos": 0}),
+    )
     torch.set_num_threads(card["threads"])
-    rollout = RolloutConfig(**card["rollout"], progress=False)
-    ev = evaluate_policy(policy, card["env"], seeds, rollout, reference, run.policy.label, echo)
-    return ev.results[run.policy.label], ev.seconds
+    ev = evaluator(card["env"]).evaluate(cfg, card.get("execution") or None, echo=echo)
+    (label,) = ev.results
+    return ev.results[label], ev.seconds
 
 
 def _differences(card: list[dict], now: list[dict]) -> list[str]:

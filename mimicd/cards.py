@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from mimicd.config import ROLLOUT_ENVS
+from mimicd.evaluation import evaluator
 from mimicd.hardware import precision_name
 
 LABELS = {"bc": "MLP BC", "magail": "MA-GAIL", "centralized": "Centralized diffusion"}
@@ -122,20 +124,13 @@ def _training_section(config: dict) -> list[str]:
 
 def _how_to_evaluate(run: dict, out: Path, env: str | None) -> list[str]:
     """An unevaluated card's results: the command that evaluates it into the card."""
-    official = str(run["dataset"]).startswith("official:")
+    flags = evaluator(env if env in ROLLOUT_ENVS else "swap").evaluate_flags(run["dataset"])
     return [
         "Not evaluated yet. Evaluate it and write the results into this card:",
         "",
         "```bash",
         f"uv run python recipes/evaluate.py --checkpoint {out} \\",
-        *(
-            ["    --env lift --seeds 0,1,2 --lift.placements 20 --lift.workers 2 --card true"]
-            if env == "lift"
-            else [
-                "    --seeds 0,10,20,30,40,50,60,70,80,90 --card true \\",
-                f"    --reference {'official' if official else run['dataset']}",
-            ]
-        ),
+        " \\\n".join(f"    {line}" for line in flags),
         "```",
         "",
     ]
@@ -143,14 +138,7 @@ def _how_to_evaluate(run: dict, out: Path, env: str | None) -> list[str]:
 
 def _results_section(evaluation: dict) -> list[str]:
     """An evaluated card's results: the settings, the table, the command that reproduces it."""
-    if evaluation["env"] == "lift":
-        lift = evaluation["lift"]
-        against = (
-            f"{lift['placements']} held-out pot placements (environment seeds "
-            f"{lift['first_placement']}…) per seed"
-        )
-    else:
-        against = f"EMD against {evaluation['reference']}"
+    against = evaluator(evaluation["env"]).against(evaluation)
     return [
         f"{evaluation['env']}, seeds {','.join(str(r['seed']) for r in evaluation['results'])}, "
         f"{against}; planning in {precision_name(evaluation['rollout']['amp'])}, "
@@ -213,18 +201,6 @@ def observed(observation: dict) -> str:
 
 def evaluation_metrics(evaluation: dict) -> dict[str, float]:
     """The headline numbers of an evaluation, means over its seeds (rounded as the card shows
-    them): total / agent / obstacle collisions and the EMD of each agent; for the lift, the
-    lifts and overall successes."""
-    import numpy as np
-
-    rs = evaluation["results"]
-    if evaluation["env"] == "lift":
-        return {k: round(float(np.mean([r[k] for r in rs])), 2) for k in ("lifts", "overall")}
-    out = {
-        f"{k} collisions": round(float(np.mean([r["collisions"][k] for r in rs])), 2)
-        for k in ("total", "agent", "obstacle")
-    }
-    if rs[0].get("emd") is not None:
-        for i, _ in enumerate(rs[0]["emd"]):
-            out[f"EMD agent_{i}"] = round(float(np.mean([r["emd"][i] for r in rs])), 4)
-    return out
+    them; :meth:`mimicd.evaluation.Evaluator.headline`): the planar scenes' total / agent /
+    obstacle collisions and EMD per agent, the lift's lifts and overall successes."""
+    return evaluator(evaluation["env"]).headline(evaluation["results"])

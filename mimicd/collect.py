@@ -30,7 +30,7 @@ from mimicd import distributed
 from mimicd.config.checks import flatten, json_ready
 from mimicd.data.lerobot_io import CARD_META_PATH, read_log, write_log
 from mimicd.data.official import position_episode
-from mimicd.data.provenance import collect_provenance, episode_seed
+from mimicd.data.provenance import check_resumed_kind, collect_provenance, episode_seed
 from mimicd.data.reader import read_info
 from mimicd.data.writer import MultiAgentDatasetWriter
 from mimicd.distributed import SINGLE, World
@@ -247,18 +247,7 @@ def _collect(
     try:
         for r in ordered_map(_demonstrate, todo, workers, describe=name):  # in episode order
             failures.update(_reason(f) for f in r["failures"])
-            if r["demo"] is None:
-                raise RuntimeError(
-                    f"episode {r['episode']}: no valid demo in {max_attempts} attempts "
-                    f"({Counter(r['failures']).most_common(1)[0][0]})"
-                )
-            demo = r["demo"]
-            line = {k: r[k] for k in ("seed", "attempts")}
-            line = {"episode": r["episode"] - block.start, **line}  # this dataset's index
-            log_lines.append(json.dumps(line | {"task": demo.task, "info": demo.info}))
-            write_log(out, log_lines)  # first: a line past the data is dropped on resume
-            ep = demo.arrays if demo.arrays is not None else position_episode(demo.paths)
-            writer.add_episode(task=demo.task, **ep)
+            _write_demo(r, block.start, max_attempts, out, writer, log_lines)
             bar.update(1)
             bar.set_postfix(failures=sum(failures.values()))
     except WorkerDied as e:
@@ -271,11 +260,8 @@ def _collect(
         log_lines = log_lines[: writer.num_episodes]
         write_log(out, log_lines)
         tasks = Counter(json.loads(x)["task"] for x in log_lines)
-        writer.update_card(
-            provenance=_provenance(
-                env, seed, expert, tasks, failures, command, len(log_lines), group
-            )
-        )
+        made = _provenance(env, seed, expert, tasks, failures, command, len(log_lines), group)
+        writer.update_card(provenance=made)
         writer.close()
     info = read_info(out)
     return CollectSummary(
@@ -287,6 +273,22 @@ def _collect(
         tasks=dict(Counter(info.episode_tasks)),
         wall_s=time.perf_counter() - t0,
     )
+
+
+def _write_demo(r: dict, first: int, max_attempts: int, out: Path, writer, log_lines: list):
+    """One worker's result into the dataset (episode ``r["episode"] - first`` of it): its log
+    line first, since a line past the data is dropped on resume, then its episode."""
+    if r["demo"] is None:
+        raise RuntimeError(
+            f"episode {r['episode']}: no valid demo in {max_attempts} attempts "
+            f"({Counter(r['failures']).most_common(1)[0][0]})"
+        )
+    demo = r["demo"]
+    line = {"episode": r["episode"] - first, **{k: r[k] for k in ("seed", "attempts")}}
+    log_lines.append(json.dumps(line | {"task": demo.task, "info": demo.info}))
+    write_log(out, log_lines)
+    ep = demo.arrays if demo.arrays is not None else position_episode(demo.paths)
+    writer.add_episode(task=demo.task, **ep)
 
 
 def _open_writer(
@@ -377,24 +379,3 @@ def _provenance(env, seed, expert, tasks, failures, command, n, group) -> dict:
         },
         "expert": (type(expert).__doc__ or "").strip(),
     }
-
-
-TELEOP_GENERATOR = "teleop"  # a teleop session's generator: "teleop (<device>)"
-
-
-def is_teleoperated(provenance: dict) -> bool:
-    """Whether a collection's provenance (:func:`collect_provenance`) is a teleop session's
-    (``recipes/teleop.py``) rather than a scripted expert's."""
-    return str(provenance.get("generator", "")).startswith(TELEOP_GENERATOR)
-
-
-def check_resumed_kind(out: Path, provenance: dict, teleoperated: bool) -> None:
-    """Refuse to resume a collection of the other kind: teleoperated and scripted episodes
-    stay in datasets of their own. A dataset mimicd did not collect (no provenance) passes."""
-    if not provenance or is_teleoperated(provenance) == teleoperated:
-        return
-    held, adding = ("scripted", "teleoperated") if teleoperated else ("teleoperated", "scripted")
-    raise ValueError(
-        f"{out} holds {held} episodes ({provenance.get('generator')}); {adding} episodes go "
-        "to a dataset of their own (recipes/merge.py combines the two)"
-    )

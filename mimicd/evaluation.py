@@ -1,277 +1,133 @@
-"""Evaluate policies and score trajectory sets the paper's way, and write its tables.
+"""One evaluation path for every environment: an :class:`Evaluation` result, one save, and an
+:class:`Evaluator` per environment that rolls a policy out and scores it.
 
-:func:`evaluate_policy` rolls a policy out decentralized over seeds (:mod:`mimicd.rollout`) and
-scores every seed; :func:`score_runs` scores trajectories made elsewhere (e.g. the official
-stored rollouts); :func:`save_evaluation` writes ``metrics.json``, ``table.md``,
-``trajectories.npz`` and ``trajectories.png``. Both recipes (evaluate, reproduce) go through
-these.
+Each environment registers its evaluator under its name in the ``mimicd.environments``
+entry-point group (``pyproject.toml``): the swap and the road
+(:class:`mimicd.navigation_evaluation.NavigationEvaluator`: collisions, Fréchet-EMD, modes) and
+the two-arm lift (:class:`mimicd.lift_evaluation.LiftEvaluator`: the success rules). Everything
+that evaluates (``recipes/evaluate.py``, the card check, the reproduction, the benchmarks) asks
+:func:`evaluator` for the environment's and never branches on its name, so a package can add an
+environment the same way it adds a method.
 
-``score(trajs, env, reference)`` gives, for one seed's ``(E, N, T, 2)`` rollouts: collisions
-(agent / obstacle / total at the paper's thresholds, plus a sweep), the Fréchet-EMD per agent
-against the expert ``reference`` set, the swap mode histogram and its total-variation distance to
-the reference's. :func:`table` aggregates seeds (mean ± population std) into markdown.
-
-Conventions (reference README §6): swap total collisions = agents closer than 2.7 or an agent
-closer than 3.9 to (10, 0); road collisions = a pair closer than 0.675; every step counts.
-
-Beyond the paper: the episodes in which an agent left the scene (its plot window widened by its
-size on each side; :func:`mimicd.metrics.left_scene`) are counted, and where there are any the
-EMD is also given over the other episodes, since one run-away path dominates a Fréchet-EMD.
+    ev = evaluator("swap").evaluate(EvaluateConfig(checkpoint="models/swap_mimicd", seeds="0"))
+    print(save_evaluation(Path("outputs/eval/swap"), ev, "swap_mimicd"))
 """
 
 from __future__ import annotations
 
-import dataclasses
+import functools
 import json
-import re
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
-from mimicd import distributed
-from mimicd.config import RolloutConfig
+from mimicd.config import EvaluateConfig
 from mimicd.distributed import SINGLE, World
-from mimicd.envs.tasks import task_config
-from mimicd.hardware import resolve_amp, resolve_compile
-from mimicd.metrics import (
-    collision_sweep,
-    count_collisions,
-    frechet_emd,
-    left_scene,
-    mode_histogram,
-    total_variation,
-)
-from mimicd.rollout import rollout, save_trajectories
-from mimicd.tables import PAPER, table
+from mimicd.plugins import registered
 
-
-def load_arrays(
-    path: str | Path, methods: str | None = None, seeds: str | None = None, env: str | None = None
-) -> dict:
-    """``{method: [(seed, (E, N, T, 2)), ...]}`` from a ``.npz`` of ``<method>_seed<s>`` arrays
-    (an array without ``_seed<s>`` is its own method at seed 0), sorted by seed. ``methods`` and
-    ``seeds`` are comma-separated lists to keep; ``None`` keeps all. With ``env`` every kept
-    array must be trajectories of that scene's agents, ``(episodes, N, T >= 2, 2)``."""
-    data = np.load(path)
-    wanted = methods.split(",") if methods else None
-    keep = {int(x) for x in seeds.split(",")} if seeds else None
-    out: dict[str, list] = {}
-    for name in data.files:
-        m = re.fullmatch(r"(.+)_seed(\d+)", name)
-        method, seed = (m.group(1), int(m.group(2))) if m else (name, 0)
-        if (wanted is None or method in wanted) and (keep is None or seed in keep):
-            trajs = data[name]
-            if env is not None:
-                check_trajectories(trajs, env, f"{path}: array {name!r}")
-            out.setdefault(method, []).append((seed, trajs))
-    if not out:
-        raise ValueError(f"{path} has no arrays for methods {wanted} (it has {data.files[:6]} ...)")
-    return {m: sorted(v, key=lambda x: x[0]) for m, v in out.items()}
-
-
-def check_trajectories(trajs: np.ndarray, env: str, where: str) -> None:
-    """Refuse anything but finite-shaped trajectories ``(episodes, N, T >= 2, 2)`` of the
-    ``N`` agents of ``env``, naming ``where`` they came from."""
-    n = len(task_config(env).starts)
-    shape = tuple(trajs.shape)
-    if trajs.ndim != 4 or shape[1] != n or shape[2] < 2 or shape[3] != 2:
-        raise ValueError(
-            f"{where} has shape {shape}; {env} trajectories are (episodes, {n} agents, T >= 2, "
-            "2): check the axis order"
-        )
-
-
-def official_reference(env: str, reference_root: Path) -> np.ndarray:
-    """The expert set the reference README's deterministic EMD targets use: ``(100, N, T, 2)``.
-
-    swap: all 100 official demos; road: rows ``RandomState(0).choice(400, 100, replace=False)``
-    of the 400-demo set.
-    """
-    if env == "swap":
-        files = [reference_root / f"swap/expert_data{k}_100_traj.npy" for k in (1, 2)]
-        return np.stack([np.load(f) for f in files], axis=1)
-    rows = np.random.RandomState(0).choice(400, 100, replace=False)
-    files = [reference_root / f"road/expert_data{k}_400_traj_06_noise.npy" for k in (1, 2, 3)]
-    return np.stack([np.load(f)[rows] for f in files], axis=1)
-
-
-def dataset_reference(root: str | Path, n: int = 100) -> np.ndarray:
-    """Expert trajectories ``(n, N, T, 2)`` of a mimicd dataset (``RandomState(0)`` sample of
-    ``n`` episodes when it has more; every episode must have the same length)."""
-    from mimicd.data import load, read_info
-
-    info = read_info(root)
-    lengths = set(info.episode_lengths)
-    if len(lengths) != 1:
-        raise ValueError(f"{root}: episodes of different lengths {sorted(lengths)[:5]} ...")
-    t = lengths.pop()
-    state = load(root, group="stack")["agents", "observation", "state"].numpy()  # [F, N, 2]
-    trajs = state.reshape(info.num_episodes, t, *state.shape[1:]).transpose(0, 2, 1, 3)
-    if len(trajs) > n:
-        trajs = trajs[np.random.RandomState(0).choice(len(trajs), n, replace=False)]
-    return trajs
-
-
-SHIPPED = Path(__file__).resolve().parents[1] / "datasets"  # the demos a checkout ships
-
-
-def expert_set(reference: str, env: str, datasets: Sequence[str] = ()):
-    """The expert trajectories ``(100, N, T, 2)`` EMD is measured against, and their name.
-
-    ``reference``: ``official`` (the reference README's deterministic sets, from
-    ``$MIMICD_REFERENCE``), ``none`` (no EMD: returns ``(None, "none")``), a dataset folder, or
-    ``auto``: the official set where it is found, else the first of ``datasets`` (the run's
-    training data) that is a local folder of equal-length episodes, else the shipped
-    ``datasets/<env>_expert``; where none of them is at hand EMD is skipped, and the name says
-    why. ``auto`` never reaches the network.
-    """
-    from mimicd.data import DatasetError
-    from mimicd.reference import ENV_VAR, reference_dir, require_reference_dir
-    from mimicd.sources import resolve_dataset
-
-    if reference == "none":
-        return None, "none"
-    if reference == "official" or (reference == "auto" and reference_dir() is not None):
-        return official_reference(env, require_reference_dir()), "the official expert set"
-    if reference != "auto":
-        return dataset_reference(resolve_dataset(reference)), f"{reference} (100 episodes)"
-    local = [d for d in datasets if ":" not in str(d) and Path(d).is_dir()]
-    for candidate in [*local, SHIPPED / f"{env}_expert"]:
-        if not Path(candidate).is_dir():
-            continue
-        try:
-            return dataset_reference(candidate), f"{candidate} (100 episodes)"
-        except (DatasetError, ValueError):
-            continue  # episodes of different lengths: not an expert set
-    return None, (
-        f"none: EMD skipped (no official data: set {ENV_VAR}; and no local {env} demos: pass "
-        "--reference DATASET)"
-    )
-
-
-def reference_setting(name: str) -> str:
-    """The ``--reference`` value that gives the expert set :func:`expert_set` named ``name``
-    again (what a model card records: ``auto`` depends on the machine)."""
-    if name == "the official expert set":
-        return "official"
-    return "none" if name.startswith("none") else name.removesuffix(" (100 episodes)")
+ENVIRONMENT_GROUP = "mimicd.environments"
 
 
 @dataclass
 class Evaluation:
-    """Rollouts (or stored trajectories) of one or more methods and their scores."""
+    """One or more methods' per-seed scores in one environment, and what made them."""
 
     env: str
-    runs: dict[str, list[tuple[int, np.ndarray]]]  # label -> [(seed, (E, N, T, 2))]
-    results: dict[str, list[dict]]  # label -> one score() per seed
+    results: dict[str, list[dict]]  # label -> one score per seed (its "seed" included)
     seconds: float = 0.0  # wall time of the rollouts
     info: dict = field(default_factory=dict)  # recorded in metrics.json (e.g. execution)
+    runs: dict = field(default_factory=dict)  # planar scenes: label -> [(seed, (E, N, T, 2))]
+    episodes: list[dict] = field(default_factory=list)  # lift: every episode's record
+    # settings as resolved that a model card records (e.g. the EMD reference); not in metrics.json
+    settings: dict = field(default_factory=dict)
+
+    def relabel(self, label: str) -> None:
+        """Name the one method evaluated ``label`` (its scores and trajectories)."""
+        (self.results,) = [{label: v} for v in self.results.values()]
+        if self.runs:
+            (self.runs,) = [{label: v} for v in self.runs.values()]
 
     def warnings(self) -> list[str]:
-        """One line per method whose agents left the scene in some episodes."""
-        lines = []
-        for m, rs in self.results.items():
-            if away := sum(r["left_scene"] for r in rs):
-                episodes = sum(r["episodes"] for r in rs)
-                lines.append(
-                    f"warning: {m}: in {away} of {episodes} episodes an agent left the scene; "
-                    "their paths dominate the Fréchet-EMD (the table also gives it without them)"
-                )
-        return lines
+        """What a reader of the table must know (run-away agents, placements not held out)."""
+        return evaluator(self.env).warnings(self)
 
 
-def score_runs(env: str, runs: dict, reference: np.ndarray | None, seconds=0.0) -> Evaluation:
-    """Score ``runs`` (label -> [(seed, trajectories)]) seed by seed."""
-    results = {m: [score(t, env, reference) | {"seed": s} for s, t in v] for m, v in runs.items()}
-    return Evaluation(env, runs, results, seconds)
+class Evaluator:
+    """How one environment evaluates a policy and reports it: subclass and register it under
+    the environment's name in the ``mimicd.environments`` entry-point group."""
+
+    card_seeds = "0,10,20,30,40,50,60,70,80,90"  # the seeds a model card is evaluated on
+
+    def __init__(self, env: str):
+        self.env = env
+
+    def evaluate(
+        self,
+        cfg: EvaluateConfig,
+        execution: dict | None = None,
+        out: Path | None = None,
+        echo=print,
+        world: World = SINGLE,
+    ) -> Evaluation | None:
+        """Roll the policy at ``cfg.checkpoint`` out over ``cfg.seeds`` with ``execution``
+        replacing its trained execution settings; artefacts such as videos go under ``out``.
+        Under torchrun rank 0 returns the evaluation and the others None."""
+        raise NotImplementedError
+
+    def quality(self, result: dict) -> float:
+        """The one number of a seed's score a curve shows."""
+        raise NotImplementedError
+
+    def details(self, result: dict) -> str:
+        """What lies under a seed's quality, in a few words."""
+        return ""
+
+    def headline(self, results: list[dict]) -> dict[str, float]:
+        """The card's headline numbers: means over the seeds, rounded as the card shows them."""
+        raise NotImplementedError
+
+    def table(self, results: dict[str, list[dict]]) -> str:
+        """The markdown table of ``results`` (label -> per-seed scores)."""
+        raise NotImplementedError
+
+    def warnings(self, ev: Evaluation) -> list[str]:
+        return []
+
+    def write_extras(self, out: Path, ev: Evaluation, title: str, trajectories: bool) -> None:
+        """What the environment saves beside ``metrics.json`` and ``table.md``."""
+
+    def against(self, card: dict) -> str:
+        """What a card's scores were measured against, in its settings line."""
+        raise NotImplementedError
+
+    def card_flags(self, cfg: EvaluateConfig, ev: Evaluation, threads: int) -> list[str]:
+        """The ``recipes/evaluate.py`` flags after ``--seeds`` that give the same episodes."""
+        raise NotImplementedError
+
+    def card_extra(self, ev: Evaluation) -> dict:
+        """What a card records of the evaluation beyond every environment's fields."""
+        return {}
+
+    def evaluate_flags(self, dataset: str) -> list[str]:
+        """The flags that evaluate a not-yet-evaluated pretrained folder into its card."""
+        raise NotImplementedError
 
 
-def evaluate_policy(
-    policy,
-    env: str,
-    seeds: Sequence[int],
-    rollout_cfg: RolloutConfig,
-    reference: np.ndarray | None,
-    label: str,
-    echo=print,
-    world: World = SINGLE,
-) -> Evaluation | None:
-    """Roll ``policy`` out decentralized in ``env`` for each seed (``rollout_cfg.n_episodes``
-    episodes at once) and score each seed against the expert ``reference``. Precision and
-    compilation ``"auto"`` are resolved here, for the policy's device and this many rollouts,
-    and recorded in the evaluation's ``info``.
-
-    Under torchrun (``world``) the seeds are shared out over the ranks (a seed's episodes run
-    batched in one process, so each seed's rollouts are those one process makes); rank 0
-    gathers them and returns the evaluation, the others None."""
-    device = policy.device
-    compiled = resolve_compile(rollout_cfg.compile, device, "plan", rollouts=len(seeds))
-    amp = resolve_amp(rollout_cfg.amp, device)
-    rollout_cfg = dataclasses.replace(rollout_cfg, amp=amp, compile="true" if compiled else "false")
-    if world.main:
-        echo(f"planning: amp {amp}, compiled planner {compiled} ({len(seeds)} seeds on {device})")
-    runs = []
-    for s in distributed.shard(list(seeds), world):
-        res = rollout(policy, env, s, rollout_cfg)
-        where = f" (rank {world.rank})" if world.distributed else ""
-        echo(
-            f"{label} seed {s}: {rollout_cfg.n_episodes} episodes in "
-            f"{float(res['seconds']):.1f} s{where}"
-        )
-        runs.append((s, res["trajs"], float(res["seconds"])))
-    runs = distributed.gather_shards(runs, world)
-    if runs is None:
-        return None
-    seconds = sum(r[2] for r in runs)
-    ev = score_runs(env, {label: [(s, t) for s, t, _ in runs]}, reference, seconds)
-    ev.info["rollout"] = dataclasses.asdict(rollout_cfg)
-    return ev
+@functools.cache  # reading the installed packages' entry points takes ~10 ms
+def evaluator(env: str) -> Evaluator:
+    """The evaluator registered for ``env`` in the ``mimicd.environments`` entry-point group."""
+    return registered(ENVIRONMENT_GROUP, env, Evaluator, "evaluator", "the environment")(env)
 
 
 def save_evaluation(out: Path, ev: Evaluation, title: str, trajectories: bool = True) -> str:
-    """Write ``metrics.json``, ``table.md``, ``trajectories.png`` (the first method's first
-    seed) and, with ``trajectories``, ``trajectories.npz`` into ``out``; returns the table."""
-    from mimicd.envs.render import render_overlay
-
+    """Write ``metrics.json`` (every number, per seed) and ``table.md`` into ``out``, and what
+    the environment adds (the planar scenes: ``trajectories.png`` and, with ``trajectories``,
+    ``trajectories.npz``; the lift: ``episodes.jsonl``); returns the table."""
+    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    scorer = evaluator(ev.env)
     record = {"env": ev.env, "results": ev.results, "rollout_seconds": ev.seconds, **ev.info}
     (out / "metrics.json").write_text(json.dumps(record, indent=2))
-    text = table(ev.results, ev.env)
+    text = scorer.table(ev.results)
     (out / "table.md").write_text(text)
-    if trajectories:
-        arrays = {f"{m}_seed{s}": t for m, v in ev.runs.items() for s, t in v}
-        save_trajectories(out / "trajectories.npz", arrays)
-    method, first = next(iter(ev.runs.items()))
-    scene = task_config(ev.env).scene
-    render_overlay(
-        first[0][1], scene, out / "trajectories.png", f"{title}: {method} seed {first[0][0]}"
-    )
+    scorer.write_extras(out, ev, title, trajectories)
     return text
-
-
-def score(trajs: np.ndarray, env: str, reference: np.ndarray | None = None) -> dict:
-    """Every metric of one seed's rollouts ``(E, N, T, 2)`` (see the module docstring)."""
-    p = PAPER[env]
-    out: dict = {"episodes": int(trajs.shape[0])}
-    out["collisions"] = count_collisions(trajs, p["threshold"], p["obstacles"])
-    sweep = collision_sweep(trajs, p["sweep"], p["obstacles"])
-    out["sweep"] = {str(t): c["agent"] for t, c in sweep.items()}
-    scene = task_config(env)
-    away = left_scene(trajs, scene.xlim, scene.ylim)  # [E]
-    out["left_scene"] = int(away.sum())
-    if reference is not None:
-        ref = reference.astype(np.float64)
-        out["emd"] = [frechet_emd(ref[:, k], trajs[:, k]) for k in range(trajs.shape[1])]
-        if away.any() and not away.all():
-            stayed = trajs[~away]
-            out["emd_in_scene"] = [
-                frechet_emd(ref[:, k], stayed[:, k]) for k in range(ref.shape[1])
-            ]
-    if env == "swap":
-        hist = mode_histogram(trajs)
-        out["modes"] = hist.tolist()
-        if reference is not None:
-            out["mode_tv"] = total_variation(hist, mode_histogram(reference))
-    return out

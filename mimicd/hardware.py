@@ -28,6 +28,7 @@ from __future__ import annotations
 import logging
 import os
 import platform
+from contextlib import AbstractContextManager, nullcontext
 
 import torch
 
@@ -159,3 +160,11 @@ def resolve_device(name: str) -> torch.device:
     if device.type == "cuda" and not torch.cuda.is_available():
         raise ValueError(f"TrainConfig.device is {name!r} but CUDA is not available here")
     return device
+
+
+def autocast(amp: str, device: torch.device | str = "cpu") -> AbstractContextManager:
+    """The one place a resolved precision is applied, in training and in planning alike: bf16
+    autocast on ``device`` where ``amp`` is ``"bf16"``, fp32 (no context) where it is ``"none"``."""
+    if amp == "bf16":
+        return torch.autocast(torch.device(device).type, dtype=torch.bfloat16)
+    return nullcontext()

@@ -25,8 +25,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
-from contextlib import nullcontext
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -34,10 +32,12 @@ import torch
 from tqdm.auto import tqdm
 
 from mimicd import distributed, keys
-from mimicd.config import LiftEvalConfig, RolloutConfig, TrainRunConfig
+from mimicd.config import LiftEvalConfig, RolloutConfig, TrainRunConfig, parse_seeds
 from mimicd.distributed import SINGLE, World
+from mimicd.evaluation import Evaluation, Evaluator
 from mimicd.hardware import resolve_amp
-from mimicd.tables import SIDES, table
+from mimicd.rollout import Actor
+from mimicd.tables import SIDES, lift_table
 from mimicd.workers import ordered_map
 
 
@@ -139,13 +139,6 @@ def episode_seed(seed: int, placement: int) -> int:
     return int(np.random.SeedSequence([seed, placement]).generate_state(1)[0])
 
 
-def arm_actions(env, out) -> list[torch.Tensor]:
-    """Each arm's action ``[D_i]`` from ``select_action``'s output for a batch of one."""
-    if env.cfg.homogeneous:
-        return list(out[keys.AGENTS, keys.ACTION][0].float().unbind(0))
-    return [out[name, keys.ACTION][0].float() for name in env.agent_names]
-
-
 @torch.no_grad()
 def lift_episode(
     policy, env, placement: int, seed: int, amp: str = "none", film: tuple | None = None
@@ -158,31 +151,18 @@ def lift_episode(
     from mimicd.metrics import LiftRules, lift_success, swing_intents
 
     policy.reset(seed=episode_seed(seed, placement))
-    autocast = torch.autocast("cpu", dtype=torch.bfloat16) if amp == "bf16" else nullcontext()
-    planning = 0.0
-    commands = []  # per step, each arm's (commanded base-frame x, gripper command)
+    actor = Actor(policy, env, amp)
     t0 = time.perf_counter()
-
-    def act(td, _):
-        nonlocal planning
-        t = time.perf_counter()
-        with autocast:
-            out = policy.select_action(td.unsqueeze(0))
-        planning += time.perf_counter() - t
-        actions = arm_actions(env, out)
-        commands.append([(float(a[0]), float(a[-1])) for a in actions])
-        return actions
-
-    rollout, frames = env.episode(placement, act, film=film)
+    rollout, frames = env.episode(placement, actor, film=film)
     rules = LiftRules(fps=20.0 / env.cfg.control_steps)
     result = lift_success(env.episode_record(rollout), rules, env.cfg.box_half_size)
-    commands = np.asarray(commands)  # [T - 1, 2, 2]
+    commands = env.commands(rollout)  # [T - 1, 2, 2]
     result |= swing_intents(commands[..., 0], commands[..., 1], rules.fps)
     start = rollout[0][keys.OBSERVATION, keys.ENVIRONMENT_STATE].numpy().astype(np.float64)
     result |= {
         "placement": placement,
         "seed": seed,
-        "plan_seconds": round(planning, 3),
+        "plan_seconds": round(actor.seconds, 3),
         "seconds": round(time.perf_counter() - t0, 3),
         "start": start.round(5).tolist(),
     }
@@ -218,42 +198,6 @@ def _run(job: tuple) -> tuple[dict, str | None]:
 
 
 # -- an evaluation ----------------------------------------------------------------------------
-@dataclass
-class LiftEvaluation:
-    """Episodes of one method over placements × seeds, and their scores per seed."""
-
-    env: str
-    results: dict[str, list[dict]]  # label -> one summary per noise seed
-    episodes: list[dict]  # every episode's record
-    seconds: float = 0.0  # wall time of the episodes
-    info: dict = field(default_factory=dict)
-
-    def warnings(self) -> list[str]:
-        out = []
-        if "demos" in self.info and self.info["demos"] is None:  # recorded, and missing
-            out.append(
-                f"warning: the training demos ({self.info.get('dataset')}) are not at hand: "
-                "the placements were not checked against their seeds, no nearest_demo is "
-                "recorded, and the scene is LiftConfig's defaults, not the one they were "
-                "collected in. Evaluate where that dataset path resolves"
-            )
-        if self.info.get("lift", {}).get("demo_placements"):
-            same = [e for e in self.episodes if e["overall"] and e["side"] == e.get("demo_side")]
-            won = sum(e["overall"] for e in self.episodes)
-            out.append(
-                "warning: these placements are the training demos' own (--lift.demo_placements), "
-                f"not held out; {len(same)} of the {won} successes took the side the demo took"
-            )
-            return out
-        near = [e for e in self.episodes if (e.get("nearest_demo") or 1.0) < 1e-3]
-        if near:
-            out.append(
-                f"warning: {len(near)} episodes start within 1 mm of a training demo's pot "
-                "placement: they are not held out in effect"
-            )
-        return out
-
-
 def summarize(episodes: list[dict], seed: int) -> dict:
     """One noise seed's episodes -> its success counts and means."""
     from mimicd.metrics import LiftRules
@@ -284,7 +228,7 @@ def evaluate_lift(
     out: Path | None = None,
     echo=print,
     world: World = SINGLE,
-) -> LiftEvaluation | None:
+) -> Evaluation | None:
     """Roll the lift policy at ``checkpoint`` out over ``cfg.placements`` held-out placements ×
     ``seeds``, ``cfg.workers`` episodes at a time; films the first ``cfg.videos`` placements of
     the first seed into ``out/videos``.
@@ -328,18 +272,6 @@ def evaluate_lift(
     return lift_result(run, episodes, seeds, seconds, amp, cfg, scene, root)
 
 
-def save_lift_evaluation(out: Path, ev: LiftEvaluation) -> str:
-    """Write ``metrics.json``, ``table.md`` and ``episodes.jsonl`` (one record per episode)."""
-    out.mkdir(parents=True, exist_ok=True)
-    record = {"env": ev.env, "results": ev.results, "rollout_seconds": ev.seconds, **ev.info}
-    (out / "metrics.json").write_text(json.dumps(record, indent=2))
-    text = table(ev.results, ev.env)
-    (out / "table.md").write_text(text)
-    lines = "".join(json.dumps(e) + "\n" for e in ev.episodes)
-    (out / "episodes.jsonl").write_text(lines)
-    return text
-
-
 def lift_jobs(seeds, placements, cfg: LiftEvalConfig, film, out: Path | None) -> list[tuple]:
     """One job per placement and noise seed: ``(placement, seed, film, video path)``; the
     first ``cfg.videos`` placements of the first seed are filmed into ``out/videos``."""
@@ -378,10 +310,11 @@ def run_lift_episodes(jobs, args, workers: int, progress: bool, starts, sides) -
     return episodes
 
 
-def lift_result(run, episodes, seeds, seconds, amp, cfg, scene, root) -> LiftEvaluation:
+def lift_result(run, episodes, seeds, seconds, amp, cfg, scene, root) -> Evaluation:
     """The evaluation of the gathered episodes, with what it ran under in its ``info``."""
     label = run.policy.label
-    ev = LiftEvaluation("lift", {label: [summarize(episodes, s) for s in seeds]}, episodes, seconds)
+    results = {label: [summarize(episodes, s) for s in seeds]}
+    ev = Evaluation("lift", results, seconds, episodes=episodes)
     ev.info["rollout"] = {"amp": amp, "compile": "false"}
     length = scene.steps * scene.control_steps  # as run (from the demos where not given)
     ev.info["lift"] = dataclasses.asdict(cfg) | {"control_steps": length}
@@ -391,3 +324,72 @@ def lift_result(run, episodes, seeds, seconds, amp, cfg, scene, root) -> LiftEva
     plans = [e["plan_seconds"] for e in episodes]
     ev.info["plan_seconds_per_episode"] = {"median": float(np.median(plans)), "max": max(plans)}
     return ev
+
+
+class LiftEvaluator(Evaluator):
+    """The two-arm lift: held-out placements × noise seeds in parallel processes, each episode
+    scored by the success rules; a seed's quality is its lifts."""
+
+    card_seeds = "0,1,2"
+
+    def evaluate(self, cfg, execution=None, out=None, echo=print, world=SINGLE):
+        seeds = parse_seeds(cfg.seeds)
+        return evaluate_lift(
+            cfg.checkpoint, seeds, cfg.lift, cfg.rollout, cfg.ema, execution, out, echo, world
+        )
+
+    def quality(self, result):
+        return result["lifts"]
+
+    def headline(self, results):
+        return {k: round(float(np.mean([r[k] for r in results])), 2) for k in ("lifts", "overall")}
+
+    def table(self, results):
+        return lift_table(results)
+
+    def write_extras(self, out, ev, title, trajectories):
+        """``episodes.jsonl``: one record per episode."""
+        (out / "episodes.jsonl").write_text("".join(json.dumps(e) + "\n" for e in ev.episodes))
+
+    def against(self, card):
+        lift = card["lift"]
+        return (
+            f"{lift['placements']} held-out pot placements (environment seeds "
+            f"{lift['first_placement']}…) per seed"
+        )
+
+    def card_flags(self, cfg, ev, threads):
+        flags = [f"--ema {str(cfg.ema).lower()}", f"--rollout.amp {ev.info['rollout']['amp']}"]
+        return flags + [f"--lift.{k} {v}" for k, v in ev.info["lift"].items()]
+
+    def card_extra(self, ev):
+        return {"lift": ev.info["lift"]}
+
+    def evaluate_flags(self, dataset):
+        lift = "--lift.placements 20 --lift.workers 2"
+        return [f"--env lift --seeds {self.card_seeds} {lift} --card true"]
+
+    def warnings(self, ev):
+        out = []
+        if "demos" in ev.info and ev.info["demos"] is None:  # recorded, and missing
+            out.append(
+                f"warning: the training demos ({ev.info.get('dataset')}) are not at hand: "
+                "the placements were not checked against their seeds, no nearest_demo is "
+                "recorded, and the scene is LiftConfig's defaults, not the one they were "
+                "collected in. Evaluate where that dataset path resolves"
+            )
+        if ev.info.get("lift", {}).get("demo_placements"):
+            same = [e for e in ev.episodes if e["overall"] and e["side"] == e.get("demo_side")]
+            won = sum(e["overall"] for e in ev.episodes)
+            out.append(
+                "warning: these placements are the training demos' own (--lift.demo_placements), "
+                f"not held out; {len(same)} of the {won} successes took the side the demo took"
+            )
+            return out
+        near = [e for e in ev.episodes if (e.get("nearest_demo") or 1.0) < 1e-3]
+        if near:
+            out.append(
+                f"warning: {len(near)} episodes start within 1 mm of a training demo's pot "
+                "placement: they are not held out in effect"
+            )
+        return out

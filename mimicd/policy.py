@@ -33,7 +33,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 from dataclasses import dataclass
-from importlib.metadata import entry_points
 from pathlib import Path
 
 import torch
@@ -55,6 +54,7 @@ from mimicd.data.schema import DatasetSpec
 from mimicd.errors import CheckpointError
 from mimicd.nn.normalizer import Normalizer
 from mimicd.observation import ObservationFunction, Part, parts_stats
+from mimicd.plugins import registered
 from mimicd.pretrained import Origin, is_pretrained, run_origin
 from mimicd.replanning import ActionQueues, PlanBound
 from mimicd.sources import load_components, read_run, resolve_checkpoint
@@ -281,18 +281,7 @@ class MultiAgentPolicy(nn.Module):
 def method_class(method: str) -> type[MultiAgentPolicy]:
     """The policy class registered for ``method`` (a ``PolicyConfig.method``) in the
     ``mimicd.methods`` entry-point group."""
-    found = entry_points(group=METHOD_GROUP, name=method)
-    if not found:
-        known = sorted(e.name for e in entry_points(group=METHOD_GROUP))
-        raise ValueError(
-            f"no policy class is registered for method {method!r} (entry-point group "
-            f"{METHOD_GROUP!r} holds {known}); where mimicd is installed from a checkout, "
-            "`uv sync` registers them again"
-        )
-    cls = next(iter(found)).load()
-    if not (isinstance(cls, type) and issubclass(cls, MultiAgentPolicy)):
-        raise TypeError(f"the entry point {method!r} of {METHOD_GROUP!r} is not a policy class")
-    return cls
+    return registered(METHOD_GROUP, method, MultiAgentPolicy, "policy class", "method")
 
 
 def make_policy(

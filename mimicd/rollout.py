@@ -5,6 +5,8 @@ observation function), and, when its action queue is empty, samples a plan from 
 with its own noise generator and queues the first h actions (``policy.select_action``). One call
 plans for all E episodes at once, per agent. The same executor runs MIMIC-D, Vanilla, BC,
 MA-GAIL and the centralized reference; only the centralized one shares anything (by design).
+:class:`Actor` is that executor as TorchRL's ``EnvBase.rollout`` calls it, in every environment
+(the two-arm lift's episodes too, :mod:`mimicd.lift_evaluation`).
 
 ``tracking="env"`` executes each waypoint with the environment's dynamics (speed-limited single
 integrator, or unicycle); ``"perfect"`` moves the agent exactly to its waypoint, as the official
@@ -15,18 +17,19 @@ from __future__ import annotations
 
 import os
 import time
-from contextlib import nullcontext
 from pathlib import Path
 
 import numpy as np
 import torch
+from tensordict import TensorDictBase
+from torchrl.envs import EnvBase
 from tqdm.auto import tqdm
 
 from mimicd import keys
 from mimicd.config import RolloutConfig
 from mimicd.envs.navigation import NavigationEnv
 from mimicd.envs.tasks import make_env, task_config
-from mimicd.hardware import resolve_amp, resolve_compile
+from mimicd.hardware import autocast, resolve_amp, resolve_compile
 from mimicd.policy import MultiAgentPolicy
 
 
@@ -61,6 +64,32 @@ def check_rollout_memory(policy, env_name: str, n_episodes: int) -> None:
         )
 
 
+class Actor:
+    """A multi-agent policy as TorchRL's ``EnvBase.rollout`` calls it: the one executor of every
+    environment. Each call, every agent acts from its own observation
+    (:meth:`~mimicd.policy.MultiAgentPolicy.select_action`) in the resolved precision ``amp``,
+    and the actions go into the environment's action keys. An environment without a batch (the
+    lift: one episode) is planned as a batch of one. ``seconds`` sums the planning time;
+    ``on_step(td)`` runs after each call (a progress bar)."""
+
+    def __init__(self, policy: MultiAgentPolicy, env: EnvBase, amp: str, on_step=None):
+        self.policy, self.action_keys, self.on_step = policy, list(env.action_keys), on_step
+        self.precision = autocast(amp, policy.device)
+        self.seconds = 0.0
+
+    def __call__(self, td: TensorDictBase) -> TensorDictBase:
+        t = time.perf_counter()
+        with self.precision:
+            out = self.policy.select_action(td if td.batch_dims else td.unsqueeze(0))
+        self.seconds += time.perf_counter() - t
+        for key in self.action_keys:
+            action = out[key].float()
+            td[key] = action if td.batch_dims else action[0]
+        if self.on_step is not None:
+            self.on_step(td)
+        return td
+
+
 @torch.no_grad()
 def rollout(
     policy: MultiAgentPolicy, env_name: str, seed: int, cfg: RolloutConfig
@@ -76,23 +105,19 @@ def rollout(
     policy.reset(seed=seed)
     td = env.reset()
     steps = env.cfg.steps
-    states = [td[keys.AGENTS, keys.OBSERVATION, keys.STATE]]
-    bf16 = resolve_amp(cfg.amp, device) == "bf16"
-    amp = torch.autocast(device.type, dtype=torch.bfloat16) if bf16 else nullcontext()
+    bar = tqdm(total=steps - 1, disable=not cfg.progress, desc=f"rollout {env_name} seed {seed}")
+    actor = Actor(policy, env, resolve_amp(cfg.amp, device), on_step=lambda _: bar.update())
     t0 = time.perf_counter()
-    for _ in tqdm(
-        range(steps - 1), disable=not cfg.progress, desc=f"rollout {env_name} seed {seed}"
-    ):
-        with amp:
-            action = policy.select_action(td)[keys.AGENTS, keys.ACTION].float()  # [E, N, D]
-        td[keys.AGENTS, keys.ACTION] = action
-        td = env.step(td)["next"]
-        states.append(td[keys.AGENTS, keys.OBSERVATION, keys.STATE])
+    with bar:
+        out = env.rollout(
+            steps - 1, actor, auto_reset=False, tensordict=td, break_when_any_done=False
+        )
     seconds = time.perf_counter() - t0
-    trajs = torch.stack(states, dim=2)  # [E, N, T, 2]
+    state = (keys.AGENTS, keys.OBSERVATION, keys.STATE)
+    trajs = torch.cat([out[state][:, :1], out[("next", *state)]], dim=1)  # [E, T, N, 2]
     return {
-        "trajs": trajs.cpu().numpy(),
-        "goals": td[keys.AGENTS, keys.OBSERVATION, keys.GOAL].cpu().numpy(),
+        "trajs": trajs.transpose(1, 2).contiguous().cpu().numpy(),  # [E, N, T, 2]
+        "goals": out["next", keys.AGENTS, keys.OBSERVATION, keys.GOAL][:, -1].cpu().numpy(),
         "seconds": np.array(seconds),
     }
 

@@ -1,4 +1,5 @@
-"""The paper's tables, in markdown, from per-seed scores (:func:`mimicd.evaluation.score`).
+"""The paper's tables, in markdown, from per-seed scores
+(:func:`mimicd.navigation_evaluation.score`).
 
 ``table(results, env)``: ``results[method]`` holds one score per seed; every cell is the mean ±
 population std over the seeds. Tables: collisions (agent / obstacle / total on the swap),
@@ -147,9 +148,8 @@ def lift_table(results: Results) -> str:
 
 
 def table(results: Results, env: str) -> str:
-    """Markdown tables in the paper's form: ``results[method]`` = one score per seed."""
-    if env == "lift":
-        return lift_table(results)
+    """The planar scenes' (swap, road) markdown tables in the paper's form: ``results[method]``
+    = one score per seed (the lift's: :func:`lift_table`)."""
     lines = _collisions(results, env) + _sweep(results) + _emd(results) + _left_scene(results)
     if env == "swap":
         lines += _modes(results)

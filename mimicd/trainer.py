@@ -40,6 +40,7 @@ from mimicd.checkpoint import Checkpointer, generators_state
 from mimicd.config import TrainConfig, WandbConfig
 from mimicd.data.windows import WindowSampler
 from mimicd.distributed import World
+from mimicd.hardware import autocast
 from mimicd.nn import MLP, DiT
 from mimicd.policy import MultiAgentPolicy
 from mimicd.pretrained import training_seconds
@@ -240,12 +241,7 @@ class Trainer:
     def train_step(self) -> tuple[TensorDict, torch.Tensor]:
         """One joint optimizer step; returns the loss terms (detached) and the grad norm."""
         batch = self.next_batch()
-        amp = (
-            torch.autocast(self.device.type, dtype=torch.bfloat16)
-            if self.amp == "bf16"
-            else nullcontext()
-        )
-        with amp:
+        with autocast(self.amp, self.device):
             if self.ddp is not None:  # the gradients are averaged over the ranks in backward
                 out = TensorDict(self.ddp(batch, self.noise_gen), batch_size=[])
             else:

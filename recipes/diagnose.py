@@ -29,7 +29,7 @@ from mimicd.config import DiagnoseConfig, parse_seeds
 
 def meetings(cfg: DiagnoseConfig) -> None:
     from mimicd import diagnostics as diag
-    from mimicd.evaluation import load_arrays
+    from mimicd.navigation_evaluation import load_arrays
 
     arrays = {
         f"{m}_seed{s}": t
@@ -91,7 +91,7 @@ def next_waypoint(cfg: DiagnoseConfig, policy, data) -> None:
 
 def emd_by_mode(cfg: DiagnoseConfig) -> None:
     from mimicd import diagnostics as diag
-    from mimicd.evaluation import load_arrays, official_reference
+    from mimicd.navigation_evaluation import load_arrays, official_reference
     from mimicd.reference import require_reference_dir
 
     runs = load_arrays(cfg.trajectories, cfg.methods, cfg.seeds)

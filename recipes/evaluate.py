@@ -6,6 +6,8 @@
     # --rollout.compile auto); force them, and change how the trained policy plans
     uv run python recipes/evaluate.py --checkpoint RUN --rollout.amp none --rollout.compile false \
         --execution.n_action_steps 5 --execution.plan_bound 0.1
+    # plan on a GPU where there is one (swap, road; the lift's episodes run on CPU workers)
+    uv run python recipes/evaluate.py --checkpoint RUN --device auto
     # stored rollouts (e.g. the official ones): every <method>_seed<s> array of the file
     uv run python recipes/evaluate.py --env swap \
         --trajectories $MIMICD_REFERENCE/swap_sampled.npz --methods ours,vanillaCTDE,bc,magail
@@ -15,6 +17,11 @@ Writes ``--out`` (default ``outputs/eval/<name>``): ``metrics.json`` (every numb
 agent; swap mode histogram; episodes in which an agent left the scene, and where there are
 any the EMD without them; mean ± std over seeds), ``trajectories.png`` and, for
 ``--checkpoint``, ``trajectories.npz`` in the reference layout ``(episodes, agents, T, 2)``.
+A lift policy is evaluated over ``--lift.placements`` held-out pot placements x ``--seeds``
+instead: ``table.md`` holds lifts, overall successes and the sides taken, ``episodes.jsonl``
+one record per episode, ``videos/`` the first ``--lift.videos`` episodes. Every environment
+goes through the same path (:mod:`mimicd.evaluation`).
+
 ``--reference`` picks the expert set for EMD: ``auto`` (default: the official set where
 ``$MIMICD_REFERENCE`` finds it, else the run's own demos or the shipped ``datasets/<env>_expert``,
 else none, said so), ``official`` (the reference README's deterministic sets), a dataset folder,
@@ -34,12 +41,7 @@ import sys
 import time
 from pathlib import Path
 
-from mimicd.config import (
-    ROLLOUT_ENVS,
-    EvaluateConfig,
-    RolloutConfig,
-    parse_seeds,
-)
+from mimicd.config import ROLLOUT_ENVS, EvaluateConfig
 
 # torch, lerobot and the environments are imported inside the functions that use them, so that
 # --help and a bad flag answer at once.
@@ -49,16 +51,8 @@ def main(cfg: EvaluateConfig) -> Path:
     import torch
 
     from mimicd import distributed
-    from mimicd.evaluation import (
-        evaluate_policy,
-        expert_set,
-        load_arrays,
-        reference_setting,
-        save_evaluation,
-        score_runs,
-    )
+    from mimicd.evaluation import evaluator, save_evaluation
     from mimicd.hardware import available_cores, describe
-    from mimicd.policy import load_policy
     from mimicd.pretrained import is_pretrained
 
     t0 = time.time()
@@ -77,45 +71,39 @@ def main(cfg: EvaluateConfig) -> Path:
             "training demos' own placements: run it without --card"
         )
     execution = cfg.execution.given()  # these replace the run's; the others stay as trained
-    env = policy_env(cfg.checkpoint, cfg.env) if cfg.checkpoint else cfg.env
-    if cfg.checkpoint and env == "lift":
-        ev, out, text = lift(cfg, execution, world)
-        return report(cfg, ev, execution, out, text, t0) if world.main else out
-    if cfg.checkpoint:
-        policy, run = load_policy(cfg.checkpoint, ema=cfg.ema, execution=execution)
-        name = Path(cfg.checkpoint).name
-        reference, against = expert_set(cfg.reference, env, [run.dataset])
-        if world.main:
-            print(f"EMD against {against}")
-        cfg = dataclasses.replace(cfg, reference=reference_setting(against))  # as the card says
-        seeds = parse_seeds(cfg.seeds)
-        label = run.policy.label
-        ev = evaluate_policy(policy, env, seeds, cfg.rollout, reference, label, world=world)
-        if ev is None:  # another rank: rank 0 writes the results
-            return Path(cfg.out or f"outputs/eval/{name}")
-        if run.policy.method in ("diffusion", "centralized"):
-            ev.info["execution"] = dataclasses.asdict(run.policy.diffusion.execution)
-    else:
-        env, name = cfg.env, Path(cfg.trajectories).stem
-        reference, against = expert_set(cfg.reference, env)
-        print(f"EMD against {against}")
-        cfg = dataclasses.replace(cfg, reference=reference_setting(against))
-        ev = score_runs(env, load_arrays(cfg.trajectories, cfg.methods, cfg.seeds, env), reference)
+    if cfg.checkpoint is None:
+        return score_trajectories(cfg, t0)
+    env = policy_env(cfg.checkpoint, cfg.env)
+    name = Path(cfg.checkpoint).name
     out = Path(cfg.out or f"outputs/eval/{name}")
-    text = save_evaluation(out, ev, name, trajectories=cfg.checkpoint is not None)
+    ev = evaluator(env).evaluate(cfg, execution, out, world=world)
+    if ev is None:  # another rank: rank 0 writes the results
+        return out
+    text = save_evaluation(out, ev, name)
     return report(cfg, ev, execution, out, text, t0)
 
 
-def lift(cfg: EvaluateConfig, execution: dict, world):
-    """``--env lift``: held-out placements × seeds in parallel processes, the success table."""
-    from mimicd.lift_evaluation import evaluate_lift, save_lift_evaluation
-
-    out = Path(cfg.out or f"outputs/eval/{Path(cfg.checkpoint).name}")
-    seeds = parse_seeds(cfg.seeds)
-    ev = evaluate_lift(
-        cfg.checkpoint, seeds, cfg.lift, cfg.rollout, cfg.ema, execution, out, world=world
+def score_trajectories(cfg: EvaluateConfig, t0: float) -> Path:
+    """``--trajectories``: every ``<method>_seed<s>`` array of a file (the swap or the road)
+    scored against the expert set."""
+    from mimicd.evaluation import save_evaluation
+    from mimicd.navigation_evaluation import (
+        expert_set,
+        load_arrays,
+        reference_setting,
+        score_runs,
     )
-    return ev, out, (save_lift_evaluation(out, ev) if ev is not None else None)
+
+    name = Path(cfg.trajectories).stem
+    reference, against = expert_set(cfg.reference, cfg.env)
+    print(f"EMD against {against}")
+    cfg = dataclasses.replace(cfg, reference=reference_setting(against))
+    ev = score_runs(
+        cfg.env, load_arrays(cfg.trajectories, cfg.methods, cfg.seeds, cfg.env), reference
+    )
+    out = Path(cfg.out or f"outputs/eval/{name}")
+    text = save_evaluation(out, ev, name, trajectories=False)
+    return report(cfg, ev, {}, out, text, t0)
 
 
 def report(cfg: EvaluateConfig, ev, execution: dict, out: Path, text: str, t0: float) -> Path:
@@ -137,30 +125,20 @@ def card_record(cfg: EvaluateConfig, ev, execution: dict, text: str) -> dict:
     resolved, and the command that gives the same episodes again."""
     import torch
 
+    from mimicd.evaluation import evaluator
     from mimicd.hardware import describe
 
+    scorer = evaluator(ev.env)
     rollout = {k: v for k, v in ev.info["rollout"].items() if k != "progress"}
-    defaults = dataclasses.asdict(RolloutConfig())
     threads = torch.get_num_threads()
     flags = [f"--checkpoint {cfg.checkpoint}", f"--env {ev.env}", f"--seeds {cfg.seeds}"]
-    if ev.env == "lift":
-        flags += [f"--ema {str(cfg.ema).lower()}", f"--rollout.amp {rollout['amp']}"]
-        flags += [f"--lift.{k} {v}" for k, v in ev.info["lift"].items()]
-    else:
-        flags += [f"--reference {cfg.reference}", f"--ema {str(cfg.ema).lower()}"]
-        flags += [f"--threads {threads}"]
-        flags += [
-            f"--rollout.{k} {str(v).lower() if isinstance(v, bool) else v}"
-            for k, v in rollout.items()
-            if k in ("amp", "compile") or v != defaults[k]
-        ]
+    flags += scorer.card_flags(cfg, ev, threads)
     flags += [f"--execution.{k} {v}" for k, v in sorted(execution.items())]
     command = "uv run python recipes/evaluate.py " + " \\\n    ".join(flags)
     (label,) = ev.results
-    lift = {"lift": ev.info["lift"]} if ev.env == "lift" else {}
-    return lift | {
+    return scorer.card_extra(ev) | {
         "env": ev.env,
-        "reference": cfg.reference,
+        "reference": ev.settings.get("reference", cfg.reference),
         "ema": cfg.ema,
         "rollout": rollout,
         "execution": execution,

@@ -46,6 +46,7 @@ from mimicd.config import (
     DiffusionConfig,
     DiffusionLossConfig,
     DiTConfig,
+    EvaluateConfig,
     ExecutionConfig,
     ObservationConfig,
     PolicyConfig,
@@ -124,9 +125,9 @@ def train_or_reuse(rc: TrainRunConfig, out: Path) -> tuple[float, str]:
 def main(cfg: ReproduceConfig) -> Path:
     import torch
 
-    from mimicd.evaluation import evaluate_policy, expert_set, save_evaluation, table
-    from mimicd.hardware import available_cores, describe, resolve_device
-    from mimicd.lift_evaluation import evaluate_lift, save_lift_evaluation
+    from mimicd.evaluation import evaluator, save_evaluation
+    from mimicd.hardware import available_cores, describe
+    from mimicd.navigation_evaluation import expert_set, reference_setting
     from mimicd.policy import load_policy
 
     t_all = time.time()
@@ -134,10 +135,11 @@ def main(cfg: ReproduceConfig) -> Path:
     print(describe())
     default = "datasets/lift_expert" if cfg.env == "lift" else f"official:{cfg.env}"
     datasets = (cfg.datasets or default).split(",")
-    seeds = parse_seeds(cfg.seeds)
-    reference, reference_name = None, "none"
+    scorer = evaluator(cfg.env)
+    reference, reference_name = "none", "none"
     if cfg.env != "lift":  # the lift is scored by success, not against an expert set
-        reference, reference_name = expert_set(cfg.reference, cfg.env, datasets)
+        _, reference_name = expert_set(cfg.reference, cfg.env, datasets)
+        reference = reference_setting(reference_name)  # the same set for every run
     rollout_cfg = RolloutConfig(
         n_episodes=cfg.n_episodes, amp=cfg.amp, compile=cfg.compile, progress=cfg.progress
     )
@@ -150,30 +152,40 @@ def main(cfg: ReproduceConfig) -> Path:
             train_s, done = train_or_reuse(rc, out)
             print(f"[{tag}/{method}] {done}")
             ema = rc.train.ema_decay > 0
-            policy, _ = load_policy(out, ema=ema, device=resolve_device("auto"))
+            evaluate = EvaluateConfig(
+                checkpoint=str(out),
+                seeds=cfg.seeds,
+                ema=ema,
+                reference=reference,
+                device="auto",
+                rollout=rollout_cfg,
+                lift=cfg.lift,
+            )
             t1 = time.time()
-            if cfg.env == "lift":
-                ev = evaluate_lift(str(out), seeds, cfg.lift, rollout_cfg, ema, out=out / "eval")
-                save_lift_evaluation(out / "eval", ev)
-            else:
-                ev = evaluate_policy(policy, cfg.env, seeds, rollout_cfg, reference, method)
-                save_evaluation(out, ev, f"{method} ({tag})")
+            # the lift's videos and episodes go into the run's eval/, the planar scenes' files
+            # beside the run
+            where = out / "eval" if cfg.env == "lift" else out
+            ev = scorer.evaluate(evaluate, out=where)
+            ev.relabel(method)
+            save_evaluation(where, ev, f"{method} ({tag})")
             eval_s = time.time() - t1
             name = f"{method} ({tag})"
             results[name] = ev.results[method]
-            n_params = sum(p.numel() for p in policy.parameters())
+            n_params = sum(p.numel() for p in load_policy(out, ema=ema)[0].parameters())
             facts.append((name, n_params, cfg.steps, train_s, eval_s))
             print(f"[{tag}/{method}] train {train_s:.0f} s, evaluate {eval_s:.0f} s; {out}")
             (cfg.out / cfg.env / "results.json").write_text(json.dumps(results, indent=2))
     path = cfg.results or cfg.out / cfg.env / "results.md"
-    write_report(path, cfg, results, facts, seeds, time.time() - t_all, reference_name)
-    print(table(results, cfg.env))
+    write_report(
+        path, cfg, results, facts, parse_seeds(cfg.seeds), time.time() - t_all, reference_name
+    )
+    print(scorer.table(results))
     print(f"wrote {path} ({time.time() - t_all:.0f} s in all)")
     return path
 
 
 def write_report(path: Path, cfg, results, facts, seeds, wall, reference_name) -> None:
-    from mimicd.evaluation import table
+    from mimicd.evaluation import evaluator
     from mimicd.hardware import describe, precision_name, resolve_amp, resolve_device
 
     command = "uv run python recipes/reproduce.py " + shlex.join(sys.argv[1:])
@@ -211,7 +223,7 @@ def write_report(path: Path, cfg, results, facts, seeds, wall, reference_name) -
     ]
     for name, n, steps, tr, ev in facts:
         lines.append(f"| {name} | {n / 1e6:.2f} M | {steps} | {tr:.0f} s | {ev:.0f} s |")
-    lines += ["", table(results, cfg.env)]
+    lines += ["", evaluator(cfg.env).table(results)]
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("\n".join(lines))
 

@@ -17,7 +17,7 @@ from mimicd import run
 from mimicd.checkpoint import CheckpointError
 from mimicd.config import EvaluateConfig
 from mimicd.data import DatasetError, read_info
-from mimicd.evaluation import score
+from mimicd.navigation_evaluation import score
 from mimicd.pretrained import DATASET, WEIGHTS
 from mimicd.tables import table
 
@@ -249,7 +249,7 @@ def test_a_crafted_scene_json_is_one_error(tmp_path):
 
 def test_the_shipped_model_evaluates_on_a_fresh_clone_without_flags(tmp_path, monkeypatch):
     """No official data: the EMD reference falls back to the shipped demos, said so."""
-    from mimicd.evaluation import expert_set
+    from mimicd.navigation_evaluation import expert_set
 
     monkeypatch.setenv("MIMICD_REFERENCE", str(tmp_path / "nowhere"))
     ref, name = expert_set("auto", "swap", ["official:swap"])

@@ -161,7 +161,7 @@ def test_errors_raised_while_running_are_one_line_too(capsys):
 def test_stored_trajectories_of_the_wrong_shape_are_named(tmp_path):
     import numpy as np
 
-    from mimicd.evaluation import load_arrays
+    from mimicd.navigation_evaluation import load_arrays
 
     path = tmp_path / "swapped.npz"
     np.savez(path, ours_seed0=np.zeros((2, 20, 100, 2), np.float32))  # agents and episodes swapped

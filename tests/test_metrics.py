@@ -201,7 +201,7 @@ def test_only_the_official_magail_rollouts_leave_the_scene(reference):
 
 
 def test_score_gives_the_emd_without_the_episodes_that_left_the_scene(reference):
-    from mimicd.evaluation import official_reference, score, table
+    from mimicd.navigation_evaluation import official_reference, score, table
 
     ref = official_reference("swap", reference)
     trajs = np.load(reference / "swap_sampled.npz")["ours_seed0"].astype(np.float64)
@@ -235,3 +235,29 @@ def test_the_frechet_emd_keeps_torch_at_the_threads_it_was_set_to():
     )
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True)
     assert out.stdout.split()[-1] == "1", out.stdout + out.stderr
+
+
+def test_every_environment_has_a_registered_evaluator_that_the_base_module_never_imports():
+    """Each rollout environment names an Evaluator in the ``mimicd.environments`` entry points,
+    which supplies every part the recipes ask of it, and ``mimicd.evaluation`` (what the
+    recipes, cards and card checks import) loads no environment's module itself."""
+    import subprocess
+    import sys
+
+    from mimicd.config import ROLLOUT_ENVS
+    from mimicd.evaluation import Evaluator, evaluator
+
+    parts = ("evaluate", "quality", "headline", "table", "against", "card_flags", "evaluate_flags")
+    for env in ROLLOUT_ENVS:
+        scorer = evaluator(env)
+        assert isinstance(scorer, Evaluator) and scorer.env == env
+        for part in parts:
+            assert getattr(type(scorer), part) is not getattr(Evaluator, part), (env, part)
+    with pytest.raises(ValueError, match="no evaluator is registered for the environment 'nope'"):
+        evaluator("nope")
+    code = (
+        "import sys, mimicd.evaluation; "
+        "print(sorted(m for m in sys.modules if m.endswith('_evaluation')))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"

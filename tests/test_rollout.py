@@ -13,7 +13,7 @@ from conftest import TINY, cli, recipe, run_recipe
 from mimicd.config import DiffusionConfig, PolicyConfig, RolloutConfig
 from mimicd.data import compute_stats, load
 from mimicd.envs import make_env
-from mimicd.evaluation import evaluate_policy
+from mimicd.navigation_evaluation import evaluate_policy
 from mimicd.policy import load_policy, make_policy
 from mimicd.rollout import rollout
 

@@ -116,6 +116,9 @@ class EvaluateConfig:
     seeds: str = "0"  # comma-separated seeds: of the rollouts, or of the arrays to keep
     ema: bool = True  # evaluate the EMA weights
     threads: int | None = None  # torch CPU threads (default: the cores this process may use)
+    # where the swap and road policies plan: cpu, cuda, cuda:N, or auto (a GPU where there is
+    # one); the lift's episodes always run on CPU worker processes
+    device: str = "cpu"
     # expert set for EMD: auto (official when $MIMICD_REFERENCE is found, else the run's own
     # demos or the shipped datasets/<env>_expert, else none), official, a dataset folder, none
     reference: str = "auto"

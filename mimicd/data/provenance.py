@@ -1,5 +1,6 @@
 """What a mimicd-collected dataset records of how it was made: its collection's provenance (in
-the dataset card) and the environment seeds it used (in ``meta/mimicd_collect.jsonl``).
+the dataset card), whether a teleop session or a scripted expert made it, and the environment
+seeds it used (in ``meta/mimicd_collect.jsonl``).
 
 Readers of a dataset need these without the collector: the lift scene takes its episode
 length from them, the lift evaluation checks its placements against the demos' seeds.
@@ -48,3 +49,24 @@ def collected_seeds(root: str | Path) -> set[int]:
             start = rec["episode"] // group
             seeds.update(episode_seed(base, start, a) for a in range(rec["attempts"]))
     return seeds
+
+
+TELEOP_GENERATOR = "teleop"  # a teleop session's generator: "teleop (<device>)"
+
+
+def is_teleoperated(provenance: dict) -> bool:
+    """Whether a collection's provenance (:func:`collect_provenance`) is a teleop session's
+    (``recipes/teleop.py``) rather than a scripted expert's."""
+    return str(provenance.get("generator", "")).startswith(TELEOP_GENERATOR)
+
+
+def check_resumed_kind(out: Path, provenance: dict, teleoperated: bool) -> None:
+    """Refuse to resume a collection of the other kind: teleoperated and scripted episodes
+    stay in datasets of their own. A dataset mimicd did not collect (no provenance) passes."""
+    if not provenance or is_teleoperated(provenance) == teleoperated:
+        return
+    held, adding = ("scripted", "teleoperated") if teleoperated else ("teleoperated", "scripted")
+    raise ValueError(
+        f"{out} holds {held} episodes ({provenance.get('generator')}); {adding} episodes go "
+        "to a dataset of their own (recipes/merge.py combines the two)"
+    )

@@ -295,25 +295,23 @@ class LiftEnv(EnvBase):
         image = self.scene.sim.render(camera_name=camera, height=size, width=size)
         return np.ascontiguousarray(image[::-1])  # MuJoCo renders bottom-up
 
-    def episode(self, seed: int, act, steps: int | None = None, film: tuple | None = None):
+    def episode(self, seed: int, policy, steps: int | None = None, film: tuple | None = None):
         """Reset with ``seed`` and step ``steps`` times (default: the episode's T − 1), the
-        arms' actions from ``act(td, i)`` (one ``[D_i]`` per arm, agent order): the rollout
-        (batch ``[steps]``) and, with ``film=(camera, size, every)``, the frames of every
-        ``every``-th state (rendering costs ~50 ms a frame with OSMesa, 4× a simulation step;
-        otherwise an empty list)."""
+        arms' actions from ``policy`` (``td -> td`` with every arm's action set, e.g.
+        :class:`mimicd.rollout.Actor`): the rollout (batch ``[steps]``) and, with
+        ``film=(camera, size, every)``, the frames of every ``every``-th state (rendering costs
+        ~50 ms a frame with OSMesa, 4× a simulation step; otherwise an empty list)."""
         frames = []
         self.set_seed(seed)
         td = self.reset()
         steps = self.cfg.steps - 1 if steps is None else steps
-        t = iter(range(steps))
 
-        def policy(td: TensorDict) -> TensorDict:
-            i = next(t)
-            if film is not None and i % film[2] == 0:
+        def filmed(td: TensorDict) -> TensorDict:
+            if film is not None and int(td["step_count"]) % film[2] == 0:
                 frames.append(self.render(film[0], film[1]))
-            return self.set_actions(td, act(td, i))
+            return policy(td)
 
-        rollout = self.rollout(steps, policy, auto_reset=False, tensordict=td)
+        rollout = self.rollout(steps, filmed, auto_reset=False, tensordict=td)
         if film is not None and steps % film[2] == 0:
             frames.append(self.render(film[0], film[1]))  # the last state
         return rollout, frames
@@ -328,9 +326,22 @@ class LiftEnv(EnvBase):
         if self.cfg.homogeneous:  # [T', N, D] -> one [T', D] per arm
             actions = torch.as_tensor(np.asarray(actions), dtype=torch.float32).unbind(1)
         per_arm = [torch.as_tensor(np.asarray(a), dtype=torch.float32) for a in actions]
-        steps = per_arm[0].shape[0]
-        rollout, frames = self.episode(seed, lambda td, i: [a[i] for a in per_arm], steps, film)
+
+        def recorded(td: TensorDict) -> TensorDict:
+            i = int(td["step_count"])
+            return self.set_actions(td, [a[i] for a in per_arm])
+
+        rollout, frames = self.episode(seed, recorded, per_arm[0].shape[0], film)
         return rollout if film is None else (rollout, frames)
+
+    def commands(self, rollout: TensorDict) -> np.ndarray:
+        """Each arm's commanded base-frame x and gripper command at every step of a rollout
+        (batch ``[T − 1]``): ``[T − 1, N, 2]`` float64."""
+        if self.cfg.homogeneous:
+            actions = rollout[keys.AGENTS, keys.ACTION].unbind(-2)
+        else:
+            actions = [rollout[name, keys.ACTION] for name in self.agent_names]
+        return torch.stack([a[..., [0, -1]] for a in actions], dim=1).double().numpy()
 
     # -- EnvBase --------------------------------------------------------------------------
     def _set_seed(self, seed: int | None):

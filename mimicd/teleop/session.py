@@ -25,17 +25,20 @@ from __future__ import annotations
 
 import json
 import time
-from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import torch
 
-from mimicd.collect import TELEOP_GENERATOR, check_resumed_kind
 from mimicd.data.lerobot_io import read_log, write_log
-from mimicd.data.provenance import collect_provenance, episode_seed
+from mimicd.data.provenance import (
+    TELEOP_GENERATOR,
+    check_resumed_kind,
+    collect_provenance,
+    episode_seed,
+)
 from mimicd.data.writer import MultiAgentDatasetWriter
+from mimicd.hardware import autocast
 from mimicd.teleop.devices import Command
 
 
@@ -142,8 +145,7 @@ class Session:
         self.driver, self.writer, self.keyboard, self.device = driver, writer, keyboard, device
         self.seed, self.policy, self.view, self.realtime = seed, policy, view, realtime
         self.max_episodes, self.echo = max_episodes, echo
-        bf16 = amp == "bf16"
-        self.autocast = torch.autocast("cpu", dtype=torch.bfloat16) if bf16 else nullcontext()
+        self.autocast = autocast(amp, "cpu")
         names = driver.agent_names
         check_pairing(driver, policy, human)
         self.human = None if human is None else names.index(human)
