@@ -1,8 +1,11 @@
 # MIMIC-D on the swap demos, for a 30-minute CPU budget (benchmarks/time_to_quality.py): the
 # paper's network and data, a 5x peak learning rate with warm-up and cosine decay to 0 over
 # the steps a 2-core CPU runs in 30 minutes, and condition dropout off (the evaluation samples
-# without guidance). A candidate, short of its target so far (benchmarks/results/time_to_quality.md:
-# 90.0 total collisions after 30 minutes with relative plans, against <= 18.0).
+# without guidance). A candidate, short of its target so far, and the baseline the levers of
+# benchmarks/results/time_to_quality.md are measured against (their commands build on it). The
+# best measured so far adds --policy.diffusion.plan_frame relative
+# --policy.diffusion.network.width 128 --train.steps 9000: 92.0 total collisions after 12
+# minutes, against <= 18.0 after 30.
 dataset: datasets/swap_expert
 policy:
   method: diffusion
