@@ -30,7 +30,6 @@ entry point of the group ``mimicd.methods`` (``pyproject.toml``). :func:`make_po
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 from dataclasses import dataclass
 from pathlib import Path
@@ -43,15 +42,16 @@ from torch.optim.swa_utils import AveragedModel
 from mimicd import keys
 from mimicd.checkpoint import stats_from_json
 from mimicd.config import (
-    EXECUTION_SETTINGS,
     ExecutionConfig,
     PolicyConfig,
     TrainRunConfig,
     from_dict,
     to_dict,
+    with_execution,
 )
 from mimicd.data.schema import DatasetSpec
 from mimicd.errors import CheckpointError
+from mimicd.flat_batch import accepts_flat
 from mimicd.nn.normalizer import Normalizer
 from mimicd.observation import ObservationFunction, Part, parts_stats
 from mimicd.plugins import registered
@@ -95,8 +95,19 @@ class MultiAgentPolicy(nn.Module):
     :meth:`losses` for terms shared between agents) and :meth:`plan` (agent i's plan
     ``[B, h', D]`` from an observation TensorDict). ``bounds`` (one
     :class:`~mimicd.replanning.PlanBound` or None per agent) clamp every plan before it is
-    queued.
+    queued. Execution takes an observation TensorDict or a flat LeRobot batch
+    (:mod:`mimicd.flat_batch`), and answers in the same kind. ``config`` is the
+    :class:`~mimicd.config.PolicyConfig` it was built from (:func:`make_policy`).
+
+    Agent i plans with ``heads[i]`` and ``bounds[i]``; a method whose planning shares anything
+    between agents sets ``needs_communication`` (the centralized reference), and one whose
+    training needs modules that planning does not names them in ``training_only`` (MA-GAIL's
+    discriminator). :func:`mimicd.one_agent.one_agent` keeps one agent's part on that basis.
     """
+
+    needs_communication = False  # an agent's plan depends on what other agents observe
+    training_only: tuple[str, ...] = ()  # submodules that planning never uses
+    config: PolicyConfig | None = None  # set by make_policy
 
     def __init__(
         self,
@@ -220,19 +231,29 @@ class MultiAgentPolicy(nn.Module):
         return {i: self.bounds[i](p) for i, p in self.plan_agents(obs, agents).items()}
 
     @torch.no_grad()
+    @accepts_flat
     def predict_action_chunk(self, obs: TensorDict) -> TensorDict:
         """Every agent's plan, packed like the dataset's actions: ``("agents", "action")``
         ``[B, N, h', D]`` (stacked layout) or ``(<agent>, "action")`` ``[B, h', D]``."""
-        plans = self._bounded_plans(obs, list(range(len(self.agents))))
-        return self._pack(obs, [plans[i] for i in range(len(self.agents))])
+        return self._pack(obs, self.agent_chunks(obs, list(range(len(self.agents)))))
 
     @torch.no_grad()
+    @accepts_flat
+    def agent_chunks(self, obs: TensorDict, agents: list[int]) -> list[torch.Tensor]:
+        """:meth:`predict_action_chunk` for some agents only: each one's bounded plan
+        ``[B, h', D]``, in the order of ``agents``; no queue is touched."""
+        plans = self._bounded_plans(obs, agents)
+        return [plans[i] for i in agents]
+
+    @torch.no_grad()
+    @accepts_flat
     def select_action(self, obs: TensorDict) -> TensorDict:
         """One action per agent (``[B, N, D]`` or ``[B, D]`` per group); receding horizon."""
         everyone = list(range(len(self.agents)))
         return self._pack(obs, self.select_agent_actions(obs, everyone))
 
     @torch.no_grad()
+    @accepts_flat
     def select_agent_actions(self, obs: TensorDict, agents: list[int]) -> list[torch.Tensor]:
         """:meth:`select_action` for some agents only (the others plan nothing and their queues
         are untouched): each one's next action ``[B, D]``, in the order of ``agents``. A person
@@ -307,7 +328,9 @@ def make_policy(
     if seed is not None:
         torch.manual_seed(seed)
     inputs = AgentInputs.of(cfg, spec, stats)
-    return method_class(cfg.method).build(cfg, spec, stats, inputs, data, measure)
+    policy = method_class(cfg.method).build(cfg, spec, stats, inputs, data, measure)
+    policy.config = cfg
+    return policy
 
 
 def load_policy(
@@ -331,16 +354,7 @@ def load_policy(
     """
     path = resolve_checkpoint(path)
     config, dataset, trainer = read_run(path)
-    run = from_dict(TrainRunConfig, config)
-    if execution:
-        run.policy = with_execution(run.policy, execution, path)
-    spec = DatasetSpec.from_json(dataset["spec"])
-    try:
-        policy = make_policy(run.policy, spec, stats_from_json(dataset["stats"]), measure=False)
-    except (RuntimeError, KeyError, IndexError, TypeError) as e:  # stats that do not fit
-        raise CheckpointError(
-            f"{path}: its normaliser statistics do not fit its agents and features ({e!r})"
-        ) from e
+    policy, run = rebuild_policy(config, dataset, path, execution)
     if ema and run.train.ema_decay > 0:
         averaged = AveragedModel(policy, use_buffers=True)
         load_components(path, ema=averaged)
@@ -359,18 +373,20 @@ def load_policy(
     return policy.to(device).eval(), run
 
 
-def with_execution(policy: PolicyConfig, execution, path) -> PolicyConfig:
-    """``policy`` with its diffusion execution settings replaced (all, or the dict's fields)."""
-    if isinstance(execution, ExecutionConfig):
-        execution = dataclasses.asdict(execution)
-    unknown = sorted(set(execution) - set(EXECUTION_SETTINGS))
-    if unknown:
-        raise ValueError(f"not execution settings: {unknown}; allowed: {EXECUTION_SETTINGS}")
-    if policy.method not in ("diffusion", "centralized"):
-        raise ValueError(
-            f"execution settings {sorted(execution)} apply to diffusion policies; {path} holds "
-            f"a {policy.label!r} policy"
-        )
-    dc = policy.diffusion
-    new = dataclasses.replace(dc.execution, **execution)
-    return dataclasses.replace(policy, diffusion=dataclasses.replace(dc, execution=new))
+def rebuild_policy(
+    config: dict, dataset: dict, where: str | Path, execution=None
+) -> tuple[MultiAgentPolicy, TrainRunConfig]:
+    """The policy module of a stored run, before its weights are loaded: from the run's
+    ``config`` and ``dataset`` records (spec and statistics, as ``dataset.json`` holds them);
+    ``where`` names them in errors. ``execution``: as :func:`load_policy`'s."""
+    run = from_dict(TrainRunConfig, config)
+    if execution:
+        run.policy = with_execution(run.policy, execution, where)
+    spec = DatasetSpec.from_json(dataset["spec"])
+    try:
+        policy = make_policy(run.policy, spec, stats_from_json(dataset["stats"]), measure=False)
+    except (RuntimeError, KeyError, IndexError, TypeError) as e:  # stats that do not fit
+        raise CheckpointError(
+            f"{where}: its normaliser statistics do not fit its agents and features ({e!r})"
+        ) from e
+    return policy, run

@@ -22,6 +22,8 @@ from mimicd.replanning import PlanBound
 class CentralizedDiffusionPolicy(MultiAgentPolicy):
     """One :class:`~mimicd.diffusion.DiffusionHead` for all agents jointly."""
 
+    needs_communication = True  # every agent's plan is read from the joint state
+
     def __init__(
         self,
         cfg: DiffusionConfig,

@@ -53,6 +53,8 @@ class GeneratorHead(nn.Module):
 class GAILPolicy(MultiAgentPolicy):
     """Per-agent generators, one shared discriminator, one summed GAN loss."""
 
+    training_only = ("discriminator",)  # planning uses each agent's generator alone
+
     def __init__(self, cfg: GAILConfig, agents, obs_fns: list[ObservationFunction], heads):
         super().__init__(agents, obs_fns, cfg.n_action_steps)
         self.cfg = cfg

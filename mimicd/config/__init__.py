@@ -43,6 +43,7 @@ from mimicd.config.policy import (
     GAILConfig,
     ObservationConfig,
     PolicyConfig,
+    with_execution,
 )
 from mimicd.config.train import ExportConfig, TrainConfig, TrainRunConfig, WandbConfig
 
@@ -81,4 +82,5 @@ __all__ = [
     "json_ready",
     "parse_seeds",
     "to_dict",
+    "with_execution",
 ]

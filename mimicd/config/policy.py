@@ -279,3 +279,20 @@ class PolicyConfig:
         if self.method == "diffusion":
             return "mimicd" if self.observation.other_states else "vanilla"
         return self.method
+
+
+def with_execution(policy: PolicyConfig, execution, path) -> PolicyConfig:
+    """``policy`` with its diffusion execution settings replaced (all, or the dict's fields)."""
+    if isinstance(execution, ExecutionConfig):
+        execution = dataclasses.asdict(execution)
+    unknown = sorted(set(execution) - set(EXECUTION_SETTINGS))
+    if unknown:
+        raise ValueError(f"not execution settings: {unknown}; allowed: {EXECUTION_SETTINGS}")
+    if policy.method not in ("diffusion", "centralized"):
+        raise ValueError(
+            f"execution settings {sorted(execution)} apply to diffusion policies; {path} holds "
+            f"a {policy.label!r} policy"
+        )
+    dc = policy.diffusion
+    new = dataclasses.replace(dc.execution, **execution)
+    return dataclasses.replace(policy, diffusion=dataclasses.replace(dc, execution=new))

@@ -123,7 +123,20 @@ class ExportConfig:
     # where the run's training data are now, if the folder was copied or moved since (e.g. from
     # outputs/ into datasets/ to ship it); checked to hold the same spec and statistics
     dataset: str | None = None
+    # one agent as a LeRobot policy instead: --agent agent_0 --lerobot OUT writes LeRobot's
+    # pretrained_model folder of that agent (lerobot_policy_mimicd; --run may then also be a
+    # pretrained folder or hf: id)
+    agent: str | None = None
+    lerobot: str | None = None
 
     def __post_init__(self):
+        if (self.agent is None) != (self.lerobot is None):
+            raise ValueError("--agent and --lerobot go together: the agent and its LeRobot folder")
+        if self.lerobot is not None:
+            if not self.run or self.out or self.dataset:
+                raise ValueError(
+                    "--lerobot writes one agent of --run: give --run, without --out or --dataset"
+                )
+            return
         if not self.run or not self.out:
             raise ValueError("give --run (a training run) and --out (the folder to write)")
