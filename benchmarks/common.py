@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mimicd.config import PolicyConfig, TrainConfig, TrainRunConfig
+from mimicd.config import MultiAgentPolicyConfig, TrainConfig, TrainRunConfig
 from mimicd.data import AgentSpec, DatasetSpec, MultiAgentDatasetWriter, load
 from mimicd.hardware import busy_warning, describe
 from mimicd.policy import make_policy
@@ -49,7 +49,7 @@ def paper_trainer(
 ) -> Trainer:
     """A trainer of the paper-size MIMIC-D policy (seed 0; or another DiT ``width``) on
     ``data``: batch 32 per agent, independent draws, on the CPU, writing only under ``out``."""
-    policy = PolicyConfig()  # paper size
+    policy = MultiAgentPolicyConfig()  # paper size
     if width != 256:
         network = dataclasses.replace(
             policy.diffusion.network, width=width, obs_token_width=width // 2

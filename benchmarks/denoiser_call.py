@@ -30,7 +30,7 @@ from torch.func import functional_call, stack_module_state, vmap
 
 from benchmarks.common import header, interleaved
 from mimicd.config import DiTConfig
-from mimicd.nn import DiT
+from mimicd.nn import DiTDenoiser
 
 HORIZON = 25
 
@@ -38,7 +38,7 @@ HORIZON = 25
 class Embedded(torch.nn.Module):
     """``DiT.forward_embedded`` as a module's forward, for ``functional_call``."""
 
-    def __init__(self, net: DiT):
+    def __init__(self, net: DiTDenoiser):
         super().__init__()
         self.net = net
 
@@ -74,7 +74,7 @@ def main(cfg: Config):
     header()
     torch.manual_seed(0)
     dit = DiTConfig()  # paper size
-    nets = [DiT(dit, action_dim=2, obs_dim=4, horizon=HORIZON).eval() for _ in range(2)]
+    nets = [DiTDenoiser(dit, action_dim=2, obs_dim=4, horizon=HORIZON).eval() for _ in range(2)]
     with torch.no_grad():
         for p in (p for net in nets for p in net.parameters()):
             p.add_(0.02 * torch.randn_like(p))

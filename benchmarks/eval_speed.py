@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from benchmarks.common import header
-from mimicd.config import PolicyConfig, RolloutConfig
+from mimicd.config import EnvRolloutConfig, MultiAgentPolicyConfig
 from mimicd.data import compute_stats, load, read_info
 from mimicd.hardware import autocast
 from mimicd.navigation_evaluation import dataset_reference, score
@@ -50,7 +50,7 @@ def main(cfg: Config):
     else:
         root = "datasets/swap_expert"
         data = load(root)
-        pc = PolicyConfig()
+        pc = MultiAgentPolicyConfig()
         network = dataclasses.replace(
             pc.diffusion.network, width=cfg.width, obs_token_width=cfg.width // 2
         )
@@ -63,7 +63,9 @@ def main(cfg: Config):
         for variant in precisions:
             amp, _, compiled = variant.partition("+")
             compile_ = "true" if compiled else "false"
-            rc = RolloutConfig(n_episodes=cfg.episodes, amp=amp, compile=compile_, progress=False)
+            rc = EnvRolloutConfig(
+                n_episodes=cfg.episodes, amp=amp, compile=compile_, progress=False
+            )
             if compiled:
                 print(f"{variant}: compiled in {warm_up(policy, rc):.1f} s")
             out = rollout(policy, "swap", 0, rc)
@@ -89,7 +91,7 @@ def main(cfg: Config):
             )
 
 
-def warm_up(policy, cfg: RolloutConfig) -> float:
+def warm_up(policy, cfg: EnvRolloutConfig) -> float:
     """Compile the planner for this batch size and precision; returns the seconds it took."""
     t0 = time.perf_counter()
     policy.eval()

@@ -28,7 +28,7 @@ from pathlib import Path
 import draccus
 
 from benchmarks.common import header
-from mimicd.config import LiftEvalConfig, RolloutConfig
+from mimicd.config import EnvRolloutConfig, LiftEvalConfig
 from mimicd.lift_evaluation import evaluate_lift
 
 REPO = Path(__file__).resolve().parents[1]
@@ -64,7 +64,7 @@ def main(cfg: Config) -> None:
             checkpoint,
             [0],
             lift,
-            RolloutConfig(amp=cfg.amp, progress=False),
+            EnvRolloutConfig(amp=cfg.amp, progress=False),
             out=Path(tmp) / "eval",
         )
         wall = time.perf_counter() - t

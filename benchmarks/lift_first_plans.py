@@ -50,7 +50,7 @@ from benchmarks.common import header
 from mimicd.config import LiftEvalConfig
 from mimicd.envs.lift import LiftEnv
 from mimicd.envs.lift_expert import POSE10
-from mimicd.lift_evaluation import demo_sides, scene_config, training_dataset
+from mimicd.lift_evaluation import demo_sides, scene_config, training_datasets
 from mimicd.policy import load_policy
 
 
@@ -92,7 +92,7 @@ def main(cfg: Config) -> None:
     torch.set_num_threads(cfg.threads)
     header()  # after the thread count is set: it prints it
     policy, run = load_policy(cfg.checkpoint, ema=True)
-    root = training_dataset(run)
+    root = next(iter(training_datasets(run)), None)
     if cfg.denoise_sigmas is not None:
         return denoise_at_start(cfg, policy, run, root)
     if cfg.demo_frames is not None:

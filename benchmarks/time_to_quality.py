@@ -97,14 +97,14 @@ def env_of(cfg) -> str:
 def evaluate(env: str, folder: str, seeds: str) -> tuple[list[float], list[str]]:
     """The quality of the policy in ``folder`` on each of ``seeds``, evaluated as the cards
     (:meth:`mimicd.evaluation.Evaluator.quality`), and what lies under each seed's number."""
-    from mimicd.config import EvaluateConfig, LiftEvalConfig, RolloutConfig
+    from mimicd.config import EnvRolloutConfig, EvaluateConfig, LiftEvalConfig
     from mimicd.evaluation import evaluator
 
     scorer = evaluator(env)
     cfg = EvaluateConfig(
         checkpoint=folder,
         seeds=seeds,
-        rollout=RolloutConfig(progress=False),
+        rollout=EnvRolloutConfig(progress=False),
         lift=LiftEvalConfig(videos=0),
     )
     ev = scorer.evaluate(cfg, echo=lambda _: None)

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import torch
 
-from mimicd.config import EvaluateConfig, LiftEvalConfig, RolloutConfig
+from mimicd.config import EnvRolloutConfig, EvaluateConfig, LiftEvalConfig
 from mimicd.evaluation import evaluator
 from mimicd.hardware import cpu_kind, describe
 from mimicd.pretrained import CARD, card_evaluation, write_evaluation
@@ -99,7 +99,7 @@ def _reevaluate(folder: str | Path, card: dict, echo) -> tuple[list[dict], float
         seeds=",".join(str(r["seed"]) for r in card["results"]),
         ema=card["ema"],
         reference=card["reference"],
-        rollout=RolloutConfig(**card["rollout"], progress=False),
+        rollout=EnvRolloutConfig(**card["rollout"], progress=False),
         lift=LiftEvalConfig(**{**card.get("lift", {}), "videos": 0}),
     )
     torch.set_num_threads(card["threads"])

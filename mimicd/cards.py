@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from mimicd.config import ROLLOUT_ENVS
+from mimicd.config import ROLLOUT_ENVS, dataset_names
 from mimicd.evaluation import evaluator
 from mimicd.hardware import precision_name
 
@@ -101,6 +101,7 @@ def _training_section(config: dict) -> list[str]:
             if str(run["dataset"]).startswith("official:")
             else ""
         ),
+        *_sources(config.get("sources")),
         f"- method: `{policy['method']}`, observing {observed(policy['observation'])}",
         f"- budget: {config.get('trained_steps', 0):,} optimizer steps of batch "
         f"{train['batch_size']} per agent, seed {train['seed']}, "
@@ -122,9 +123,22 @@ def _training_section(config: dict) -> list[str]:
     return lines
 
 
+def _sources(sources: list[dict] | None) -> list[str]:
+    """The datasets of a run trained on several, each with its size and share of the windows."""
+    if not sources:
+        return []
+    total = sum(s["weight"] for s in sources)
+    return [
+        f"  - `{s['dataset']}`: {s['episodes']} episodes, {s['frames']:,} frames, "
+        f"{s['weight'] / total:.0%} of the training windows"
+        for s in sources
+    ]
+
+
 def _how_to_evaluate(run: dict, out: Path, env: str | None) -> list[str]:
     """An unevaluated card's results: the command that evaluates it into the card."""
-    flags = evaluator(env if env in ROLLOUT_ENVS else "swap").evaluate_flags(run["dataset"])
+    first = dataset_names(run["dataset"])[0]  # several: the first one's demos
+    flags = evaluator(env if env in ROLLOUT_ENVS else "swap").evaluate_flags(first)
     return [
         "Not evaluated yet. Evaluate it and write the results into this card:",
         "",

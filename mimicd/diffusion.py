@@ -13,10 +13,10 @@ from tensordict import TensorDict
 from torch import nn
 
 from mimicd import edm, keys
-from mimicd.config import DiffusionConfig, PolicyConfig
+from mimicd.config import MultiAgentDiffusionConfig, MultiAgentPolicyConfig
 from mimicd.data.schema import DatasetSpec
 from mimicd.data.windows import window_table
-from mimicd.nn.dit import DiT
+from mimicd.nn.dit import DiTDenoiser
 from mimicd.nn.normalizer import Normalizer
 from mimicd.observation import ObservationFunction, Part, agent_entry, parts_stats, perturb_states
 from mimicd.policy import STATE_KEY, AgentInputs, MultiAgentPolicy
@@ -37,14 +37,18 @@ class DiffusionHead(nn.Module):
     """
 
     def __init__(
-        self, cfg: DiffusionConfig, obs_norm: Normalizer, action_norm: Normalizer, sigma_data: float
+        self,
+        cfg: MultiAgentDiffusionConfig,
+        obs_norm: Normalizer,
+        action_norm: Normalizer,
+        sigma_data: float,
     ):
         super().__init__()
         self.cfg = cfg
         self.obs_norm, self.action_norm = obs_norm, action_norm
         self.action_dim = action_norm.mean.shape[-1]
         self.register_buffer("sigma_data", torch.tensor(float(sigma_data)))
-        self.net = DiT(cfg.network, self.action_dim, obs_norm.mean.numel(), cfg.horizon)
+        self.net = DiTDenoiser(cfg.network, self.action_dim, obs_norm.mean.numel(), cfg.horizon)
         self._planner = None  # a torch.compile-d denoiser for planning (compile_planner)
 
     def clean_plan(self, actions: torch.Tensor, state: torch.Tensor | None) -> torch.Tensor:
@@ -145,7 +149,7 @@ def endpoint_loss(denoised: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     return ((denoised[:, 0] - y[:, 0]) ** 2).mean(-1)
 
 
-class DiffusionPolicy(MultiAgentPolicy):
+class MultiAgentDiffusionPolicy(MultiAgentPolicy):
     """MIMIC-D (and Vanilla diffusion): one :class:`DiffusionHead` per agent, trained jointly.
 
     The two methods differ only in the observation functions (DESIGN.md §1).
@@ -153,7 +157,7 @@ class DiffusionPolicy(MultiAgentPolicy):
 
     def __init__(
         self,
-        cfg: DiffusionConfig,
+        cfg: MultiAgentDiffusionConfig,
         agents: list[str],
         obs_fns: list[ObservationFunction],
         heads: list[DiffusionHead],
@@ -164,7 +168,9 @@ class DiffusionPolicy(MultiAgentPolicy):
         self.heads = nn.ModuleList(heads)
 
     @classmethod
-    def build(cls, cfg: PolicyConfig, spec, stats, inputs: AgentInputs, data, measure: bool):
+    def build(
+        cls, cfg: MultiAgentPolicyConfig, spec, stats, inputs: AgentInputs, data, measure: bool
+    ):
         dc = cfg.diffusion
         build = diffusion_heads(dc, spec, stats, inputs, data, measure, cfg.frame_stride)
         heads = [build(inputs.obs_norms[i], a) for i, a in enumerate(inputs.actions)]
@@ -190,7 +196,7 @@ class DiffusionPolicy(MultiAgentPolicy):
 
 
 def diffusion_heads(
-    dc: DiffusionConfig,
+    dc: MultiAgentDiffusionConfig,
     spec: DatasetSpec,
     stats: TensorDict,
     inputs: AgentInputs,
@@ -209,7 +215,7 @@ def diffusion_heads(
     return HeadBuilder(dc, stats, inputs.agents, data if measure else None, stride)
 
 
-def check_plan_dims(dc: DiffusionConfig, spec: DatasetSpec) -> None:
+def check_plan_dims(dc: MultiAgentDiffusionConfig, spec: DatasetSpec) -> None:
     """Inpainting and relative plans put states and actions in one plan: equal dims needed."""
     if not dc.uses_state:
         return
@@ -223,7 +229,9 @@ def check_plan_dims(dc: DiffusionConfig, spec: DatasetSpec) -> None:
             )
 
 
-def plan_bound(dc: DiffusionConfig, stats: TensorDict, agents: list[str], parts: list[Part]):
+def plan_bound(
+    dc: MultiAgentDiffusionConfig, stats: TensorDict, agents: list[str], parts: list[Part]
+):
     """The :class:`PlanBound` of one agent's actions, or None when ``plan_bound`` is off."""
     margin = dc.execution.plan_bound
     if margin is None:
@@ -237,7 +245,7 @@ class HeadBuilder:
 
     def __init__(
         self,
-        dc: DiffusionConfig,
+        dc: MultiAgentDiffusionConfig,
         stats,
         agents: list[str],
         data: TensorDict | None,

@@ -2,7 +2,7 @@
 
 Each arm plans H steps from its own observation with its own noise generator
 (:meth:`~mimicd.policy.MultiAgentPolicy.select_action`) and executes the first h; every planned
-action is held for ``PolicyConfig.frame_stride`` control steps (20 Hz), as the policy was
+action is held for ``MultiAgentPolicyConfig.frame_stride`` control steps (20 Hz), as the policy was
 trained. An evaluation runs ``placements`` pot placements × the noise seeds, spread over
 ``workers`` spawned processes (one torch thread and one simulator each), and scores every
 episode with :func:`mimicd.metrics.lift_success`.
@@ -32,7 +32,7 @@ import torch
 from tqdm.auto import tqdm
 
 from mimicd import distributed, keys
-from mimicd.config import LiftEvalConfig, RolloutConfig, TrainRunConfig, parse_seeds
+from mimicd.config import EnvRolloutConfig, LiftEvalConfig, TrainRunConfig, parse_seeds
 from mimicd.distributed import SINGLE, World
 from mimicd.evaluation import Evaluation, Evaluator
 from mimicd.hardware import resolve_amp
@@ -42,18 +42,22 @@ from mimicd.workers import ordered_map
 
 
 # -- what is evaluated ------------------------------------------------------------------------
-def training_dataset(run: TrainRunConfig) -> Path | None:
-    """The local folder of the dataset a run trained on, or None where it is not at hand (a
-    dataset on the Hub is not downloaded for an evaluation)."""
+def training_datasets(run: TrainRunConfig) -> list[Path]:
+    """The local folders of the datasets a run trained on, those at hand (a dataset on the Hub
+    is not downloaded for an evaluation); the first is the scene's."""
     from mimicd.sources import resolve_dataset
 
-    if str(run.dataset).startswith("hf:"):
-        return None
-    try:
-        root = Path(resolve_dataset(run.dataset))
-    except (OSError, ValueError):
-        return None
-    return root if (root / "meta/info.json").exists() else None
+    roots = []
+    for name in run.datasets:
+        if name.startswith("hf:"):
+            continue
+        try:
+            root = Path(resolve_dataset(name))
+        except (OSError, ValueError):
+            continue
+        if (root / "meta/info.json").exists():
+            roots.append(root)
+    return roots
 
 
 def scene_config(run: TrainRunConfig, cfg: LiftEvalConfig, root: Path | None):
@@ -103,18 +107,17 @@ def demo_sides(root: Path | None) -> dict[int, str | None]:
     return sides
 
 
-def check_held_out(placements: list[int], root: Path | None) -> None:
+def check_held_out(placements: list[int], roots: list[Path]) -> None:
     """Refuse placement seeds that a training demo (or a rejected attempt) used."""
     from mimicd.data.provenance import collected_seeds
 
-    if root is None:
-        return
-    used = sorted(set(placements) & collected_seeds(root))
-    if used:
-        raise ValueError(
-            f"--lift.first_placement: placement seeds {used[:5]} were used to collect the "
-            f"training demos in {root}; choose placements the policy never trained on"
-        )
+    for root in roots:
+        used = sorted(set(placements) & collected_seeds(root))
+        if used:
+            raise ValueError(
+                f"--lift.first_placement: placement seeds {used[:5]} were used to collect the "
+                f"training demos in {root}; choose placements the policy never trained on"
+            )
 
 
 def demo_starts(root: Path | None) -> np.ndarray | None:
@@ -222,7 +225,7 @@ def evaluate_lift(
     checkpoint: str,
     seeds: list[int],
     cfg: LiftEvalConfig,
-    rollout_cfg: RolloutConfig,
+    rollout_cfg: EnvRolloutConfig,
     ema: bool = True,
     execution: dict | None = None,
     out: Path | None = None,
@@ -240,12 +243,13 @@ def evaluate_lift(
 
     _, run = load_policy(checkpoint, ema=ema, execution=execution or None)  # checks it loads
     amp = resolve_amp(rollout_cfg.amp, "cpu")
-    root = training_dataset(run)
+    roots = training_datasets(run)
+    root = roots[0] if roots else None
     scene = scene_config(run, cfg, root)
     sides = demo_sides(root) if cfg.demo_placements else None
     placements = placement_seeds(cfg, sides)
     if sides is None:
-        check_held_out(placements, root)
+        check_held_out(placements, roots)
     starts = demo_starts(root)
     stride = run.policy.frame_stride
     every = max(1, round(cfg.video_every / stride))

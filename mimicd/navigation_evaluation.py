@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from mimicd import distributed
-from mimicd.config import EvaluateConfig, RolloutConfig, parse_seeds
+from mimicd.config import EnvRolloutConfig, EvaluateConfig, parse_seeds
 from mimicd.distributed import SINGLE, World
 from mimicd.envs.tasks import task_config
 from mimicd.evaluation import Evaluation, Evaluator
@@ -167,7 +167,7 @@ def evaluate_policy(
     policy,
     env: str,
     seeds: Sequence[int],
-    rollout_cfg: RolloutConfig,
+    rollout_cfg: EnvRolloutConfig,
     reference: np.ndarray | None,
     label: str,
     echo=print,
@@ -241,7 +241,7 @@ class NavigationEvaluator(Evaluator):
 
         device = resolve_device(cfg.device)
         policy, run = load_policy(cfg.checkpoint, cfg.ema, device, execution or None)
-        reference, against = expert_set(cfg.reference, self.env, [run.dataset])
+        reference, against = expert_set(cfg.reference, self.env, run.datasets)
         if world.main:
             echo(f"EMD against {against}")
         seeds, label = parse_seeds(cfg.seeds), run.policy.label
@@ -307,7 +307,7 @@ class NavigationEvaluator(Evaluator):
 
     def card_flags(self, cfg: EvaluateConfig, ev, threads):
         rollout = {k: v for k, v in ev.info["rollout"].items() if k != "progress"}
-        defaults = dataclasses.asdict(RolloutConfig())
+        defaults = dataclasses.asdict(EnvRolloutConfig())
         reference = ev.settings.get("reference", cfg.reference)
         flags = [f"--reference {reference}", f"--ema {str(cfg.ema).lower()}"]
         flags += [f"--threads {threads}"]

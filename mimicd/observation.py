@@ -26,7 +26,7 @@ import torch
 from tensordict import TensorDict
 
 from mimicd import keys
-from mimicd.config import ObservationConfig
+from mimicd.config import AgentObservationConfig
 
 
 def agent_entry(td: TensorDict, agents: list[str], i: int, key: tuple[str, ...]) -> torch.Tensor:
@@ -80,7 +80,7 @@ class ObservationFunction:
     """
 
     def __init__(
-        self, agents: list[str], i: int | None, cfg: ObservationConfig, dims: dict[str, int]
+        self, agents: list[str], i: int | None, cfg: AgentObservationConfig, dims: dict[str, int]
     ):
         self.agents, self.i = list(agents), i
         everyone = range(len(agents))
@@ -94,7 +94,9 @@ class ObservationFunction:
                 parts += [Part(keys.FEATURE_STATE, j) for j in everyone if j != i]
         if cfg.own_goal:
             if keys.agent_feature(keys.FEATURE_GOAL, agents[0]) not in dims:
-                raise ValueError("ObservationConfig.own_goal is set but the dataset has no goals")
+                raise ValueError(
+                    "AgentObservationConfig.own_goal is set but the dataset has no goals"
+                )
             parts += [Part(keys.FEATURE_GOAL, j) for j in (everyone if i is None else [i])]
         shared = {  # option -> the shared feature it adds (both need an environment state)
             "environment_state": keys.FEATURE_ENVIRONMENT_STATE,
@@ -105,12 +107,12 @@ class ObservationFunction:
                 continue
             if keys.FEATURE_ENVIRONMENT_STATE not in dims:
                 raise ValueError(
-                    f"ObservationConfig.{option} is set but the dataset has no "
+                    f"AgentObservationConfig.{option} is set but the dataset has no "
                     "observation.environment_state"
                 )
             parts.append(Part(feature, None))
         if not parts:
-            raise ValueError(f"agent {agents[i]} observes nothing (check ObservationConfig)")
+            raise ValueError(f"agent {agents[i]} observes nothing (check AgentObservationConfig)")
         self.parts = tuple(parts)
         self.dims = tuple(dims[self._name(p)] for p in parts)
 

@@ -22,8 +22,8 @@ observation at one time step.
 Decentralization is structural: agent i's plan is computed from ``ObservationFunction`` i alone,
 by head i, with agent i's own generator; nothing is shared between agents at execution time.
 
-Methods are plugins: each is a :class:`MultiAgentPolicy` subclass that builds itself from its
-config (:meth:`MultiAgentPolicy.build`), registered under its ``PolicyConfig.method`` name as an
+Methods are plugins: each is a :class:`MultiAgentPolicy` subclass that builds itself from its config
+(:meth:`MultiAgentPolicy.build`), registered under its ``MultiAgentPolicyConfig.method`` name as an
 entry point of the group ``mimicd.methods`` (``pyproject.toml``). :func:`make_policy` and
 :func:`load_policy` find the class there, so this module never imports a method.
 """
@@ -43,7 +43,7 @@ from mimicd import keys
 from mimicd.checkpoint import stats_from_json
 from mimicd.config import (
     ExecutionConfig,
-    PolicyConfig,
+    MultiAgentPolicyConfig,
     TrainRunConfig,
     from_dict,
     to_dict,
@@ -74,7 +74,7 @@ class AgentInputs:
     actions: list[list[Part]]
 
     @classmethod
-    def of(cls, cfg: PolicyConfig, spec: DatasetSpec, stats: TensorDict) -> AgentInputs:
+    def of(cls, cfg: MultiAgentPolicyConfig, spec: DatasetSpec, stats: TensorDict) -> AgentInputs:
         agents, n = spec.agent_names, len(spec.agents)
         obs_fns = [
             ObservationFunction(agents, i, cfg.observation, spec.feature_dims()) for i in range(n)
@@ -97,7 +97,7 @@ class MultiAgentPolicy(nn.Module):
     :class:`~mimicd.replanning.PlanBound` or None per agent) clamp every plan before it is
     queued. Execution takes an observation TensorDict or a flat LeRobot batch
     (:mod:`mimicd.flat_batch`), and answers in the same kind. ``config`` is the
-    :class:`~mimicd.config.PolicyConfig` it was built from (:func:`make_policy`).
+    :class:`~mimicd.config.MultiAgentPolicyConfig` it was built from (:func:`make_policy`).
 
     Agent i plans with ``heads[i]`` and ``bounds[i]``; a method whose planning shares anything
     between agents sets ``needs_communication`` (the centralized reference), and one whose
@@ -107,7 +107,7 @@ class MultiAgentPolicy(nn.Module):
 
     needs_communication = False  # an agent's plan depends on what other agents observe
     training_only: tuple[str, ...] = ()  # submodules that planning never uses
-    config: PolicyConfig | None = None  # set by make_policy
+    config: MultiAgentPolicyConfig | None = None  # set by make_policy
 
     def __init__(
         self,
@@ -170,7 +170,7 @@ class MultiAgentPolicy(nn.Module):
     @classmethod
     def build(
         cls,
-        cfg: PolicyConfig,
+        cfg: MultiAgentPolicyConfig,
         spec: DatasetSpec,
         stats: TensorDict,
         inputs: AgentInputs,
@@ -300,13 +300,13 @@ class MultiAgentPolicy(nn.Module):
 
 @functools.cache  # reading the installed packages' entry points takes ~10 ms
 def method_class(method: str) -> type[MultiAgentPolicy]:
-    """The policy class registered for ``method`` (a ``PolicyConfig.method``) in the
+    """The policy class registered for ``method`` (a ``MultiAgentPolicyConfig.method``) in the
     ``mimicd.methods`` entry-point group."""
     return registered(METHOD_GROUP, method, MultiAgentPolicy, "policy class", "method")
 
 
 def make_policy(
-    cfg: PolicyConfig,
+    cfg: MultiAgentPolicyConfig,
     spec: DatasetSpec,
     stats: TensorDict,
     data: TensorDict | None = None,

@@ -133,6 +133,8 @@ def save_pretrained(
         "trained_steps": origin.trained_steps,
         "history": origin.history,
     }
+    if origin.dataset.get("sources"):  # trained on several datasets: each one's provenance
+        config["sources"] = origin.dataset["sources"]
     env = origin.dataset["spec"].get("scene", {}).get("env")  # as recipes/evaluate.py reads it
     with files.replace_folder(directory) as staged:
         (staged / WEIGHTS).write_bytes(save(tensors))

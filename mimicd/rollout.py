@@ -26,14 +26,14 @@ from torchrl.envs import EnvBase
 from tqdm.auto import tqdm
 
 from mimicd import keys
-from mimicd.config import RolloutConfig
+from mimicd.config import EnvRolloutConfig
 from mimicd.envs.navigation import NavigationEnv
 from mimicd.envs.tasks import make_env, task_config
 from mimicd.hardware import autocast, resolve_amp, resolve_compile
 from mimicd.policy import MultiAgentPolicy
 
 
-def make_eval_env(env: str, seed: int, cfg: RolloutConfig, device="cpu") -> NavigationEnv:
+def make_eval_env(env: str, seed: int, cfg: EnvRolloutConfig, device="cpu") -> NavigationEnv:
     """The batched environment ``env`` of ``cfg.n_episodes`` episodes, starts drawn by ``seed``."""
     perfect = {"max_step": 1e9, "dynamics": "integrator"} if cfg.tracking == "perfect" else {}
     return make_env(env, cfg.n_episodes, cfg.convention, device, seed, **perfect)
@@ -92,7 +92,7 @@ class Actor:
 
 @torch.no_grad()
 def rollout(
-    policy: MultiAgentPolicy, env_name: str, seed: int, cfg: RolloutConfig
+    policy: MultiAgentPolicy, env_name: str, seed: int, cfg: EnvRolloutConfig
 ) -> dict[str, np.ndarray]:
     """Run ``policy`` decentralized in ``env_name`` (swap | road) with starts and every agent's
     noise drawn from ``seed``; returns ``trajs`` ``(E, N, T, 2)``, the ``goals`` ``(E, N, 2)``

@@ -32,7 +32,7 @@ from mimicd.checkpoint import (
     stats_from_json,
 )
 from mimicd.config import (
-    PolicyConfig,
+    MultiAgentPolicyConfig,
     TrainRunConfig,
     flatten,
     from_dict,
@@ -40,6 +40,7 @@ from mimicd.config import (
 )
 from mimicd.data import compute_stats, load, read_info
 from mimicd.data.schema import DatasetSpec
+from mimicd.data.union import dataset_weights, load_union
 from mimicd.data.windows import WindowSampler, start_weights
 from mimicd.hardware import describe
 from mimicd.policy import MultiAgentPolicy
@@ -67,7 +68,8 @@ def output_dir(cfg: TrainRunConfig) -> Path:
     """``cfg.output_dir``, or ``outputs/train/<dataset name>-<method label>``."""
     if cfg.output_dir:
         return Path(cfg.output_dir)
-    name = str(cfg.dataset).rstrip("/").replace("official:", "official_").split("/")[-1]
+    names = [d.rstrip("/").replace("official:", "official_").split("/")[-1] for d in cfg.datasets]
+    name = "+".join(names)
     return Path("outputs/train") / f"{name}-{cfg.policy.label}"
 
 
@@ -136,7 +138,7 @@ def init_stats(cfg: TrainRunConfig, spec: DatasetSpec) -> tuple[Path, TensorDict
             f"that differ from this dataset's {spec.agent_names} (names, state or action features)"
         )
 
-    def network(policy: PolicyConfig) -> dict:  # dotted names -> values, free settings dropped
+    def network(policy: MultiAgentPolicyConfig) -> dict:  # dotted names -> values, free dropped
         d = to_dict(policy)
         d = flatten({k: d[k] for k in ("method", "observation", policy.settings_field)})
         return {k: v for k, v in d.items() if not k.startswith(FINE_TUNE_FREE)}
@@ -164,15 +166,25 @@ class TrainingData:
     init_from: Path | None = None  # the checkpoint a fine-tune starts from
     # a fine-tune's own demos' statistics (its normalisers keep those it started from)
     demo_stats: TensorDict | None = None
+    # several datasets: each one's {"dataset", "episodes", "frames", "weight"}, in order
+    sources: list[dict] | None = None
+    weights: torch.Tensor | None = None  # [F] draw weights of their shares (dataset_weights)
 
 
 def make_dataset(cfg: TrainRunConfig) -> TrainingData:
-    """Load ``cfg.dataset`` (a folder, ``hf:USER/NAME`` or ``official:<env>``) and its
-    statistics: computed from the frames, or, for a fine-tune, the ones the policy it starts
-    from was trained with."""
-    root = resolve_dataset(cfg.dataset)
-    info = read_info(root)
-    frames = load(root)
+    """Load ``cfg.dataset`` (a folder, ``hf:USER/NAME`` or ``official:<env>``; several: their
+    union, :mod:`mimicd.data.union`) and its statistics: computed from the frames, or, for a
+    fine-tune, the ones the policy it starts from was trained with."""
+    roots = [resolve_dataset(d) for d in cfg.datasets]
+    sources, weights = None, None
+    if len(roots) == 1:
+        info, frames = read_info(roots[0]), load(roots[0])
+    else:
+        info, frames, sources = load_union(roots)
+        shares = cfg.weights or [s["frames"] for s in sources]
+        sources = [s | {"weight": w} for s, w in zip(sources, shares, strict=True)]
+        weights = dataset_weights(sources, shares) if cfg.weights else None
+    root = info.root
     init, stats = None, None
     if cfg.init_from and cfg.resume:  # a resumed fine-tune keeps the statistics it started from
         stats = stats_from_json(read_run(resolve_checkpoint(output_dir(cfg)))[1]["stats"])
@@ -181,7 +193,9 @@ def make_dataset(cfg: TrainRunConfig) -> TrainingData:
     demo_stats = compute_stats(frames)
     if stats is None:
         stats, demo_stats = demo_stats, None
-    return TrainingData(root, info.spec, frames, stats, info.num_episodes, init, demo_stats)
+    return TrainingData(
+        root, info.spec, frames, stats, info.num_episodes, init, demo_stats, sources, weights
+    )
 
 
 def build_trainer(
@@ -196,7 +210,8 @@ def build_trainer(
 
     def prepare():
         prepare_output(cfg)
-        resolve_dataset(cfg.dataset)
+        for dataset in cfg.datasets:
+            resolve_dataset(dataset)
 
     distributed.on_main_first(prepare, runtime.world)
     data = make_dataset(cfg)
@@ -232,7 +247,8 @@ def make_trainer(
     if not world.main:
         echo = lambda _: None  # noqa: E731  (rank 0 speaks for the run)
     echo(
-        f"{cfg.policy.label} on {data.root}: {data.num_episodes} episodes, "
+        f"{cfg.policy.label} on {' + '.join(cfg.datasets) if data.sources else data.root}: "
+        f"{data.num_episodes} episodes, "
         f"{data.frames.batch_size[0]} frames, agents {data.spec.agent_names}; "
         f"{n_params / 1e6:.2f} M parameters"
     )
@@ -240,17 +256,20 @@ def make_trainer(
     run_config = to_dict(cfg) | {"output_dir": str(out)}
     batch = distributed.split_batch(cfg.train.batch_size, world)
     sampler_gen = torch.Generator().manual_seed(distributed.rank_seed(cfg.train.seed, world.rank))
-    weights = None
+    weights = data.weights
     if cfg.train.start_weight != 1:
-        weights = start_weights(
+        starts = start_weights(
             data.frames[keys.EPISODE], cfg.train.start_frames, cfg.train.start_weight
         )
+        weights = starts if weights is None else starts * weights
     sampler = WindowSampler(
         data.frames, cfg.policy.horizon, batch, sampler_gen, cfg.policy.frame_stride, weights
     )
     checkpointer = Checkpointer(
         out / "checkpoints", cfg.train.keep_last, run_config, data.spec, data.stats, data.demo_stats
     )
+    if data.sources is not None:  # each dataset's provenance, in the run and on the card
+        checkpointer.dataset["sources"] = data.sources
     if data.init_from is not None and world.main:  # a fresh run from a pretrained folder
         record_lineage(out, data.init_from)
     # what save_pretrained writes; the trainer advances it at every checkpoint

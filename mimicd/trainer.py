@@ -41,7 +41,7 @@ from mimicd.config import TrainConfig, WandbConfig
 from mimicd.data.windows import WindowSampler
 from mimicd.distributed import World
 from mimicd.hardware import autocast
-from mimicd.nn import MLP, DiT
+from mimicd.nn import DiTDenoiser, MLPNet
 from mimicd.policy import MultiAgentPolicy
 from mimicd.pretrained import training_seconds
 from mimicd.runtime import Runtime
@@ -78,7 +78,7 @@ def ema_update(decay: float, warmup: bool):
 def compile_networks(policy: torch.nn.Module) -> None:
     """``torch.compile`` every DiT / MLP of ``policy`` in place (state-dict keys unchanged)."""
     for m in policy.modules():
-        if isinstance(m, DiT | MLP):
+        if isinstance(m, DiTDenoiser | MLPNet):
             m.compile()
 
 

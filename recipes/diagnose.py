@@ -125,7 +125,7 @@ def main(cfg: DiagnoseConfig) -> None:
     if cfg.diagnostic == "emd_by_mode":
         return emd_by_mode(cfg)
     policy, run = load_policy(cfg.checkpoint)
-    data = load(resolve_dataset(cfg.dataset or run.dataset))
+    data = load(resolve_dataset(cfg.dataset or run.datasets[0]))
     if cfg.diagnostic == "closed_loop":
         return closed_loop(cfg, policy, data)
     return next_waypoint(cfg, policy, data)

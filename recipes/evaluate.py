@@ -41,7 +41,7 @@ import sys
 import time
 from pathlib import Path
 
-from mimicd.config import ROLLOUT_ENVS, EvaluateConfig
+from mimicd.config import ROLLOUT_ENVS, EvaluateConfig, dataset_names
 
 # torch, lerobot and the environments are imported inside the functions that use them, so that
 # --help and a bad flag answer at once.
@@ -159,7 +159,7 @@ def policy_env(checkpoint: str, given: str | None = None) -> str:
     config, stored, _ = read_run(resolve_checkpoint(checkpoint))
     trained = stored["spec"].get("scene", {}).get("env")
     if trained not in ROLLOUT_ENVS:
-        return given or dataset_env(config["dataset"])
+        return given or dataset_env(dataset_names(config["dataset"])[0])
     if given is not None and given != trained:
         raise ValueError(
             f"--env {given}: {checkpoint} holds a policy trained in the {trained} scene; "

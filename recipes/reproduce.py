@@ -17,12 +17,11 @@ folder ``--out/<env>/<dataset>-<method>/`` (``table.md``, ``metrics.json``,
 ``--out/<env>/results.md``) with the tables, the exact command, the seeds, model sizes, steps
 and wall times.
 
-Lift: trained on ``datasets/lift_expert`` (100 scripted demos) with every policy step 5 frames
-(0.25 s; ``PolicyConfig.frame_stride``), each arm observing the handles too, and evaluated by
-``mimicd.lift_evaluation`` over ``--lift.placements`` held-out pot placements × ``--seeds``
-(default 0,1,2) in parallel processes: the success table (lifts, overall, the side taken),
-per-episode records and videos. Diffusion methods execute h = 10 of H = 25 (BC and MA-GAIL
-replan every step).
+Lift: trained on ``datasets/lift_expert`` (100 scripted demos) with every policy step 5 frames (0.25
+s; ``MultiAgentPolicyConfig.frame_stride``), each arm observing the handles too, and evaluated by
+``mimicd.lift_evaluation`` over ``--lift.placements`` held-out pot placements × ``--seeds`` (default
+0,1,2) in parallel processes: the success table (lifts, overall, the side taken), per-episode
+records and videos. Diffusion methods execute h = 10 of H = 25 (BC and MA-GAIL replan every step).
 
 CPU preset: the paper's DiT at width 128 (depth 3, 4 heads; the paper uses 256), 8,000 steps of
 batch 32 per agent with bf16 autocast; the paper trains 50 k (swap) and 250 k (road) steps.
@@ -43,15 +42,15 @@ import time
 from pathlib import Path
 
 from mimicd.config import (
-    DiffusionConfig,
+    AgentObservationConfig,
     DiffusionLossConfig,
     DiTConfig,
+    EnvRolloutConfig,
     EvaluateConfig,
     ExecutionConfig,
-    ObservationConfig,
-    PolicyConfig,
+    MultiAgentDiffusionConfig,
+    MultiAgentPolicyConfig,
     ReproduceConfig,
-    RolloutConfig,
     TrainConfig,
     TrainRunConfig,
     parse_seeds,
@@ -64,11 +63,13 @@ from mimicd.config import (
 def run_config(cfg: ReproduceConfig, dataset: str, method: str, out: Path) -> TrainRunConfig:
     """The training run of one method in the CPU preset."""
     lift = cfg.env == "lift"
-    policy = PolicyConfig(
+    policy = MultiAgentPolicyConfig(
         method={"mimicd": "diffusion", "vanilla": "diffusion"}.get(method, method),
         frame_stride=5 if lift else 1,
-        observation=ObservationConfig(other_states=method != "vanilla", environment_state=lift),
-        diffusion=DiffusionConfig(
+        observation=AgentObservationConfig(
+            other_states=method != "vanilla", environment_state=lift
+        ),
+        diffusion=MultiAgentDiffusionConfig(
             network=DiTConfig(width=cfg.width, obs_token_width=max(cfg.width // 2, 16)),
             plan_frame=cfg.plan_frame,
             loss=DiffusionLossConfig(
@@ -140,7 +141,7 @@ def main(cfg: ReproduceConfig) -> Path:
     if cfg.env != "lift":  # the lift is scored by success, not against an expert set
         _, reference_name = expert_set(cfg.reference, cfg.env, datasets)
         reference = reference_setting(reference_name)  # the same set for every run
-    rollout_cfg = RolloutConfig(
+    rollout_cfg = EnvRolloutConfig(
         n_episodes=cfg.n_episodes, amp=cfg.amp, compile=cfg.compile, progress=cfg.progress
     )
     results, facts = {}, []

@@ -171,9 +171,9 @@ def trained(tmp_path_factory):
     """A tiny diffusion run (4 steps, checkpoints at 2 and 4): its TrainRunConfig."""
     from mimicd import run
     from mimicd.config import (
-        DiffusionConfig,
         DiTConfig,
-        PolicyConfig,
+        MultiAgentDiffusionConfig,
+        MultiAgentPolicyConfig,
         TrainConfig,
         TrainRunConfig,
     )
@@ -183,8 +183,8 @@ def trained(tmp_path_factory):
     cfg = TrainRunConfig(
         dataset=str(root / "ds"),
         output_dir=str(root / "run"),
-        policy=PolicyConfig(
-            diffusion=DiffusionConfig(
+        policy=MultiAgentPolicyConfig(
+            diffusion=MultiAgentDiffusionConfig(
                 horizon=6, network=DiTConfig(width=16, depth=1, heads=2, obs_token_width=8)
             )
         ),

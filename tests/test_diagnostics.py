@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from mimicd import diagnostics as diag
-from mimicd.config import DiagnoseConfig, PolicyConfig
+from mimicd.config import DiagnoseConfig, MultiAgentPolicyConfig
 from mimicd.data import compute_stats, load, read_info
 from mimicd.metrics import frechet_emd
 from mimicd.policy import make_policy
@@ -60,7 +60,9 @@ def test_emd_by_mode_splits_the_exact_emd():
 
 def test_teacher_forced_diagnostics_run_on_a_policy():
     data = load(SWAP)
-    policy = make_policy(PolicyConfig(method="bc"), read_info(SWAP).spec, compute_stats(data), data)
+    policy = make_policy(
+        MultiAgentPolicyConfig(method="bc"), read_info(SWAP).spec, compute_stats(data), data
+    )
     policy.eval()
     r = diag.next_waypoint_error(policy, data, n=50, seed=0)
     assert 0.15 < r["step_median"] < 0.35 and r["error_median"] > 0  # the demos' step is ~0.23

@@ -15,7 +15,7 @@ import torch
 from conftest import REPO, make_spec, write_dataset
 
 from mimicd import distributed
-from mimicd.config import BCConfig, PolicyConfig, TrainConfig, TrainRunConfig
+from mimicd.config import BCConfig, MultiAgentPolicyConfig, TrainConfig, TrainRunConfig
 
 STEPS, BATCH = 5, 8
 STEPS_KILLED = 150
@@ -36,7 +36,7 @@ def _config(ds, out, dropout: float = 0.0, **train) -> TrainRunConfig:
     return TrainRunConfig(
         dataset=str(ds),
         output_dir=str(out),
-        policy=PolicyConfig(method="bc", bc=BCConfig(hidden=(32, 32), dropout=dropout)),
+        policy=MultiAgentPolicyConfig(method="bc", bc=BCConfig(hidden=(32, 32), dropout=dropout)),
         train=TrainConfig(**(fields | train)),
     )
 

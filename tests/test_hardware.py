@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from mimicd import hardware
-from mimicd.config import RolloutConfig, TrainConfig, TrainRunConfig
+from mimicd.config import EnvRolloutConfig, TrainConfig, TrainRunConfig
 from mimicd.hardware import resolve_amp, resolve_compile
 
 AMX = {"amx_bf16": True, "avx512_bf16": True, "avx512_f": True}
@@ -54,13 +54,13 @@ def test_compile_auto_trains_compiled_only_for_long_runs_on_native_bf16(caps, mo
 
 def test_settings_accept_auto_booleans_and_refuse_the_rest():
     assert TrainConfig().amp == "auto" and TrainConfig().compile == "auto"
-    assert RolloutConfig().amp == "auto" and RolloutConfig().compile == "auto"
+    assert EnvRolloutConfig().amp == "auto" and EnvRolloutConfig().compile == "auto"
     assert TrainConfig(compile=True).compile == "true"  # as YAML gives it
-    assert RolloutConfig(compile="False").compile == "false"  # as the command line gives it
+    assert EnvRolloutConfig(compile="False").compile == "false"  # as the command line gives it
     with pytest.raises(ValueError, match="amp"):
         TrainConfig(amp="fp16")
     with pytest.raises(ValueError, match="compile must be one of"):
-        RolloutConfig(compile="sometimes")
+        EnvRolloutConfig(compile="sometimes")
 
 
 def test_the_run_config_records_what_auto_chose(monkeypatch):

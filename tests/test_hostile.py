@@ -127,7 +127,7 @@ def test_unreadable_checkpoints_are_logged_and_all_corrupt_is_said(trained, tmp_
     ("args", "message"),
     [
         (["--train.steps=-5"], "error: TrainConfig.steps must be >= 1, got -5"),
-        (["--policy.method=nosuch"], "error: PolicyConfig.method must be one of"),
+        (["--policy.method=nosuch"], "error: MultiAgentPolicyConfig.method must be one of"),
         (["--train.batching=sometimes"], "error: TrainConfig.batching must be one of"),
     ],
 )

@@ -4,6 +4,8 @@ exactly as mimicd's policy does for that agent."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 import torch
 from conftest import REPO, TINY, make_spec, write_dataset
@@ -12,12 +14,12 @@ from tensordict import TensorDict
 from mimicd import keys
 from mimicd.config import (
     BCConfig,
-    DiffusionConfig,
+    EnvRolloutConfig,
     ExecutionConfig,
     ExportConfig,
     GAILConfig,
-    PolicyConfig,
-    RolloutConfig,
+    MultiAgentDiffusionConfig,
+    MultiAgentPolicyConfig,
     TrainConfig,
     TrainRunConfig,
 )
@@ -28,9 +30,9 @@ SWAP = REPO / "datasets" / "swap_expert"
 def _train(root, method: str = "diffusion", dataset=SWAP, name: str = "run"):
     from mimicd import run
 
-    policy = PolicyConfig(
+    policy = MultiAgentPolicyConfig(
         method=method,
-        diffusion=DiffusionConfig(
+        diffusion=MultiAgentDiffusionConfig(
             horizon=8, network=TINY, execution=ExecutionConfig(n_action_steps=3)
         ),
         bc=BCConfig(hidden=(16,), horizon=8),
@@ -130,7 +132,7 @@ def test_a_swap_episode_with_one_lerobot_agent_equals_the_all_mimicd_episode(exp
     from mimicd.rollout import make_eval_env, rollout
 
     run_dir, folder = exported
-    cfg = RolloutConfig(n_episodes=3, amp="none", compile="false", progress=False)
+    cfg = EnvRolloutConfig(n_episodes=3, amp="none", compile="false", progress=False)
     whole, _ = load_policy(run_dir)
     alone = rollout(whole, "swap", 4, cfg)["trajs"]
 
@@ -222,3 +224,21 @@ def test_flat_batches_name_what_is_wrong():
 def test_export_config_names_what_the_lerobot_export_needs(args):
     with pytest.raises(ValueError, match=r"--agent and --lerobot|without --out"):
         ExportConfig(run="models/swap_mimicd", **args)
+
+
+def test_no_mimicd_class_shares_a_name_with_a_lerobot_class():
+    import ast
+
+    import lerobot
+
+    def classes(root: Path) -> set[str]:
+        return {
+            node.name
+            for path in root.rglob("*.py")
+            for node in ast.parse(path.read_text()).body
+            if isinstance(node, ast.ClassDef)
+        }
+
+    ours = classes(REPO / "mimicd") | classes(REPO / "plugins")
+    assert "MultiAgentPolicy" in ours and "MimicdPolicy" in ours
+    assert ours & classes(Path(lerobot.__file__).parent) == set()

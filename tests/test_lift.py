@@ -367,7 +367,11 @@ def test_lift_heads_plan_only_from_their_observation_function(tmp_path, other_st
     anything else changes."""
     from conftest import random_episode
 
-    from mimicd.config import DiffusionConfig, ObservationConfig, PolicyConfig
+    from mimicd.config import (
+        AgentObservationConfig,
+        MultiAgentDiffusionConfig,
+        MultiAgentPolicyConfig,
+    )
     from mimicd.data import MultiAgentDatasetWriter, compute_stats
     from mimicd.envs.lift_expert import LiftDemonstrator
     from mimicd.policy import make_policy
@@ -384,12 +388,12 @@ def test_lift_heads_plan_only_from_their_observation_function(tmp_path, other_st
                 environment_state=ep["environment_state"],
             )
     data = load(tmp_path / "ds")
-    cfg = PolicyConfig(
+    cfg = MultiAgentPolicyConfig(
         method="diffusion",
-        observation=ObservationConfig(
+        observation=AgentObservationConfig(
             other_states=other_states, environment_state=True, environment_start=True
         ),
-        diffusion=DiffusionConfig(horizon=6, network=TINY),
+        diffusion=MultiAgentDiffusionConfig(horizon=6, network=TINY),
     )
     torch.manual_seed(0)
     policy = make_policy(cfg, spec, compute_stats(data), data)
@@ -500,7 +504,7 @@ def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path, capsys
     written."""
     from pathlib import Path
 
-    from mimicd.config import LiftEvalConfig, RolloutConfig
+    from mimicd.config import EnvRolloutConfig, LiftEvalConfig
     from mimicd.data.provenance import collected_seeds
     from mimicd.lift_evaluation import (
         check_held_out,
@@ -508,7 +512,7 @@ def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path, capsys
         evaluate_lift,
         lift_episode,
         scene_config,
-        training_dataset,
+        training_datasets,
     )
     from mimicd.policy import load_policy
 
@@ -536,11 +540,12 @@ def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path, capsys
     demo_seed = json.loads((root / "meta/mimicd_collect.jsonl").read_text().splitlines()[0])
     assert int(demo_seed["seed"]) in collected_seeds(root)
     with pytest.raises(ValueError, match="used to collect the training demos"):
-        check_held_out([0, int(demo_seed["seed"])], root)
+        check_held_out([0, int(demo_seed["seed"])], [root])
 
     cfg = LiftEvalConfig(placements=2, workers=2, control_steps=30, videos=1, video_size=64)
     policy, run = load_policy(run_dir)
-    scene = scene_config(run, cfg, training_dataset(run))
+    (trained_on,) = training_datasets(run)
+    scene = scene_config(run, cfg, trained_on)
     assert (scene.steps, scene.control_steps, scene.pot_range) == (6, 5, 0.05)
     # without --lift.control_steps an episode is as long as the demos' (their card says)
     longer = tmp_path / "longer_demos/meta"
@@ -571,7 +576,7 @@ def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path, capsys
     assert len(drawn) == 60 and episode_seed(1, 7) == episode_seed(1, 7)
 
     out = tmp_path / "eval"
-    ev = evaluate_lift(str(run_dir), [1, 2], cfg, RolloutConfig(progress=False), out=out)
+    ev = evaluate_lift(str(run_dir), [1, 2], cfg, EnvRolloutConfig(progress=False), out=out)
     assert len(ev.episodes) == 4 and [r["episodes"] for r in ev.results["mimicd"]] == [2, 2]
     first = next(e for e in ev.episodes if e["placement"] == a["placement"] and e["seed"] == 1)
     assert first["start"] == a["start"] and first["goal_distance"] == a["goal_distance"]
@@ -592,7 +597,7 @@ def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path, capsys
             checkpoint=str(folder),
             seeds="0",
             lift=LiftEvalConfig(**TINY_LIFT),
-            rollout=RolloutConfig(progress=False),
+            rollout=EnvRolloutConfig(progress=False),
             out=str(tmp_path / "recipe"),
             card=True,
         )
@@ -610,7 +615,7 @@ def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path, capsys
         str(folder),
         [0],
         LiftEvalConfig(**TINY_LIFT, demo_placements=True),
-        RolloutConfig(progress=False),
+        EnvRolloutConfig(progress=False),
     )
     (episode,) = own.episodes
     assert episode["placement"] == int(demo_seed["seed"]) and episode["nearest_demo"] < 1e-6
@@ -630,13 +635,13 @@ def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path, capsys
             str(folder),
             [0],
             LiftEvalConfig(placements=101, demo_placements=True),
-            RolloutConfig(progress=False),
+            EnvRolloutConfig(progress=False),
         )
 
     # the folder evaluated where its training demos' path does not resolve: said, not silent
     monkeypatch.chdir(tmp_path)
     away = evaluate_lift(
-        str(folder), [0], LiftEvalConfig(**TINY_LIFT), RolloutConfig(progress=False)
+        str(folder), [0], LiftEvalConfig(**TINY_LIFT), EnvRolloutConfig(progress=False)
     )
     assert away.info["demos"] is None and "nearest_demo" not in away.episodes[0]
     (said,) = away.warnings()

@@ -10,13 +10,13 @@ from conftest import TINY, make_spec, write_dataset
 
 from mimicd import keys
 from mimicd.config import (
-    DiffusionConfig,
+    AgentObservationConfig,
     DiffusionLossConfig,
     DiTConfig,
     EDMConfig,
     ExecutionConfig,
-    ObservationConfig,
-    PolicyConfig,
+    MultiAgentDiffusionConfig,
+    MultiAgentPolicyConfig,
     TrainRunConfig,
     from_dict,
     to_dict,
@@ -30,14 +30,15 @@ TINY_NO_DROPOUT = dataclasses.replace(TINY, dropout=0.0)
 GROUPS = {"edm": EDMConfig, "loss": DiffusionLossConfig, "execution": ExecutionConfig}
 
 
-def diffusion_cfg(**settings) -> DiffusionConfig:
-    """A DiffusionConfig from flat settings, each sorted into its group (network, edm, ...)."""
+def diffusion_cfg(**settings) -> MultiAgentDiffusionConfig:
+    """A MultiAgentDiffusionConfig from flat settings, each sorted into its group (network,
+    edm, ...)."""
     groups = {g: {} for g in GROUPS}
     for name in list(settings):
         for g, cls in GROUPS.items():
             if name in cls.__dataclass_fields__:
                 groups[g][name] = settings.pop(name)
-    return DiffusionConfig(**settings, **{g: GROUPS[g](**kw) for g, kw in groups.items()})
+    return MultiAgentDiffusionConfig(**settings, **{g: GROUPS[g](**kw) for g, kw in groups.items()})
 
 
 @pytest.fixture(scope="module")
@@ -51,14 +52,14 @@ def dataset(tmp_path_factory):
 
 def policy_cfg(method="diffusion", other_states=True, **diffusion):
     diffusion = {"horizon": 6, "network": TINY, **diffusion}
-    return PolicyConfig(
+    return MultiAgentPolicyConfig(
         method=method,
-        observation=ObservationConfig(other_states=other_states),
+        observation=AgentObservationConfig(other_states=other_states),
         diffusion=diffusion_cfg(**diffusion),
     )
 
 
-def build(dataset, cfg: PolicyConfig, seed=0):
+def build(dataset, cfg: MultiAgentPolicyConfig, seed=0):
     spec, data, stats = dataset
     torch.manual_seed(seed)
     return make_policy(cfg, spec, stats, data)
@@ -143,15 +144,15 @@ def test_diffusion_heads_output_zero_at_init(dataset):
 def test_observation_functions_select_the_configured_features(dataset):
     spec, data, stats = dataset
     dims, agents = spec.feature_dims(), spec.agent_names
-    mimic = ObservationFunction(agents, 1, ObservationConfig(), dims)
+    mimic = ObservationFunction(agents, 1, AgentObservationConfig(), dims)
     assert mimic.features == [
         "observation.state.agent_1",
         "observation.state.agent_0",
         "observation.state.agent_2",
     ]
-    vanilla = ObservationFunction(agents, 1, ObservationConfig(other_states=False), dims)
+    vanilla = ObservationFunction(agents, 1, AgentObservationConfig(other_states=False), dims)
     assert vanilla.features == ["observation.state.agent_1"]
-    extra = ObservationConfig(other_states=False, own_goal=True, environment_state=True)
+    extra = AgentObservationConfig(other_states=False, own_goal=True, environment_state=True)
     full = ObservationFunction(agents, 2, extra, dims)
     assert full.features == [
         "observation.state.agent_2",
@@ -173,9 +174,9 @@ def test_observation_functions_select_the_configured_features(dataset):
     assert torch.allclose(mean[:2], data["agents", "observation", "state"][:, 2].mean(0))
     assert torch.allclose(std[4:], data["observation", "environment_state"].std(0, correction=0))
     with pytest.raises(ValueError, match="selects no feature"):
-        ObservationConfig(own_state=False, other_states=False)
+        AgentObservationConfig(own_state=False, other_states=False)
     # the episode's start: read from its own entry, normalised as the environment state
-    begun = ObservationConfig(own_state=False, other_states=False, environment_start=True)
+    begun = AgentObservationConfig(own_state=False, other_states=False, environment_start=True)
     start = ObservationFunction(agents, 0, begun, dims)
     assert start.features == ["observation.environment_start"] and start.dim == 3
     windows = WindowSampler(data, horizon=4, batch_size=8).sample(torch.arange(0, 40, 5))
@@ -191,14 +192,14 @@ def test_observation_functions_work_on_per_agent_groups(tmp_path):
     spec = make_spec(2, goal=False, hetero=True)
     write_dataset(tmp_path / "ds", spec, [12, 9])
     data = load(tmp_path / "ds")  # heterogeneous: one group per agent
-    f = ObservationFunction(spec.agent_names, 0, ObservationConfig(), spec.feature_dims())
+    f = ObservationFunction(spec.agent_names, 0, AgentObservationConfig(), spec.feature_dims())
     want = torch.cat(
         [data["agent_0", "observation", "state"], data["agent_1", "observation", "state"]], -1
     )
     assert torch.equal(f(data), want)
     with pytest.raises(ValueError, match="no goals"):
         ObservationFunction(
-            spec.agent_names, 0, ObservationConfig(own_goal=True), spec.feature_dims()
+            spec.agent_names, 0, AgentObservationConfig(own_goal=True), spec.feature_dims()
         )
 
 
@@ -357,8 +358,10 @@ def test_one_batch_overfit(dataset):
 
 
 def test_configs_validate_and_round_trip():
-    with pytest.raises(ValueError, match=r"PolicyConfig.method must be one of .* got 'gail'"):
-        PolicyConfig(method="gail")
+    with pytest.raises(
+        ValueError, match=r"MultiAgentPolicyConfig.method must be one of .* got 'gail'"
+    ):
+        MultiAgentPolicyConfig(method="gail")
     with pytest.raises(ValueError, match=r"n_action_steps .* exceeds the actions in a plan"):
         diffusion_cfg(horizon=4, n_action_steps=4)
     with pytest.raises(ValueError, match="sampler"):
@@ -528,9 +531,10 @@ def test_the_endpoint_term_is_its_weight_times_the_first_steps_squared_error(dat
 
 
 def test_every_method_is_a_registered_plugin_that_the_base_module_never_imports():
-    """Each PolicyConfig.method names a policy class in the ``mimicd.methods`` entry points,
-    and building or loading one needs no import of the method modules from ``mimicd.policy``
-    (they are loaded from their entry points, so the base sits below every method)."""
+    """Each MultiAgentPolicyConfig.method names a policy class in the ``mimicd.methods`` entry
+    points, and building or loading one needs no import of the method modules from
+    ``mimicd.policy`` (they are loaded from their entry points, so the base sits below every
+    method)."""
     import subprocess
     import sys
 

@@ -14,13 +14,13 @@ from conftest import make_spec, recipe, write_dataset
 from mimicd import run
 from mimicd.checkpoint import CheckpointError
 from mimicd.config import (
+    AgentObservationConfig,
     BCConfig,
+    EnvRolloutConfig,
     EvaluateConfig,
     ExportConfig,
     GAILConfig,
-    ObservationConfig,
-    PolicyConfig,
-    RolloutConfig,
+    MultiAgentPolicyConfig,
     TrainConfig,
     TrainRunConfig,
 )
@@ -143,7 +143,7 @@ def test_evaluate_accepts_a_folder(exported, tmp_path):
         seeds="0",
         reference="none",
         out=str(tmp_path / "eval"),
-        rollout=RolloutConfig(n_episodes=2, compile="false", progress=False),
+        rollout=EnvRolloutConfig(n_episodes=2, compile="false", progress=False),
     )
     recipe("recipes/evaluate.py")["main"](cfg)
     record = json.loads((tmp_path / "eval/metrics.json").read_text())
@@ -210,9 +210,9 @@ def _train(
 ):
     """A 2-step run of ``method`` on the tiny dataset of ``trained`` (or on ``dataset``; or
     ``resume`` the one in ``out`` to ``train["steps"]``); returns (cfg, trainer)."""
-    policy = PolicyConfig(
+    policy = MultiAgentPolicyConfig(
         method=method,
-        observation=ObservationConfig(other_states=other_states),
+        observation=AgentObservationConfig(other_states=other_states),
         diffusion=trained.policy.diffusion,
         bc=BCConfig(hidden=(16, 16)),
         magail=GAILConfig(generator_hidden=(16,), discriminator_hidden=(16,)),
@@ -341,7 +341,7 @@ def carded(exported: Path, folder: Path) -> tuple[Path, EvaluateConfig]:
         reference="none",
         card=True,
         out=str(folder.parent / "eval"),
-        rollout=RolloutConfig(n_episodes=2, compile="false", progress=False),
+        rollout=EnvRolloutConfig(n_episodes=2, compile="false", progress=False),
     )
     recipe("recipes/evaluate.py")["main"](cfg)
     return folder, cfg

@@ -10,7 +10,7 @@ import pytest
 import torch
 from conftest import TINY, cli, recipe, run_recipe
 
-from mimicd.config import DiffusionConfig, PolicyConfig, RolloutConfig
+from mimicd.config import EnvRolloutConfig, MultiAgentDiffusionConfig, MultiAgentPolicyConfig
 from mimicd.data import compute_stats, load
 from mimicd.envs import make_env
 from mimicd.navigation_evaluation import evaluate_policy
@@ -20,7 +20,7 @@ from mimicd.rollout import rollout
 REPO = Path(__file__).resolve().parents[1]
 SWAP = REPO / "datasets/swap_expert"
 # eager planning: compiling the planner costs seconds per shape, and has its own test
-QUIET = RolloutConfig(n_episodes=6, compile="false", progress=False)
+QUIET = EnvRolloutConfig(n_episodes=6, compile="false", progress=False)
 
 
 @pytest.fixture(scope="module")
@@ -34,7 +34,9 @@ def swap_data():
 @pytest.mark.parametrize("method", ["diffusion", "centralized", "bc", "magail"])
 def test_rollouts_of_every_method(swap_data, method):
     spec, data, stats = swap_data
-    cfg = PolicyConfig(method=method, diffusion=DiffusionConfig(horizon=6, network=TINY))
+    cfg = MultiAgentPolicyConfig(
+        method=method, diffusion=MultiAgentDiffusionConfig(horizon=6, network=TINY)
+    )
     policy = make_policy(cfg, spec, stats, data, seed=0)
     a, b = rollout(policy, "swap", 3, QUIET), rollout(policy, "swap", 3, QUIET)
     assert a["trajs"].shape == (6, 2, 100, 2) and np.isfinite(a["trajs"]).all()
@@ -47,10 +49,10 @@ def test_rollouts_of_every_method(swap_data, method):
 
 def test_perfect_tracking_executes_the_planned_waypoint(swap_data):
     spec, data, stats = swap_data
-    cfg = PolicyConfig(method="bc")
+    cfg = MultiAgentPolicyConfig(method="bc")
     torch.manual_seed(0)
     policy = make_policy(cfg, spec, stats, data).eval()
-    fp32 = RolloutConfig(n_episodes=4, amp="none", compile="false", progress=False)
+    fp32 = EnvRolloutConfig(n_episodes=4, amp="none", compile="false", progress=False)
     t = torch.as_tensor(rollout(policy, "swap", 0, fp32)["trajs"])  # [E, N, T, 2]
     from tensordict import TensorDict
 
@@ -65,7 +67,7 @@ def test_perfect_tracking_executes_the_planned_waypoint(swap_data):
         policy,
         "swap",
         0,
-        RolloutConfig(n_episodes=4, tracking="env", compile="false", progress=False),
+        EnvRolloutConfig(n_episodes=4, tracking="env", compile="false", progress=False),
     )
     steps = np.linalg.norm(np.diff(limited["trajs"], axis=2), axis=-1)
     assert steps.max() <= 0.51 + 1e-5
@@ -96,7 +98,7 @@ def test_evaluate_recipe_on_a_trained_run(tmp_path):
     assert "± " in (out / "table.md").read_text()
     # in process: the same rollout, and execution settings change how it plans, not its weights
     policy, _ = load_policy(run, execution={"num_inference_steps": 4})
-    five = RolloutConfig(n_episodes=5, compile="false", progress=False)
+    five = EnvRolloutConfig(n_episodes=5, compile="false", progress=False)
     ev = evaluate_policy(policy, "swap", [0], five, None, "mimicd")
     assert np.array_equal(ev.runs["mimicd"][0][1], trajs["mimicd_seed0"])
     heun, cfg = load_policy(run, execution={"n_action_steps": 2, "sampler": "heun"})

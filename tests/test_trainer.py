@@ -21,9 +21,9 @@ from mimicd.checkpoint import (
     load_checkpoint,
 )
 from mimicd.config import (
-    DiffusionConfig,
     DiffusionLossConfig,
-    PolicyConfig,
+    MultiAgentDiffusionConfig,
+    MultiAgentPolicyConfig,
     TrainConfig,
     TrainRunConfig,
     WandbConfig,
@@ -57,7 +57,9 @@ def run_cfg(dataset, method="diffusion", **train):
     }
     return TrainRunConfig(
         dataset=str(dataset[0]),
-        policy=PolicyConfig(method=method, diffusion=DiffusionConfig(horizon=6, network=TINY)),
+        policy=MultiAgentPolicyConfig(
+            method=method, diffusion=MultiAgentDiffusionConfig(horizon=6, network=TINY)
+        ),
         train=TrainConfig(**train),
     )
 

@@ -324,10 +324,12 @@ def test_camera_frames_are_video_features_that_resume_and_recovery_keep(tmp_path
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     from mimicd.data.integrity import CHECKSUMS_PATH, verify
-    from mimicd.data.schema import Camera, DatasetSpec
+    from mimicd.data.schema import DatasetSpec, SceneCamera
 
     base = make_spec()
-    spec = DatasetSpec(base.agents, fps=10, scene=base.scene, cameras=(Camera("front", 32, 32),))
+    spec = DatasetSpec(
+        base.agents, fps=10, scene=base.scene, cameras=(SceneCamera("front", 32, 32),)
+    )
     root, rng = tmp_path / "ds", np.random.default_rng(0)
     frames = {}
     with MultiAgentDatasetWriter.create(root, spec, tasks=["t0"]) as w:

@@ -12,7 +12,7 @@ from torch import nn
 from mimicd import keys
 from mimicd.config import BCConfig
 from mimicd.edm import masked_mse
-from mimicd.nn.mlp import MLP
+from mimicd.nn.mlp import MLPNet
 from mimicd.nn.normalizer import Normalizer
 from mimicd.observation import ObservationFunction, agent_entry
 from mimicd.policy import AgentInputs, MultiAgentPolicy
@@ -26,7 +26,7 @@ class BCHead(nn.Module):
         self.cfg = cfg
         self.obs_norm, self.action_norm = obs_norm, action_norm
         self.action_dim = action_norm.mean.numel()
-        self.mlp = MLP(
+        self.mlp = MLPNet(
             obs_norm.mean.numel(), cfg.hidden, cfg.horizon * self.action_dim, cfg.dropout
         )
 

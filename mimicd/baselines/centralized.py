@@ -11,7 +11,7 @@ from __future__ import annotations
 import torch
 
 from mimicd import keys
-from mimicd.config import DiffusionConfig, PolicyConfig
+from mimicd.config import MultiAgentDiffusionConfig, MultiAgentPolicyConfig
 from mimicd.diffusion import DiffusionHead, diffusion_heads, plan_bound
 from mimicd.nn.normalizer import Normalizer
 from mimicd.observation import ObservationFunction, agent_entry, parts_stats, perturb_states
@@ -26,7 +26,7 @@ class CentralizedDiffusionPolicy(MultiAgentPolicy):
 
     def __init__(
         self,
-        cfg: DiffusionConfig,
+        cfg: MultiAgentDiffusionConfig,
         agents,
         joint_obs: ObservationFunction,
         head: DiffusionHead,
@@ -39,7 +39,9 @@ class CentralizedDiffusionPolicy(MultiAgentPolicy):
         self.action_dims = list(action_dims)
 
     @classmethod
-    def build(cls, cfg: PolicyConfig, spec, stats, inputs: AgentInputs, data, measure: bool):
+    def build(
+        cls, cfg: MultiAgentPolicyConfig, spec, stats, inputs: AgentInputs, data, measure: bool
+    ):
         dc, agents = cfg.diffusion, inputs.agents
         build = diffusion_heads(dc, spec, stats, inputs, data, measure, cfg.frame_stride)
         bounds = [plan_bound(dc, stats, agents, a) for a in inputs.actions]

@@ -22,7 +22,7 @@ from torch.func import functional_call
 
 from mimicd import keys
 from mimicd.config import GAILConfig
-from mimicd.nn.mlp import MLP
+from mimicd.nn.mlp import MLPNet
 from mimicd.nn.normalizer import Normalizer
 from mimicd.observation import ObservationFunction, agent_entry
 from mimicd.policy import AgentInputs, MultiAgentPolicy
@@ -37,7 +37,7 @@ class GeneratorHead(nn.Module):
         self.obs_norm, self.action_norm = obs_norm, action_norm
         self.action_dim = action_norm.mean.numel()
         in_dim = obs_norm.mean.numel() + cfg.noise_dim
-        self.mlp = MLP(in_dim, cfg.generator_hidden, cfg.horizon * self.action_dim)
+        self.mlp = MLPNet(in_dim, cfg.generator_hidden, cfg.horizon * self.action_dim)
 
     def generate(self, obs: torch.Tensor, generator=None) -> torch.Tensor:
         """Normalised actions ``[B, H, D]`` for raw observations ``[B, Do]``."""
@@ -62,7 +62,7 @@ class GAILPolicy(MultiAgentPolicy):
         self.obs_width = max(f.dim for f in obs_fns)
         self.action_width = cfg.horizon * max(h.action_dim for h in heads)
         in_dim = self.obs_width + self.action_width + len(agents)
-        self.discriminator = MLP(in_dim, cfg.discriminator_hidden, 1)
+        self.discriminator = MLPNet(in_dim, cfg.discriminator_hidden, 1)
 
     @classmethod
     def build(cls, cfg, spec, stats, inputs: AgentInputs, data, measure: bool):

@@ -16,7 +16,7 @@ ROLLOUT_ENVS = (*ENVS, "lift")  # every scene a policy can be rolled out in
 
 
 @dataclass
-class RolloutConfig:
+class EnvRolloutConfig:
     """How to execute a policy in an environment (which environment and seed are arguments)."""
 
     convention: str = "paper"  # start convention: "paper" (evaluation) or "data" (demos)
@@ -126,7 +126,7 @@ class EvaluateConfig:
     # write the results, settings and the command into the model card of the pretrained-policy
     # folder --checkpoint names (its README.md and Hub model-index metadata)
     card: bool = False
-    rollout: RolloutConfig = field(default_factory=RolloutConfig)
+    rollout: EnvRolloutConfig = field(default_factory=EnvRolloutConfig)
     lift: LiftEvalConfig = field(default_factory=LiftEvalConfig)  # --env lift only
     # Diffusion execution settings. Each one given replaces the run's; the others stay as the
     # run was trained.

@@ -23,7 +23,7 @@ MAX_WIDTH, MAX_DEPTH, MAX_HORIZON = 16384, 256, 4096
 
 
 @dataclass
-class ObservationConfig:
+class AgentObservationConfig:
     """Which dataset features agent i observes: its observation function (o^i)."""
 
     own_state: bool = True  # agent i's own state
@@ -42,7 +42,7 @@ class ObservationConfig:
             or self.environment_state
             or self.environment_start
         ):
-            raise ValueError("ObservationConfig selects no feature: enable at least one")
+            raise ValueError("AgentObservationConfig selects no feature: enable at least one")
 
 
 @dataclass
@@ -144,7 +144,7 @@ EXECUTION_SETTINGS = tuple(f.name for f in dataclasses.fields(ExecutionConfig))
 
 
 @dataclass
-class DiffusionConfig:
+class MultiAgentDiffusionConfig:
     """Per-agent EDM diffusion heads (MIMIC-D, Vanilla, and the centralized reference)."""
 
     horizon: int = 25  # H, steps in a plan
@@ -164,7 +164,7 @@ class DiffusionConfig:
         _positive(self, "horizon", most=MAX_HORIZON)
         _choice(self, "plan_frame", PLAN_FRAMES)
         if self.inpaint_state and self.horizon < 2:
-            raise ValueError("DiffusionConfig.horizon must be >= 2 with inpaint_state")
+            raise ValueError("MultiAgentDiffusionConfig.horizon must be >= 2 with inpaint_state")
         h = self.execution.n_action_steps
         if h > self.plan_actions:
             raise ValueError(
@@ -245,7 +245,7 @@ class GAILConfig:
 
 
 @dataclass
-class PolicyConfig:
+class MultiAgentPolicyConfig:
     """Which method, what each agent observes, and each method's settings."""
 
     method: str = "diffusion"  # diffusion (MIMIC-D / Vanilla), centralized, bc, magail
@@ -253,8 +253,10 @@ class PolicyConfig:
     # many frames, and the environment holds it for as many control steps (the lift's
     # control_steps). 1 = the dataset's own rate (swap, road).
     frame_stride: int = 1
-    observation: ObservationConfig = field(default_factory=ObservationConfig)
-    diffusion: DiffusionConfig = field(default_factory=DiffusionConfig)  # diffusion, centralized
+    observation: AgentObservationConfig = field(default_factory=AgentObservationConfig)
+    diffusion: MultiAgentDiffusionConfig = field(
+        default_factory=MultiAgentDiffusionConfig
+    )  # diffusion, centralized
     bc: BCConfig = field(default_factory=BCConfig)
     magail: GAILConfig = field(default_factory=GAILConfig)
 
@@ -281,7 +283,7 @@ class PolicyConfig:
         return self.method
 
 
-def with_execution(policy: PolicyConfig, execution, path) -> PolicyConfig:
+def with_execution(policy: MultiAgentPolicyConfig, execution, path) -> MultiAgentPolicyConfig:
     """``policy`` with its diffusion execution settings replaced (all, or the dict's fields)."""
     if isinstance(execution, ExecutionConfig):
         execution = dataclasses.asdict(execution)

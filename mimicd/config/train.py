@@ -8,7 +8,7 @@ from mimicd.config.checks import AMP_CHOICES, compile_setting
 from mimicd.config.checks import choice as _choice
 from mimicd.config.checks import fraction as _fraction
 from mimicd.config.checks import positive as _positive
-from mimicd.config.policy import PolicyConfig
+from mimicd.config.policy import MultiAgentPolicyConfig
 
 
 @dataclass
@@ -100,16 +100,55 @@ class WandbConfig:
 class TrainRunConfig:
     """Everything ``recipes/train.py`` needs: data, method, loop, logging, where to write."""
 
-    dataset: str = "datasets/swap_expert"  # a dataset folder, hf:USER/NAME or official:<env>
+    # a dataset folder, hf:USER/NAME or official:<env>; several, comma-separated (e.g. scripted
+    # and teleoperated demos of one task): trained on their union, statistics over the union
+    dataset: str = "datasets/swap_expert"
+    # with several datasets, each one's relative share of the training windows (e.g. "1,3");
+    # default: every window of the union equally likely (each dataset in proportion to its size)
+    dataset_weights: str | None = None
     output_dir: str | None = None  # default: outputs/train/<dataset name>-<method>
     resume: bool = False  # continue from the latest good checkpoint in output_dir
     # Fine-tune: start from the weights (and EMA) of a trained run, a run folder or checkpoint
     # file with the same network and dataset layout; the optimizer, lr schedule and step count
     # start fresh. Ignored on --resume (the run's own checkpoint holds everything).
     init_from: str | None = None
-    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    policy: MultiAgentPolicyConfig = field(default_factory=MultiAgentPolicyConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
     wandb: WandbConfig = field(default_factory=WandbConfig)
+
+    def __post_init__(self):
+        names = self.datasets
+        if not all(names) or len(set(names)) != len(names):
+            raise ValueError(f"--dataset {self.dataset!r}: name each dataset once, comma-separated")
+        if self.dataset_weights is not None:
+            weights = self.weights
+            if len(weights) != len(names) or not all(w > 0 for w in weights):
+                raise ValueError(
+                    f"--dataset_weights {self.dataset_weights!r}: one positive weight per "
+                    f"dataset ({len(names)}: {', '.join(names)})"
+                )
+
+    @property
+    def datasets(self) -> list[str]:
+        """The datasets named by ``dataset``, in order."""
+        return dataset_names(self.dataset)
+
+    @property
+    def weights(self) -> list[float] | None:
+        """``dataset_weights`` as numbers, or None."""
+        if self.dataset_weights is None:
+            return None
+        try:
+            return [float(w) for w in self.dataset_weights.split(",")]
+        except ValueError:
+            raise ValueError(
+                f"--dataset_weights must be comma-separated numbers, got {self.dataset_weights!r}"
+            ) from None
+
+
+def dataset_names(dataset: str) -> list[str]:
+    """The datasets of a run's ``dataset`` setting: ``"a,b"`` -> ``["a", "b"]``."""
+    return [d.strip() for d in str(dataset).split(",")]
 
 
 @dataclass

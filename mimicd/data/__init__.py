@@ -19,7 +19,7 @@ from mimicd.data.hdf5 import from_hdf5, to_hdf5
 from mimicd.data.integrity import seal, verify
 from mimicd.data.lerobot_io import recover
 from mimicd.data.official import import_official, official_cache, resolve_official
-from mimicd.data.reader import DatasetInfo, load, read_info
+from mimicd.data.reader import MultiAgentDatasetInfo, load, read_info
 from mimicd.data.schema import AgentSpec, DatasetError, DatasetSpec, Obstacle, Scene
 from mimicd.data.stats import compute_stats, load_stats
 from mimicd.data.windows import WindowSampler, window_table
@@ -28,8 +28,8 @@ from mimicd.data.writer import MultiAgentDatasetWriter
 __all__ = [
     "AgentSpec",
     "DatasetError",
-    "DatasetInfo",
     "DatasetSpec",
+    "MultiAgentDatasetInfo",
     "MultiAgentDatasetWriter",
     "Obstacle",
     "Scene",

@@ -21,20 +21,8 @@ from pathlib import Path
 from mimicd.data import integrity
 from mimicd.data.lerobot_io import CARD_META_PATH, read_log, write_card, write_log
 from mimicd.data.reader import read_info
-from mimicd.data.schema import DatasetError, DatasetSpec
-
-
-def _same_spec(roots: list[Path]) -> DatasetSpec:
-    spec = DatasetSpec.read(roots[0])
-    for root in roots[1:]:
-        other = DatasetSpec.read(root)
-        for name in ("agents", "fps", "environment_state_names", "cameras", "scene"):
-            if getattr(other, name) != getattr(spec, name):
-                raise DatasetError(
-                    f"{root}: its {name} differ from {roots[0]}'s ({getattr(other, name)} vs "
-                    f"{getattr(spec, name)}); only datasets of one task and layout merge"
-                )
-    return spec
+from mimicd.data.schema import DatasetError
+from mimicd.data.union import same_spec
 
 
 def merge_datasets(
@@ -55,7 +43,7 @@ def merge_datasets(
     roots, out = [Path(s) for s in sources], Path(out)
     _check_sources(roots, out)
     infos = [read_info(r) for r in roots]  # a clear error for anything that does not load
-    spec = _same_spec(roots)
+    spec = same_spec(infos)
     aggregate_datasets(
         repo_ids=[f"local/{r.name}" for r in roots],
         aggr_repo_id=f"local/{out.name}",

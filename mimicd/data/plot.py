@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from mimicd import keys
-from mimicd.data.reader import DatasetInfo, load, read_info
+from mimicd.data.reader import MultiAgentDatasetInfo, load, read_info
 
 
 def plot_demos(dataset: str | Path, out: str | Path, max_episodes: int | None = None) -> Path:
@@ -17,7 +17,7 @@ def plot_demos(dataset: str | Path, out: str | Path, max_episodes: int | None = 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    info: DatasetInfo = read_info(dataset)
+    info: MultiAgentDatasetInfo = read_info(dataset)
     td = load(dataset, group="per_agent")
     spec = info.spec
     n_ep = info.num_episodes if max_episodes is None else min(max_episodes, info.num_episodes)

@@ -46,7 +46,7 @@ _ROOT_COLUMNS = {
 
 
 @dataclass(frozen=True)
-class DatasetInfo:
+class MultiAgentDatasetInfo:
     """What a dataset folder holds, read from its metadata (no frame data)."""
 
     root: Path
@@ -101,7 +101,7 @@ def _check_complete(root: Path) -> None:
     )
 
 
-def read_info(root: str | Path) -> DatasetInfo:
+def read_info(root: str | Path) -> MultiAgentDatasetInfo:
     """Read the agents, tasks and episode lengths of the dataset at ``root``."""
     root = Path(root)
     if not root.is_dir():
@@ -154,7 +154,7 @@ def read_info(root: str | Path) -> DatasetInfo:
             _data_file(root, template, c, f)
             for c, f in zip(chunks, numbers.to_pylist(), strict=True)
         )
-    return DatasetInfo(root, spec, tasks, lengths, ep_tasks, tuple(task_lists), files)
+    return MultiAgentDatasetInfo(root, spec, tasks, lengths, ep_tasks, tuple(task_lists), files)
 
 
 TEMPLATE_FIELDS = ("chunk_index", "file_index")  # all that LeRobot's data_path may name
@@ -265,7 +265,7 @@ def load(root: str | Path, group: str = "auto") -> TensorDict:
     return _frames_tensordict(_read_frames(info), spec, stack)
 
 
-def _read_frames(info: DatasetInfo) -> dict[str, np.ndarray]:
+def _read_frames(info: MultiAgentDatasetInfo) -> dict[str, np.ndarray]:
     """Every column of every frame file, in frame-index order, checked."""
     root = info.root
     for episode, rel in enumerate(info.episode_files):
@@ -324,7 +324,10 @@ def _frames_tensordict(data: dict[str, np.ndarray], spec: DatasetSpec, stack: bo
 
 
 def _check_frames(
-    data: dict[str, np.ndarray], info: DatasetInfo, dims: dict[str, int], file_of: list[Path]
+    data: dict[str, np.ndarray],
+    info: MultiAgentDatasetInfo,
+    dims: dict[str, int],
+    file_of: list[Path],
 ) -> None:
     """The frames must be exactly the episodes meta/episodes describes, in order, with tasks of
     meta/tasks.parquet and finite values; ``file_of[i]`` is the file frame ``i`` was read from."""

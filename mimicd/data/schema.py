@@ -71,7 +71,7 @@ class Scene:
 
 
 @dataclass(frozen=True)
-class Camera:
+class SceneCamera:
     """One camera stream of a dataset, stored as a LeRobot video feature."""
 
     name: str
@@ -125,7 +125,7 @@ class DatasetSpec:
     fps: int = 10
     environment_state_names: tuple[str, ...] | None = None
     scene: Scene = field(default_factory=Scene)
-    cameras: tuple[Camera, ...] = ()
+    cameras: tuple[SceneCamera, ...] = ()
 
     def __post_init__(self):
         if not self.agents:
@@ -211,7 +211,7 @@ class DatasetSpec:
             fps=int(d["fps"]),
             environment_state_names=names(d.get("environment_state_names")),
             scene=Scene.from_json(d.get("scene", {})),
-            cameras=tuple(Camera(**c) for c in d.get("cameras", ())),
+            cameras=tuple(SceneCamera(**c) for c in d.get("cameras", ())),
         )
 
     # --- meta/agents.json + meta/scene.json ----------------------------------------------------
@@ -268,7 +268,7 @@ class DatasetSpec:
                 fps=int(info["fps"]),
                 environment_state_names=tuple(env_names) if env_names else None,
                 scene=scene,
-                cameras=tuple(Camera(**c) for c in agents_json.get("cameras") or ()),
+                cameras=tuple(SceneCamera(**c) for c in agents_json.get("cameras") or ()),
             )
         except (KeyError, TypeError) as e:
             raise DatasetError(

@@ -1,7 +1,7 @@
 """Episode-aware training windows: the observation at t and the action chunk t … t+H−1.
 
-With a frame stride s > 1 (``PolicyConfig.frame_stride``) a policy step spans s frames: the
-chunk holds the actions at frames t+s−1, t+2s−1, …, t+Hs−1, the command that ends each block of
+With a frame stride s > 1 (``MultiAgentPolicyConfig.frame_stride``) a policy step spans s frames:
+the chunk holds the actions at frames t+s−1, t+2s−1, …, t+Hs−1, the command that ends each block of
 s frames (the target a controller holding it for s steps must reach).
 
 A window may start at every frame (with a stride too, not only at multiples of s). Chunks that

@@ -32,7 +32,7 @@ from scipy.spatial.transform import Rotation
 from tensordict import TensorDict
 
 from mimicd import keys
-from mimicd.data.schema import AgentSpec, Camera, DatasetSpec, Scene
+from mimicd.data.schema import AgentSpec, DatasetSpec, Scene, SceneCamera
 from mimicd.envs.demo import Demo, ExpertFailure
 from mimicd.envs.lift import (
     GRASP_ORIENTATION,
@@ -289,7 +289,7 @@ class LiftDemonstrator:
             raise ValueError("LiftDemonstrator records pose-controlled arms (rotation='6d')")
         self.tasks = list(MODES)
         size = self.cfg.image_size
-        cameras = () if self.cfg.camera is None else (Camera(self.cfg.camera, size, size),)
+        cameras = () if self.cfg.camera is None else (SceneCamera(self.cfg.camera, size, size),)
         self.spec = DatasetSpec(
             agents=tuple(AgentSpec(f"agent_{k}", POSE10, POSE10) for k in range(2)),
             fps=20 // self.cfg.control_steps,

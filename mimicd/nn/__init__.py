@@ -1,6 +1,6 @@
 """Network backbones: the DiT denoiser and a plain MLP."""
 
-from mimicd.nn.dit import DiT
-from mimicd.nn.mlp import MLP
+from mimicd.nn.dit import DiTDenoiser
+from mimicd.nn.mlp import MLPNet
 
-__all__ = ["MLP", "DiT"]
+__all__ = ["DiTDenoiser", "MLPNet"]

@@ -57,7 +57,7 @@ class ObservationEmbedding(nn.Module):
         return self.proj(tokens.flatten(1))  # [B, W]
 
 
-class Attention(nn.Module):
+class SelfAttention(nn.Module):
     """Multi-head self-attention with dropout on the attention weights (as torch's
     ``MultiheadAttention``), using :class:`~mimicd.nn.dropout.Dropout`'s cheaper masks and
     ``scaled_dot_product_attention`` when nothing is dropped."""
@@ -85,7 +85,7 @@ class DiTBlock(nn.Module):
     def __init__(self, width: int, heads: int, mlp_ratio: float, dropout: float):
         super().__init__()
         self.norm1 = nn.LayerNorm(width, elementwise_affine=False, eps=1e-6)
-        self.attn = Attention(width, heads, dropout)
+        self.attn = SelfAttention(width, heads, dropout)
         self.norm2 = nn.LayerNorm(width, elementwise_affine=False, eps=1e-6)
         hidden = int(width * mlp_ratio)
         self.mlp = nn.Sequential(
@@ -104,7 +104,7 @@ class DiTBlock(nn.Module):
         return x + gate2.unsqueeze(1) * self.mlp(h)  # [B, H, W]
 
 
-class DiT(nn.Module):
+class DiTDenoiser(nn.Module):
     """F(c_in·x, c_noise, o) of EDM: ``[B, H, D]``, ``[B]``, ``[B, Do]`` -> ``[B, H, D]``.
 
     Args:

@@ -5,7 +5,7 @@ from __future__ import annotations
 from torch import nn
 
 
-class MLP(nn.Sequential):
+class MLPNet(nn.Sequential):
     """``in_dim -> hidden... -> out_dim`` with Mish activations and optional dropout."""
 
     def __init__(self, in_dim: int, hidden: tuple[int, ...], out_dim: int, dropout: float = 0.0):
