@@ -36,6 +36,8 @@ class Evaluation:
     seconds: float = 0.0  # wall time of the rollouts
     info: dict = field(default_factory=dict)  # recorded in metrics.json (e.g. execution)
     runs: dict = field(default_factory=dict)  # planar scenes: label -> [(seed, (E, N, T, 2))]
+    # planar scene rollouts: label -> [(seed, {"goals": (E, N, 2), "actions": (E, N, T-1, D)})]
+    rollouts: dict = field(default_factory=dict)
     episodes: list[dict] = field(default_factory=list)  # lift: every episode's record
     # settings as resolved that a model card records (e.g. the EMD reference); not in metrics.json
     settings: dict = field(default_factory=dict)
@@ -56,6 +58,7 @@ class Evaluator:
     the environment's name in the ``mimicd.environments`` entry-point group."""
 
     card_seeds = "0,10,20,30,40,50,60,70,80,90"  # the seeds a model card is evaluated on
+    saves_rollouts = False  # save_rollouts writes this environment's rollouts as a dataset
 
     def __init__(self, env: str):
         self.env = env
@@ -110,6 +113,11 @@ class Evaluator:
     def evaluate_flags(self, dataset: str) -> list[str]:
         """The flags that evaluate a not-yet-evaluated pretrained folder into its card."""
         raise NotImplementedError
+
+    def save_rollouts(self, ev: Evaluation, spec, out: Path, source: str) -> Path:
+        """Write the rollouts of ``ev`` as a LeRobot dataset ``out`` of the policy's dataset
+        ``spec`` (where ``saves_rollouts``); ``source`` names the policy on its card."""
+        raise NotImplementedError(f"saving the {self.env}'s rollouts as a dataset")
 
 
 @functools.cache  # reading the installed packages' entry points takes ~10 ms

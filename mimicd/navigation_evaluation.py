@@ -195,12 +195,14 @@ def evaluate_policy(
             f"{label} seed {s}: {rollout_cfg.n_episodes} episodes in "
             f"{float(res['seconds']):.1f} s{where}"
         )
-        runs.append((s, res["trajs"], float(res["seconds"])))
+        made = {"goals": res["goals"], "actions": res["actions"]}
+        runs.append((s, res["trajs"], float(res["seconds"]), made))
     runs = distributed.gather_shards(runs, world)
     if runs is None:
         return None
     seconds = sum(r[2] for r in runs)
-    ev = score_runs(env, {label: [(s, t) for s, t, _ in runs]}, reference, seconds)
+    ev = score_runs(env, {label: [(s, t) for s, t, _, _ in runs]}, reference, seconds)
+    ev.rollouts = {label: [(s, made) for s, _, _, made in runs]}
     ev.info["rollout"] = dataclasses.asdict(rollout_cfg)
     return ev
 
@@ -234,6 +236,8 @@ def score(trajs: np.ndarray, env: str, reference: np.ndarray | None = None) -> d
 class NavigationEvaluator(Evaluator):
     """The swap and the road: each seed's episodes rolled out batched, scored by collisions,
     the Fréchet-EMD per agent against an expert set and (the swap) the mode histogram."""
+
+    saves_rollouts = True
 
     def evaluate(self, cfg, execution=None, out=None, echo=print, world=SINGLE):
         from mimicd.hardware import resolve_device
@@ -301,6 +305,11 @@ class NavigationEvaluator(Evaluator):
         render_overlay(
             first[0][1], scene, out / "trajectories.png", f"{title}: {method} seed {first[0][0]}"
         )
+
+    def save_rollouts(self, ev, spec, out, source):
+        from mimicd.rollout_dataset import save_navigation_rollouts
+
+        return save_navigation_rollouts(ev, spec, out, source)
 
     def against(self, card):
         return f"EMD against {card['reference']}"

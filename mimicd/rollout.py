@@ -95,8 +95,9 @@ def rollout(
     policy: MultiAgentPolicy, env_name: str, seed: int, cfg: EnvRolloutConfig
 ) -> dict[str, np.ndarray]:
     """Run ``policy`` decentralized in ``env_name`` (swap | road) with starts and every agent's
-    noise drawn from ``seed``; returns ``trajs`` ``(E, N, T, 2)``, the ``goals`` ``(E, N, 2)``
-    and ``seconds`` (wall time of the loop)."""
+    noise drawn from ``seed``; returns ``trajs`` ``(E, N, T, 2)``, the ``goals`` ``(E, N, 2)``,
+    the ``actions`` each agent commanded ``(E, N, T - 1, D)`` and ``seconds`` (wall time of the
+    loop)."""
     device = policy.device
     check_rollout_memory(policy, env_name, cfg.n_episodes)
     env = make_eval_env(env_name, seed, cfg, device)
@@ -115,9 +116,11 @@ def rollout(
     seconds = time.perf_counter() - t0
     state = (keys.AGENTS, keys.OBSERVATION, keys.STATE)
     trajs = torch.cat([out[state][:, :1], out[("next", *state)]], dim=1)  # [E, T, N, 2]
+    actions = out[keys.AGENTS, keys.ACTION]  # [E, T - 1, N, D]: what each agent commanded
     return {
         "trajs": trajs.transpose(1, 2).contiguous().cpu().numpy(),  # [E, N, T, 2]
         "goals": out["next", keys.AGENTS, keys.OBSERVATION, keys.GOAL][:, -1].cpu().numpy(),
+        "actions": actions.transpose(1, 2).contiguous().cpu().numpy(),  # [E, N, T - 1, D]
         "seconds": np.array(seconds),
     }
 

@@ -8,6 +8,9 @@
         --execution.n_action_steps 5 --execution.plan_bound 0.1
     # plan on a GPU where there is one (swap, road; the lift's episodes run on CPU workers)
     uv run python recipes/evaluate.py --checkpoint RUN --device auto
+    # also keep the rollouts as a LeRobot dataset (the training data's spec; swap and road):
+    # inspect, replay, merge or push it like demonstrations
+    uv run python recipes/evaluate.py --checkpoint RUN --seeds 0 --save_rollouts outputs/rollouts
     # stored rollouts (e.g. the official ones): every <method>_seed<s> array of the file
     uv run python recipes/evaluate.py --env swap \
         --trajectories $MIMICD_REFERENCE/swap_sampled.npz --methods ours,vanillaCTDE,bc,magail
@@ -74,13 +77,39 @@ def main(cfg: EvaluateConfig) -> Path:
     if cfg.checkpoint is None:
         return score_trajectories(cfg, t0)
     env = policy_env(cfg.checkpoint, cfg.env)
+    check_rollouts_folder(cfg.save_rollouts, env)  # before anything runs
     name = Path(cfg.checkpoint).name
     out = Path(cfg.out or f"outputs/eval/{name}")
     ev = evaluator(env).evaluate(cfg, execution, out, world=world)
     if ev is None:  # another rank: rank 0 writes the results
         return out
     text = save_evaluation(out, ev, name)
+    if cfg.save_rollouts is not None:
+        save_rollouts(cfg, env, ev)
     return report(cfg, ev, execution, out, text, t0)
+
+
+def check_rollouts_folder(folder: str | None, env: str) -> None:
+    """``--save_rollouts``: a new folder, for an environment whose rollouts can be saved."""
+    from mimicd.evaluation import evaluator
+
+    if folder is None:
+        return
+    if not evaluator(env).saves_rollouts:
+        raise ValueError(f"--save_rollouts: the {env}'s rollouts are not saved as a dataset yet")
+    if Path(folder).exists():
+        raise FileExistsError(f"--save_rollouts {folder} already exists; choose a new folder")
+
+
+def save_rollouts(cfg: EvaluateConfig, env: str, ev) -> None:
+    """Write the rollouts of ``ev`` as a dataset of the policy's training data's spec."""
+    from mimicd.data import DatasetSpec
+    from mimicd.evaluation import evaluator
+    from mimicd.sources import read_run, resolve_checkpoint
+
+    spec = DatasetSpec.from_json(read_run(resolve_checkpoint(cfg.checkpoint))[1]["spec"])
+    path = evaluator(env).save_rollouts(ev, spec, Path(cfg.save_rollouts), cfg.checkpoint)
+    print(f"rollouts: {path} (a LeRobot dataset; mimicd-inspect --dataset {path})")
 
 
 def score_trajectories(cfg: EvaluateConfig, t0: float) -> Path:

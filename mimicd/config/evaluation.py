@@ -126,6 +126,9 @@ class EvaluateConfig:
     # write the results, settings and the command into the model card of the pretrained-policy
     # folder --checkpoint names (its README.md and Hub model-index metadata)
     card: bool = False
+    # also write the rollouts as a LeRobot dataset here (a new folder; swap and road), with the
+    # spec of the policy's training data: inspect, replay, merge or push it like demos
+    save_rollouts: str | None = None
     rollout: EnvRolloutConfig = field(default_factory=EnvRolloutConfig)
     lift: LiftEvalConfig = field(default_factory=LiftEvalConfig)  # --env lift only
     # Diffusion execution settings. Each one given replaces the run's; the others stay as the
@@ -145,6 +148,8 @@ class EvaluateConfig:
             raise ValueError(
                 "--card true writes into a pretrained-policy folder: give --checkpoint"
             )
+        if self.save_rollouts is not None and self.checkpoint is None:
+            raise ValueError("--save_rollouts writes a policy's rollouts: give --checkpoint")
         parse_seeds(self.seeds)
 
 
