@@ -9,6 +9,10 @@ dataset, or drive one agent beside trained decentralized policies.
     # a person drives agent_0, the shipped policy drives agent_1 from its own observation
     uv run python recipes/teleop.py --env swap --policy models/swap_mimicd --human agent_0 \
         --out outputs/human_beside_policy
+    # two people at once, a device each: agent_0 on the arrows, agent_1 on w/a/s/d (or a
+    # SpaceMouse: agent_1=spacemouse), recorded into the same episodes
+    uv run python recipes/teleop.py --env swap --devices agent_0=keyboard,agent_1=wasd \
+        --out outputs/teleop_two
     # no desktop: a virtual X server (the keys then come from xdotool, as in the tests)
     xvfb-run -a uv run python recipes/teleop.py --env swap --out outputs/teleop_swap
 
@@ -16,7 +20,9 @@ Keys (printed at the start): Enter starts recording and, pressed again, saves th
 discards it; n draws a new scene; m picks the task (mode) of the episode; = switches the driven
 agent; c couples the two arms (lift: both follow the pot's frame); space closes / opens the
 gripper; Esc quits. Motion: the arrows (and, for the arms, "." / ";" down / up, e-r, y-h, o-p
-to rotate) move the driven agent for as long as they are held.
+to rotate) move the driven agent for as long as they are held. With ``--devices`` each agent
+has its own device and all move at once; the second key set (``wasd``) is w/a/s/d (and, for
+an arm, q / z down / up, g its gripper).
 
 The planar tasks show a live plot, the lift the MuJoCo viewer (``--view false``: none; the
 keyboard listener hears the keys in any window). Every saved episode is scored
@@ -37,6 +43,9 @@ class TeleopConfig:
     env: str = "swap"  # swap | road | lift
     out: Path = Path("outputs/teleop")  # the dataset folder (new, or existing with --resume)
     device: str = "keyboard"  # keyboard | spacemouse (needs `uv sync --extra spacemouse`)
+    # one device per agent, all driven at once, e.g. agent_0=keyboard,agent_1=wasd: keyboard
+    # (the arrow keys ...), wasd (a second key set on the same keyboard) or spacemouse
+    devices: str | None = None
     resume: bool = False  # add episodes to the dataset at --out
     seed: int = 0  # base seed of the scenes: episode i, scene r is episode_seed(seed, i, r)
     policy: str | None = None  # a trained run, pretrained folder or Hub id: drives all but --human
@@ -56,6 +65,10 @@ class TeleopConfig:
             raise ValueError(f"--env must be one of {ENVS}, got {self.env!r}")
         if self.device not in ("keyboard", "spacemouse"):
             raise ValueError(f"--device must be keyboard or spacemouse, got {self.device!r}")
+        if self.devices is not None:
+            self.device_map()  # a clear error now for a malformed list
+            if self.device != "keyboard" or self.policy is not None:
+                raise ValueError("--devices gives every agent its device: no --device, --policy")
         if (self.policy is None) != (self.human is None):
             raise ValueError("--policy and --human go together: the person drives --human")
         if self.camera is not None and self.env != "lift":
@@ -64,6 +77,21 @@ class TeleopConfig:
             raise ValueError(f"--max_episodes must be >= 1, got {self.max_episodes}")
         if self.steps is not None and self.steps < 2:
             raise ValueError(f"--steps must be >= 2, got {self.steps}")
+
+    def device_map(self) -> dict[str, str] | None:
+        """``--devices`` as agent name -> device kind (None without it)."""
+        if self.devices is None:
+            return None
+        pairs = [p.partition("=") for p in self.devices.split(",")]
+        if any(not a or not eq or not d for a, eq, d in pairs):
+            raise ValueError(
+                f"--devices {self.devices!r}: give agent=device pairs, e.g. "
+                "agent_0=keyboard,agent_1=wasd"
+            )
+        out = {a.strip(): d.strip() for a, _, d in pairs}
+        if len(out) != len(pairs):
+            raise ValueError(f"--devices {self.devices!r} names an agent twice")
+        return out
 
 
 def make_driver(cfg: TeleopConfig):
@@ -82,8 +110,8 @@ def make_driver(cfg: TeleopConfig):
 
 def main(cfg: TeleopConfig):
     from mimicd.hardware import resolve_amp
-    from mimicd.teleop.devices import keymap, make_device, require_display
-    from mimicd.teleop.session import Session, check_pairing, open_dataset
+    from mimicd.teleop.devices import keymap, make_device, make_devices, require_display
+    from mimicd.teleop.session import Session, check_devices, check_pairing, open_dataset
 
     def echo(text: str) -> None:
         print(text, flush=True)
@@ -96,9 +124,19 @@ def main(cfg: TeleopConfig):
         policy = MultiAgentPolicy.from_pretrained(cfg.policy).eval()
     driver = make_driver(cfg)
     check_pairing(driver, policy, cfg.human)  # before anything is written
-    writer = open_dataset(cfg.out, driver, cfg.device, cfg.seed, cfg.resume)
+    kinds, devices = cfg.device_map(), None
+    if kinds is not None:
+        check_devices(driver.agent_names, kinds, policy)
+    writer = open_dataset(cfg.out, driver, cfg.devices or cfg.device, cfg.seed, cfg.resume)
     try:
-        keyboard, device = make_device(cfg.device, driver.device_env, driver.motion_keys)
+        if kinds is None:
+            keyboard, device = make_device(cfg.device, driver.device_env, driver.motion_keys)
+        else:
+            index = {a: driver.agent_names.index(a) for a in kinds}
+            keyboard, made = make_devices(
+                {index[a]: k for a, k in kinds.items()}, driver.device_env, driver.motion_keys
+            )
+            device, devices = keyboard, {a: made[index[a]] for a in kinds}
     except BaseException:
         writer.close()
         raise
@@ -107,7 +145,7 @@ def main(cfg: TeleopConfig):
         from mimicd.teleop.views import LiftView, PlanarView
 
         view = LiftView(driver) if cfg.env == "lift" else PlanarView(driver)
-    echo(keymap(driver.motion_keys, coupled=driver.coupled_mode))
+    echo(keymap(driver.motion_keys, coupled=driver.coupled_mode, second=kinds is not None))
     session = Session(
         driver,
         writer,
@@ -121,6 +159,7 @@ def main(cfg: TeleopConfig):
         max_episodes=cfg.max_episodes,
         amp=resolve_amp(cfg.amp),
         echo=echo,
+        devices=devices,
     )
     try:
         summary = session.run()

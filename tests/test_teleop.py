@@ -230,6 +230,31 @@ def test_a_person_beside_a_trained_policy(display, tmp_path, trained):
         torch.testing.assert_close(a[0], ep["agents", "action"][t, 1], rtol=0, atol=1e-6)
 
 
+def test_two_devices_record_one_episode_each_driving_its_own_agent(display, tmp_path):
+    """agent_0 on the arrow keys and agent_1 on the second key set (wasd), held at the same
+    time: one two-agent episode in which each agent went where its own keys sent it."""
+    out = tmp_path / "two"
+    devices = "agent_0=keyboard,agent_1=wasd"
+    op = Operator(display, "--env", "swap", "--out", out, "--view", "false", "--devices", devices)
+    op.wait_for("ready (Enter records)")
+    op.key("Return", then="RECORDING")
+    for _ in range(3):  # a loaded machine may step less than twice: drive on, as a person would
+        op.xdotool("keydown", "Right", "keydown", "w")
+        time.sleep(1.0)
+        op.xdotool("keyup", "Right", "keyup", "w")
+        if "saved episode" in op.key("Return", then=("saved episode", "too short")):
+            break
+    op.wait_for("ready (Enter records)")
+    assert "driving agent_0 + agent_1 (a device each)" in op.quit()
+
+    (ep,) = _episodes(out)
+    first, second = ep["agents", "action"][:, 0].numpy(), ep["agents", "action"][:, 1].numpy()
+    assert first[-1, 0] - first[0, 0] > 0.5 and abs(first[-1, 1] - first[0, 1]) < 1e-4  # right
+    assert second[-1, 1] - second[0, 1] > 0.5 and abs(second[-1, 0] - second[0, 0]) < 1e-4  # up
+    card = json.loads((out / "meta/mimicd_card.json").read_text())
+    assert devices in card["provenance"]["collect"]["generator"]
+
+
 def test_teleop_says_what_is_missing(monkeypatch):
     from conftest import recipe
 
@@ -243,6 +268,16 @@ def test_teleop_says_what_is_missing(monkeypatch):
         config(policy="models/swap_mimicd")
     with pytest.raises(ValueError, match="--camera records the lift only"):
         config(env="swap", camera="frontview")
+    with pytest.raises(ValueError, match="give agent=device pairs"):
+        config(devices="agent_0:keyboard")
+    with pytest.raises(ValueError, match="names an agent twice"):
+        config(devices="agent_0=keyboard,agent_0=wasd")
+    with pytest.raises(ValueError, match="no --device, --policy"):
+        config(devices="agent_0=keyboard,agent_1=wasd", device="spacemouse")
+    from mimicd.teleop.session import check_devices
+
+    with pytest.raises(ValueError, match=r"one device to each of the task's agents"):
+        check_devices(["agent_0", "agent_1"], {"agent_0": object()}, None)
 
 
 # -- in process --------------------------------------------------------------------------------

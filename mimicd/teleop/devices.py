@@ -60,7 +60,25 @@ PLANE_MOTION_KEYS: dict[str, tuple[int, int]] = {
     "up": (1, +1),
     "down": (1, -1),
 }
-DEVICES = ("keyboard", "spacemouse")
+# A second person's keys on the same keyboard (the "wasd" device, one agent of its own): none
+# of them is a session key or one of the first set's. Translation only, and "g" toggles its
+# gripper (the lift).
+SECOND_ARM_KEYS: dict[str, tuple[int, int]] = {
+    "w": (0, -1),
+    "s": (0, +1),
+    "a": (1, -1),
+    "d": (1, +1),
+    "q": (2, -1),
+    "z": (2, +1),
+}
+SECOND_PLANE_KEYS: dict[str, tuple[int, int]] = {
+    "d": (0, +1),
+    "a": (0, -1),
+    "w": (1, +1),
+    "s": (1, -1),
+}
+SECOND_GRASP_KEY = "g"
+DEVICES = ("keyboard", "wasd", "spacemouse")
 
 
 @dataclass
@@ -192,49 +210,95 @@ def spacemouse_command(state: dict, grasp: bool | None = None) -> Command:
     return Command(translation, rotation, bool(state["grasp"]) if grasp is None else grasp)
 
 
+class SecondKeys:
+    """A second person's key set on the same keyboard (:data:`SECOND_ARM_KEYS` or
+    :data:`SECOND_PLANE_KEYS`, and :data:`SECOND_GRASP_KEY`), read from the keys the keyboard
+    holds: the device of one agent of its own (``--devices agent_1=wasd``)."""
+
+    def __init__(self, keyboard, motion_keys: dict[str, tuple[int, int]]):
+        self.keyboard, self.motion_keys = keyboard, motion_keys
+        self.grasp, self._grasp_held = False, False
+
+    def command(self) -> Command:
+        held = set(self.keyboard.held)
+        pressed = SECOND_GRASP_KEY in held
+        if pressed and not self._grasp_held:  # each press toggles the gripper
+            self.grasp = not self.grasp
+        self._grasp_held = pressed
+        return held_command(held, self.motion_keys, self.grasp)
+
+
 class SpaceMouseDevice:
     """robosuite's ``SpaceMouse`` for motion and gripper (its left button, held), beside the
-    keyboard for the session keys. Needs the ``spacemouse`` extra (hidapi) and the device."""
+    keyboard for the session keys. Needs the ``spacemouse`` extra (hidapi) and the device.
+    ``agent``: the agent it drives, where each agent has its own device (else the keyboard's
+    active one)."""
 
-    def __init__(self, env, keyboard, **kwargs):
+    def __init__(self, env, keyboard, agent: int | None = None, **kwargs):
         try:
             from robosuite.devices.spacemouse import SpaceMouse
         except ImportError as e:
             raise RuntimeError(
                 f"--device spacemouse needs hidapi: uv sync --extra spacemouse ({e})"
             ) from e
-        self.keyboard = keyboard
+        self.keyboard, self.agent = keyboard, agent
         self.device = SpaceMouse(env, **kwargs)
         self.device.start_control()
 
     def command(self) -> Command:
-        self.device.active_robot = self.keyboard.active_robot  # one active agent for both
+        active = self.keyboard.active_robot if self.agent is None else self.agent
+        self.device.active_robot = active  # one active agent for both
         return spacemouse_command(self.device.get_controller_state())
 
 
 def make_device(kind: str, env, motion_keys: dict[str, tuple[int, int]]):
     """``(keyboard, motion device)``: the keyboard always (session keys), and what moves the
     agents: the keyboard itself, or a SpaceMouse."""
-    if kind not in DEVICES:
-        raise ValueError(f"device must be one of {DEVICES}, got {kind!r}")
+    if kind not in ("keyboard", "spacemouse"):
+        raise ValueError(f"device must be keyboard or spacemouse, got {kind!r}")
     keyboard = keyboard_class()(env, motion_keys)
     if kind == "keyboard":
         return keyboard, keyboard
     return keyboard, SpaceMouseDevice(env, keyboard)
 
 
-def keymap(motion_keys: dict[str, tuple[int, int]], coupled: bool) -> str:
-    """The key map as the session prints it."""
+def make_devices(kinds: dict[int, str], env, motion_keys: dict[str, tuple[int, int]]):
+    """``(keyboard, {agent: device})``: one device per agent, all at once (``kinds``: agent
+    index -> ``keyboard`` (the first key set), ``wasd`` (the second) or ``spacemouse``)."""
+    unknown = sorted(set(kinds.values()) - set(DEVICES))
+    if unknown:
+        raise ValueError(f"devices must be among {DEVICES}, got {unknown}")
+    keyboard = keyboard_class()(env, motion_keys)
+    second = SECOND_PLANE_KEYS if motion_keys is PLANE_MOTION_KEYS else SECOND_ARM_KEYS
+    made = {"keyboard": lambda i: keyboard, "wasd": lambda i: SecondKeys(keyboard, second)}
+    made["spacemouse"] = lambda i: SpaceMouseDevice(env, keyboard, agent=i)
+    try:
+        return keyboard, {i: made[kind](i) for i, kind in kinds.items()}
+    except BaseException:
+        keyboard.close()
+        raise
+
+
+def keymap(motion_keys: dict[str, tuple[int, int]], coupled: bool, second: bool = False) -> str:
+    """The key map as the session prints it (``second``: the second key set's too)."""
     axes = ("+x", "+y", "+z", "+rx", "+ry", "+rz")
     lines = ["keys:"]
     for key, event in SESSION_KEYS.items():
         if event == "couple" and not coupled:
             continue
         lines.append(f"  {key:<7} {event.replace('_', ' ')}")
-    pairs: dict[int, list[str]] = {}
-    for key, (axis, sign) in motion_keys.items():
-        pairs.setdefault(axis, ["", ""])[0 if sign > 0 else 1] = key
-    for axis, (plus, minus) in sorted(pairs.items()):
-        name = axes[axis]
-        lines.append(f"  {plus} / {minus}  {name} / {name.replace('+', '-')} (while held)")
+    sets = [("", motion_keys)]
+    if second:
+        arms = motion_keys is not PLANE_MOTION_KEYS
+        sets.append(("wasd device: ", SECOND_ARM_KEYS if arms else SECOND_PLANE_KEYS))
+        if arms:
+            lines.append(f"  wasd device: {SECOND_GRASP_KEY} grasp")
+    for prefix, keys_ in sets:
+        pairs: dict[int, list[str]] = {}
+        for key, (axis, sign) in keys_.items():
+            pairs.setdefault(axis, ["", ""])[0 if sign > 0 else 1] = key
+        for axis, (plus, minus) in sorted(pairs.items()):
+            name = axes[axis]
+            held = f"{name} / {name.replace('+', '-')} (while held)"
+            lines.append(f"  {prefix}{plus} / {minus}  {held}")
     return "\n".join(lines)

@@ -94,6 +94,17 @@ def check_pairing(driver, policy, human: str | None) -> None:
         )
 
 
+def check_devices(names: list[str], devices: dict, policy) -> None:
+    """One device per agent: every agent of the task, none named twice, and no policy."""
+    if policy is not None:
+        raise ValueError("--devices drives every agent itself: leave out --policy and --human")
+    if sorted(devices) != sorted(names):
+        raise ValueError(
+            f"--devices names {sorted(devices)}; give one device to each of the task's agents "
+            f"{names}, e.g. {names[0]}=keyboard,{names[-1]}=wasd"
+        )
+
+
 @dataclass
 class SessionSummary:
     root: Path
@@ -116,7 +127,9 @@ class Session:
         driver: a ``PlanarDriver`` or ``LiftDriver``.
         writer: from :func:`open_dataset`.
         keyboard: the session keys (:func:`mimicd.teleop.devices.make_device`).
-        device: what moves the agents (the keyboard, or a SpaceMouse).
+        device: what moves the agents (the keyboard, or a SpaceMouse): the active one.
+        devices: instead, one device per agent, all driven at once (agent name -> device, every
+            agent; :func:`mimicd.teleop.devices.make_devices`).
         seed: the base seed of the scenes.
         policy, human: the trained policy driving every agent but ``human`` (an agent name).
         view: called with the status line after every step (a window, or None).
@@ -141,6 +154,7 @@ class Session:
         max_episodes: int | None = None,
         amp: str = "none",
         echo=print,
+        devices: dict | None = None,
     ):
         self.driver, self.writer, self.keyboard, self.device = driver, writer, keyboard, device
         self.seed, self.policy, self.view, self.realtime = seed, policy, view, realtime
@@ -150,6 +164,10 @@ class Session:
         check_pairing(driver, policy, human)
         self.human = None if human is None else names.index(human)
         self.robots = [i for i in range(len(names)) if i != self.human] if policy else []
+        self.devices = None
+        if devices is not None:
+            check_devices(names, devices, policy)
+            self.devices = {names.index(a): d for a, d in devices.items()}
         self.task = 0
         self.coupled = False
         self.state = "idle"
@@ -179,6 +197,8 @@ class Session:
         what = {"idle": "ready (Enter records)", "recording": "RECORDING", "full": "FULL"}
         drive = d.agent_names[self.active] + (" + policy" if self.policy else "")
         drive += " (coupled)" if self.coupled else ""
+        if self.devices is not None:
+            drive = " + ".join(d.agent_names[i] for i in sorted(self.devices)) + " (a device each)"
         return (
             f"episode {self.writer.num_episodes} | task: {d.tasks[self.task]} | "
             f"{what[self.state]} t={d.count}/{d.steps - 1} | driving {drive}"
@@ -204,6 +224,8 @@ class Session:
         elif event == "next_task":
             self.task = (self.task + 1) % len(self.driver.tasks)
         elif event == "couple" and self.driver.coupled_mode and self.human is None:
+            if self.devices is not None:  # each agent follows its own device
+                return True
             self.coupled = not self.coupled
         else:
             return True
@@ -228,10 +250,14 @@ class Session:
         self.new_scene()
 
     # -- the loop ---------------------------------------------------------------------------
-    def actions(self, command: Command) -> list[np.ndarray]:
+    def actions(self, command: Command | None) -> list[np.ndarray]:
         d, n = self.driver, len(self.driver.agent_names)
         out = {i: d.hold_action(i) for i in range(n)}
-        out.update(d.human_actions(self.active, command, self.coupled))
+        if self.devices is not None:  # every agent its own device, all at once
+            for i, device in sorted(self.devices.items()):
+                out.update(d.human_actions(i, device.command(), False))
+        else:
+            out.update(d.human_actions(self.active, command, self.coupled))
         if self.robots:
             with self.autocast:
                 planned = self.policy.select_agent_actions(d.observation(), self.robots)
@@ -241,7 +267,7 @@ class Session:
 
     def step(self) -> None:
         d = self.driver
-        actions = self.actions(self.device.command())
+        actions = self.actions(None if self.devices is not None else self.device.command())
         frame = d.frame()
         frame["action"] = dict(zip(d.agent_names, actions, strict=True))
         self.writer.add_frame(**frame)
