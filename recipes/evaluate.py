@@ -11,6 +11,8 @@
     # also keep the rollouts as a LeRobot dataset (the training data's spec; swap and road):
     # inspect, replay, merge or push it like demonstrations
     uv run python recipes/evaluate.py --checkpoint RUN --seeds 0 --save_rollouts outputs/rollouts
+    # and a page to look at: the tables and the trajectory plot (index.html)
+    uv run python recipes/evaluate.py --checkpoint RUN --seeds 0 --html outputs/eval_page
     # stored rollouts (e.g. the official ones): every <method>_seed<s> array of the file
     uv run python recipes/evaluate.py --env swap \
         --trajectories $MIMICD_REFERENCE/swap_sampled.npz --methods ours,vanillaCTDE,bc,magail
@@ -86,6 +88,10 @@ def main(cfg: EvaluateConfig) -> Path:
     text = save_evaluation(out, ev, name)
     if cfg.save_rollouts is not None:
         save_rollouts(cfg, env, ev)
+    if cfg.html is not None:
+        from mimicd.pages import evaluation_page
+
+        print(f"page: {evaluation_page(out, cfg.html, f'{name}: {env} evaluation')}")
     return report(cfg, ev, execution, out, text, t0)
 
 

@@ -1,6 +1,8 @@
 """Print what a mimicd dataset holds and optionally plot every demo.
 
     uv run python recipes/inspect_dataset.py --dataset outputs/official_swap --plot outputs/swap.png
+    # a page to look at in a browser: tasks, episodes, every agent's paths, the camera videos
+    uv run python recipes/inspect_dataset.py --dataset datasets/lift_expert --html outputs/lift_page
 
 Prints agents and their feature dims, episodes, frames, tasks with episode counts and the
 per-agent statistics (mean, std, min, max per dim) stored with the dataset.
@@ -23,6 +25,9 @@ class InspectConfig:
     plot: Path | None = None
     # Plot at most this many episodes (all when unset).
     max_episodes: int | None = None
+    # Also write a static page into this folder (index.html: tasks, episodes with their videos,
+    # every agent's paths; the first --max_episodes episodes, default 20).
+    html: Path | None = None
     # First complete a folder left by an interrupted writer (replays its journaled episodes;
     # this rewrites the folder). Reading alone never modifies a dataset.
     recover: bool = False
@@ -78,6 +83,10 @@ def main(cfg: InspectConfig) -> None:
             print(f"  {'/'.join(key):28s} {row:10s} {cells}")
     if cfg.plot is not None:
         print(f"plot      {plot_demos(cfg.dataset, cfg.plot, cfg.max_episodes)}")
+    if cfg.html is not None:
+        from mimicd.pages import dataset_page
+
+        print(f"page      {dataset_page(cfg.dataset, cfg.html, cfg.max_episodes or 20)}")
 
 
 if __name__ == "__main__":

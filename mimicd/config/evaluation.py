@@ -129,6 +129,8 @@ class EvaluateConfig:
     # also write the rollouts as a LeRobot dataset here (a new folder; swap and road), with the
     # spec of the policy's training data: inspect, replay, merge or push it like demos
     save_rollouts: str | None = None
+    # also write a static page of the results (index.html: the tables and the trajectory plot)
+    html: str | None = None
     rollout: EnvRolloutConfig = field(default_factory=EnvRolloutConfig)
     lift: LiftEvalConfig = field(default_factory=LiftEvalConfig)  # --env lift only
     # Diffusion execution settings. Each one given replaces the run's; the others stay as the
