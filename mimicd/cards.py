@@ -12,7 +12,12 @@ from mimicd.config import ROLLOUT_ENVS, dataset_names
 from mimicd.evaluation import evaluator
 from mimicd.hardware import precision_name
 
-LABELS = {"bc": "MLP BC", "magail": "MA-GAIL", "centralized": "Centralized diffusion"}
+LABELS = {
+    "bc": "MLP BC",
+    "magail": "MA-GAIL",
+    "centralized": "Centralized diffusion",
+    "madiff": "MADiff-style teammate modelling",
+}
 
 
 def label(run: dict) -> str:

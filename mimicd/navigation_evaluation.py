@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from mimicd import distributed
-from mimicd.config import EnvRolloutConfig, EvaluateConfig, parse_seeds
+from mimicd.config import DIFFUSION_METHODS, EnvRolloutConfig, EvaluateConfig, parse_seeds
 from mimicd.distributed import SINGLE, World
 from mimicd.envs.tasks import task_config
 from mimicd.evaluation import Evaluation, Evaluator
@@ -253,7 +253,7 @@ class NavigationEvaluator(Evaluator):
         if ev is None:  # another rank: rank 0 has the results
             return None
         ev.settings["reference"] = reference_setting(against)  # what the card records
-        if run.policy.method in ("diffusion", "centralized"):
+        if run.policy.method in DIFFUSION_METHODS:
             ev.info["execution"] = dataclasses.asdict(run.policy.diffusion.execution)
         return ev
 

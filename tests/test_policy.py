@@ -25,7 +25,7 @@ from mimicd.data import WindowSampler, compute_stats, load
 from mimicd.observation import ObservationFunction, perturb_states
 from mimicd.policy import make_policy
 
-METHODS = ["diffusion", "centralized", "bc", "magail"]
+METHODS = ["diffusion", "centralized", "madiff", "bc", "magail"]
 TINY_NO_DROPOUT = dataclasses.replace(TINY, dropout=0.0)
 GROUPS = {"edm": EDMConfig, "loss": DiffusionLossConfig, "execution": ExecutionConfig}
 
@@ -80,6 +80,7 @@ def test_joint_loss_is_the_exact_sum_of_every_agent_term(dataset, method, indepe
     terms = [k for k in out.keys() if k != "loss"]
     expected = {
         "diffusion": ["loss_agent_0", "loss_agent_1", "loss_agent_2"],
+        "madiff": ["loss_agent_0", "loss_agent_1", "loss_agent_2"],
         "bc": ["loss_agent_0", "loss_agent_1", "loss_agent_2"],
         "magail": ["loss_agent_0", "loss_agent_1", "loss_agent_2", "loss_discriminator"],
         "centralized": ["loss_joint"],
@@ -104,11 +105,10 @@ def _warm(policy, cfg, dataset, steps=3):
     return s
 
 
-@pytest.mark.parametrize("method", ["diffusion", "bc", "magail"])
+@pytest.mark.parametrize("method", ["diffusion", "madiff", "bc", "magail"])
 def test_gradients_reach_every_head_and_only_its_own(dataset, method):
-    cfg = (
-        policy_cfg(method, network=TINY_NO_DROPOUT) if method == "diffusion" else policy_cfg(method)
-    )
+    diffusion = method in ("diffusion", "madiff")
+    cfg = policy_cfg(method, network=TINY_NO_DROPOUT) if diffusion else policy_cfg(method)
     policy = build(dataset, cfg)
     s = _warm(policy, cfg, dataset)
     batch = s.sample()
@@ -219,6 +219,35 @@ def _perturb_everything_but(obs, keep_state_of: list[int]):
     out["observation", "environment_state"] -= 2.0
     out["agents", "action"] += 1.0
     return out
+
+
+@pytest.mark.parametrize("plan_frame", ["absolute", "relative"])
+def test_madiff_plans_the_team_from_its_own_observation_and_keeps_its_part(dataset, plan_frame):
+    from mimicd.policy import STATE_KEY
+
+    cfg = policy_cfg("madiff", plan_frame=plan_frame, state_noise=0.1)
+    policy = build(dataset, cfg)
+    _warm(policy, cfg, dataset, steps=5)  # a trained-looking net, not the zero init
+    obs = dataset[1][:6]
+    with torch.no_grad():
+        for i in range(3):
+            base = _plan(policy, obs, i)
+            assert base.shape == (6, 5, 2)  # its own part of the team's plan
+            unseen = _perturb_everything_but(obs, keep_state_of=[0, 1, 2])  # goals, scene
+            assert torch.equal(_plan(policy, unseen, i), base)  # bit-identical
+            mate = (i + 1) % 3  # a teammate's state is observed: the plan follows it
+            moved = _perturb_everything_but(obs, keep_state_of=[j for j in range(3) if j != mate])
+            assert not torch.equal(_plan(policy, moved, i), base)
+        state = policy._joint(obs, STATE_KEY)
+        team = policy.heads[1].sample(
+            policy.obs_fns[1](obs), state, torch.Generator().manual_seed(7)
+        )
+        assert team.shape[-1] == 6 and torch.equal(team[..., 2:4], _plan(policy, obs, 1))
+    with pytest.raises(ValueError, match=r"observation\.other_states true"):
+        build(dataset, policy_cfg("madiff", other_states=False))
+    assert not policy.needs_communication and build(
+        dataset, policy_cfg("madiff", other_states=False, inpaint_state=False)
+    )
 
 
 @pytest.mark.parametrize("plan_frame", ["absolute", "relative"])

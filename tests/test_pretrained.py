@@ -246,6 +246,7 @@ def _chunk(policy, obs):
         ("diffusion", True),
         ("diffusion", False),
         ("centralized", True),
+        ("madiff", True),
         ("bc", True),
         ("magail", True),
     ],

@@ -31,7 +31,7 @@ def swap_data():
     return read_info(SWAP).spec, data, compute_stats(data)
 
 
-@pytest.mark.parametrize("method", ["diffusion", "centralized", "bc", "magail"])
+@pytest.mark.parametrize("method", ["diffusion", "centralized", "madiff", "bc", "magail"])
 def test_rollouts_of_every_method(swap_data, method):
     spec, data, stats = swap_data
     cfg = MultiAgentPolicyConfig(

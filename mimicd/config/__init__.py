@@ -29,6 +29,7 @@ from mimicd.config.evaluation import (
 )
 from mimicd.config.hub import PullConfig, PushConfig
 from mimicd.config.policy import (
+    DIFFUSION_METHODS,
     EXECUTION_SETTINGS,
     LABELS,
     METHODS,
@@ -55,6 +56,7 @@ from mimicd.config.train import (
 
 __all__ = [
     "DIAGNOSTICS",
+    "DIFFUSION_METHODS",
     "ENVS",
     "EXECUTION_SETTINGS",
     "LABELS",

@@ -14,8 +14,11 @@ from mimicd.config.checks import choice as _choice
 from mimicd.config.checks import fraction as _fraction
 from mimicd.config.checks import positive as _positive
 
-METHODS = ("diffusion", "centralized", "bc", "magail")
-LABELS = ("mimicd", "vanilla", "bc", "magail", "centralized")  # names of methods in results
+METHODS = ("diffusion", "centralized", "madiff", "bc", "magail")
+# the methods whose settings are the diffusion group (policy.diffusion: network, edm, loss,
+# execution)
+DIFFUSION_METHODS = ("diffusion", "centralized", "madiff")
+LABELS = ("mimicd", "vanilla", "bc", "magail", "centralized", "madiff")  # names in results
 SAMPLERS = ("euler", "heun")
 PLAN_FRAMES = ("absolute", "relative")
 # Upper bounds of the network sizes a config may ask for (checked before anything is built)
@@ -248,15 +251,15 @@ class GAILConfig:
 class MultiAgentPolicyConfig:
     """Which method, what each agent observes, and each method's settings."""
 
-    method: str = "diffusion"  # diffusion (MIMIC-D / Vanilla), centralized, bc, magail
+    # diffusion (MIMIC-D / Vanilla), centralized, madiff (teammate modelling), bc, magail
+    method: str = "diffusion"
     # dataset frames per policy step: a planned action is the command that ends a block of this
     # many frames, and the environment holds it for as many control steps (the lift's
     # control_steps). 1 = the dataset's own rate (swap, road).
     frame_stride: int = 1
     observation: AgentObservationConfig = field(default_factory=AgentObservationConfig)
-    diffusion: MultiAgentDiffusionConfig = field(
-        default_factory=MultiAgentDiffusionConfig
-    )  # diffusion, centralized
+    # the settings of every method in DIFFUSION_METHODS
+    diffusion: MultiAgentDiffusionConfig = field(default_factory=MultiAgentDiffusionConfig)
     bc: BCConfig = field(default_factory=BCConfig)
     magail: GAILConfig = field(default_factory=GAILConfig)
 
@@ -266,8 +269,9 @@ class MultiAgentPolicyConfig:
 
     @property
     def settings_field(self) -> str:
-        """Name of the field that holds the method's own settings (centralized: diffusion)."""
-        return "diffusion" if self.method == "centralized" else self.method
+        """Name of the field that holds the method's own settings (centralized and madiff:
+        diffusion)."""
+        return "diffusion" if self.method in DIFFUSION_METHODS else self.method
 
     @property
     def horizon(self) -> int:
@@ -290,7 +294,7 @@ def with_execution(policy: MultiAgentPolicyConfig, execution, path) -> MultiAgen
     unknown = sorted(set(execution) - set(EXECUTION_SETTINGS))
     if unknown:
         raise ValueError(f"not execution settings: {unknown}; allowed: {EXECUTION_SETTINGS}")
-    if policy.method not in ("diffusion", "centralized"):
+    if policy.method not in DIFFUSION_METHODS:
         raise ValueError(
             f"execution settings {sorted(execution)} apply to diffusion policies; {path} holds "
             f"a {policy.label!r} policy"
