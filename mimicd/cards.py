@@ -17,6 +17,7 @@ LABELS = {
     "magail": "MA-GAIL",
     "centralized": "Centralized diffusion",
     "madiff": "MADiff-style teammate modelling",
+    "latentom": "LatentToM-style ego and consensus latents",
 }
 
 
@@ -93,6 +94,7 @@ def _training_section(config: dict) -> list[str]:
                 "communication at execution, and serves as a reference, not as a deployed policy.",
             ]
             if policy["method"] == "centralized"
+            or (policy["method"] == "latentom" and policy["latentom"]["communicate"])
             else [
                 "One policy per agent, each planning from its own local observation only",
                 "(decentralized): no agent sees another's plan or talks to it.",

@@ -25,7 +25,7 @@ from mimicd.data import WindowSampler, compute_stats, load
 from mimicd.observation import ObservationFunction, perturb_states
 from mimicd.policy import make_policy
 
-METHODS = ["diffusion", "centralized", "madiff", "bc", "magail"]
+METHODS = ["diffusion", "centralized", "madiff", "latentom", "bc", "magail"]
 TINY_NO_DROPOUT = dataclasses.replace(TINY, dropout=0.0)
 GROUPS = {"edm": EDMConfig, "loss": DiffusionLossConfig, "execution": ExecutionConfig}
 
@@ -76,11 +76,16 @@ def test_joint_loss_is_the_exact_sum_of_every_agent_term(dataset, method, indepe
     policy = build(dataset, cfg)
     s = windows(dataset, cfg.horizon)
     batch = torch.stack([s.sample() for _ in range(3)]) if independent else s.sample()
+    if method == "latentom" and independent:  # its consistency term compares the same moments
+        with pytest.raises(ValueError, match=r"--train\.batching paired"):
+            policy(batch)
+        return
     out = policy(batch, generator=torch.Generator().manual_seed(1))
     terms = [k for k in out.keys() if k != "loss"]
     expected = {
         "diffusion": ["loss_agent_0", "loss_agent_1", "loss_agent_2"],
         "madiff": ["loss_agent_0", "loss_agent_1", "loss_agent_2"],
+        "latentom": ["loss_agent_0", "loss_agent_1", "loss_agent_2", "loss_consistency"],
         "bc": ["loss_agent_0", "loss_agent_1", "loss_agent_2"],
         "magail": ["loss_agent_0", "loss_agent_1", "loss_agent_2", "loss_discriminator"],
         "centralized": ["loss_joint"],
@@ -105,9 +110,9 @@ def _warm(policy, cfg, dataset, steps=3):
     return s
 
 
-@pytest.mark.parametrize("method", ["diffusion", "madiff", "bc", "magail"])
+@pytest.mark.parametrize("method", ["diffusion", "madiff", "latentom", "bc", "magail"])
 def test_gradients_reach_every_head_and_only_its_own(dataset, method):
-    diffusion = method in ("diffusion", "madiff")
+    diffusion = method in ("diffusion", "madiff", "latentom")
     cfg = policy_cfg(method, network=TINY_NO_DROPOUT) if diffusion else policy_cfg(method)
     policy = build(dataset, cfg)
     s = _warm(policy, cfg, dataset)
@@ -248,6 +253,38 @@ def test_madiff_plans_the_team_from_its_own_observation_and_keeps_its_part(datas
     assert not policy.needs_communication and build(
         dataset, policy_cfg("madiff", other_states=False, inpaint_state=False)
     )
+
+
+def test_latentom_plans_from_its_own_latents_and_its_consensus_term_is_the_pairs_gap(dataset):
+    from mimicd.one_agent import one_agent
+
+    cfg = policy_cfg("latentom", other_states=False)  # each agent observes itself only
+    policy = build(dataset, cfg)
+    _warm(policy, cfg, dataset, steps=5)
+    obs = dataset[1][:6]
+    with torch.no_grad():
+        for i in range(3):
+            base = _plan(policy, obs, i)
+            others = _perturb_everything_but(obs, keep_state_of=[i])
+            assert torch.equal(_plan(policy, others, i), base)  # bit-identical: decentralized
+        batch = windows(dataset, cfg.horizon).sample()
+        policy.eval()
+        out = policy(batch)
+        shared = [h.encoder(policy.obs_fns[i](batch))[1] for i, h in enumerate(policy.heads)]
+        gaps = [((shared[i] - shared[j]) ** 2).mean() for i in range(3) for j in range(i)]
+        want = cfg.latentom.consistency_weight * torch.stack(gaps).mean()
+        assert torch.allclose(out["loss_consistency"], want) and out["loss_consistency"] > 0
+    assert not policy.needs_communication and one_agent(policy, 1).heads[1] is not None
+
+    talk = dataclasses.replace(cfg, latentom=dataclasses.replace(cfg.latentom, communicate=True))
+    policy = build(dataset, talk)
+    _warm(policy, talk, dataset, steps=5)
+    with torch.no_grad():  # the averaged consensus carries what the others observe
+        base = _plan(policy, obs, 0)
+        assert not torch.equal(_plan(policy, _perturb_everything_but(obs, [0]), 0), base)
+    assert policy.needs_communication and talk.label == "latentom_comm"
+    with pytest.raises(ValueError, match="needs communication"):
+        one_agent(policy, 0)
 
 
 @pytest.mark.parametrize("plan_frame", ["absolute", "relative"])

@@ -217,7 +217,7 @@ def _train(
         bc=BCConfig(hidden=(16, 16)),
         magail=GAILConfig(generator_hidden=(16,), discriminator_hidden=(16,)),
     )
-    batching = "paired" if method == "centralized" else "independent"
+    batching = "paired" if method in ("centralized", "latentom") else "independent"
     settings = dict(steps=2, batch_size=4, checkpoint_every=2, log_every=1, progress=False)
     cfg = TrainRunConfig(
         dataset=dataset or trained.dataset,
@@ -247,6 +247,7 @@ def _chunk(policy, obs):
         ("diffusion", False),
         ("centralized", True),
         ("madiff", True),
+        ("latentom", True),
         ("bc", True),
         ("magail", True),
     ],

@@ -31,7 +31,9 @@ def swap_data():
     return read_info(SWAP).spec, data, compute_stats(data)
 
 
-@pytest.mark.parametrize("method", ["diffusion", "centralized", "madiff", "bc", "magail"])
+@pytest.mark.parametrize(
+    "method", ["diffusion", "centralized", "madiff", "latentom", "bc", "magail"]
+)
 def test_rollouts_of_every_method(swap_data, method):
     spec, data, stats = swap_data
     cfg = MultiAgentPolicyConfig(

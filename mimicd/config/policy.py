@@ -14,11 +14,20 @@ from mimicd.config.checks import choice as _choice
 from mimicd.config.checks import fraction as _fraction
 from mimicd.config.checks import positive as _positive
 
-METHODS = ("diffusion", "centralized", "madiff", "bc", "magail")
+METHODS = ("diffusion", "centralized", "madiff", "latentom", "bc", "magail")
 # the methods whose settings are the diffusion group (policy.diffusion: network, edm, loss,
 # execution)
-DIFFUSION_METHODS = ("diffusion", "centralized", "madiff")
-LABELS = ("mimicd", "vanilla", "bc", "magail", "centralized", "madiff")  # names in results
+DIFFUSION_METHODS = ("diffusion", "centralized", "madiff", "latentom")
+LABELS = (  # the names of methods in results
+    "mimicd",
+    "vanilla",
+    "bc",
+    "magail",
+    "centralized",
+    "madiff",
+    "latentom",
+    "latentom_comm",
+)
 SAMPLERS = ("euler", "heun")
 PLAN_FRAMES = ("absolute", "relative")
 # Upper bounds of the network sizes a config may ask for (checked before anything is built)
@@ -218,6 +227,32 @@ class BCConfig:
 
 
 @dataclass
+class LatentToMConfig:
+    """The LatentToM-style method's own settings (its denoiser is the diffusion group's): each
+    agent encodes its observation into an ego and a consensus latent, and training keeps the
+    agents' consensus latents consistent (``mimicd.baselines.latentom``)."""
+
+    hidden: tuple[int, ...] = (128,)  # the observation encoder's hidden widths
+    ego_width: int = 32
+    consensus_width: int = 16
+    consistency_weight: float = 0.1  # weight of the consensus consistency term in the loss
+    # at execution, average the agents' consensus latents (needs communication: a reference,
+    # like the centralized one); off: each agent plans from its own latents only
+    communicate: bool = False
+
+    def __post_init__(self):
+        _positive(self, "ego_width", "consensus_width", most=MAX_WIDTH)
+        if not self.hidden or min(self.hidden) < 1 or max(self.hidden) > MAX_WIDTH:
+            raise ValueError(
+                f"LatentToMConfig.hidden must be widths in [1, {MAX_WIDTH}], got {self.hidden}"
+            )
+        if self.consistency_weight < 0:
+            raise ValueError(
+                f"LatentToMConfig.consistency_weight must be >= 0, got {self.consistency_weight}"
+            )
+
+
+@dataclass
 class GAILConfig:
     """MA-GAIL as the paper trains it: a conditional GAN on expert (observation, action) pairs,
     one generator per agent and one discriminator shared by all agents, one summed loss."""
@@ -262,6 +297,7 @@ class MultiAgentPolicyConfig:
     diffusion: MultiAgentDiffusionConfig = field(default_factory=MultiAgentDiffusionConfig)
     bc: BCConfig = field(default_factory=BCConfig)
     magail: GAILConfig = field(default_factory=GAILConfig)
+    latentom: LatentToMConfig = field(default_factory=LatentToMConfig)  # with diffusion's
 
     def __post_init__(self):
         _choice(self, "method", METHODS)
@@ -284,6 +320,8 @@ class MultiAgentPolicyConfig:
         policy is MIMIC-D when its agents observe the others, Vanilla when they do not."""
         if self.method == "diffusion":
             return "mimicd" if self.observation.other_states else "vanilla"
+        if self.method == "latentom" and self.latentom.communicate:
+            return "latentom_comm"
         return self.method
 
 
