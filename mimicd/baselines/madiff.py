@@ -23,33 +23,20 @@ Choices the paper leaves open, made to fit mimicd:
 from __future__ import annotations
 
 import torch
-from torch import nn
 
 from mimicd import keys
-from mimicd.config import MultiAgentDiffusionConfig, MultiAgentPolicyConfig
-from mimicd.diffusion import DiffusionHead, diffusion_heads, plan_bound
-from mimicd.observation import ObservationFunction, agent_entry, perturb_states
-from mimicd.policy import STATE_KEY, AgentInputs, MultiAgentPolicy
-from mimicd.replanning import PlanBound
+from mimicd.config import MultiAgentPolicyConfig
+from mimicd.diffusion import MultiAgentDiffusionPolicy, diffusion_heads, plan_bound
+from mimicd.observation import agent_entry, perturb_states
+from mimicd.policy import STATE_KEY, AgentInputs
 
 
-class TeammateDiffusionPolicy(MultiAgentPolicy):
+class TeammateDiffusionPolicy(MultiAgentDiffusionPolicy):
     """One joint-plan :class:`~mimicd.diffusion.DiffusionHead` per agent, each conditioned on
-    that agent's own observation (method ``madiff``)."""
+    that agent's own observation (method ``madiff``): MIMIC-D's policy with heads whose plans
+    cover the team."""
 
-    def __init__(
-        self,
-        cfg: MultiAgentDiffusionConfig,
-        agents: list[str],
-        obs_fns: list[ObservationFunction],
-        heads: list[DiffusionHead],
-        action_dims: list[int],
-        bounds: list[PlanBound | None] | None = None,
-    ):
-        super().__init__(agents, obs_fns, cfg.n_action_steps, bounds)
-        self.cfg = cfg
-        self.heads = nn.ModuleList(heads)
-        self.action_dims = list(action_dims)
+    action_dims: list[int]  # each agent's slice of the team's plan (set by build)
 
     @classmethod
     def build(cls, cfg: MultiAgentPolicyConfig, spec, stats, inputs: AgentInputs, data, measure):
@@ -64,8 +51,9 @@ class TeammateDiffusionPolicy(MultiAgentPolicy):
         team = [p for a in inputs.actions for p in a]  # every agent's actions: one joint plan
         heads = [build(norm, team) for norm in inputs.obs_norms]
         bounds = [plan_bound(dc, stats, inputs.agents, a) for a in inputs.actions]
-        dims = [len(a.action_names) for a in spec.agents]
-        return cls(dc, inputs.agents, inputs.obs_fns, heads, dims, bounds)
+        policy = cls(dc, inputs.agents, inputs.obs_fns, heads, bounds)
+        policy.action_dims = [len(a.action_names) for a in spec.agents]
+        return policy
 
     def _joint(self, td, key) -> torch.Tensor:
         return torch.cat(
