@@ -218,23 +218,30 @@ def test_ctrl_c_stops_after_the_step_in_progress_and_saves_it_and_stopped_time_i
     args += ["--train.checkpoint_every=1000000", "--train.progress=false", "--train.compile=false"]
     env = {**os.environ, "HF_HUB_OFFLINE": "1"}
     proc = subprocess.Popen(args, cwd=REPO, env=env, stdout=subprocess.PIPE, text=True)
-    metrics = out / "metrics.jsonl"
-    deadline = time.monotonic() + 120
-    while not (metrics.exists() and metrics.read_text().strip()) and time.monotonic() < deadline:
-        time.sleep(0.2)
-    while len(metrics.read_text().splitlines()) < 4 and time.monotonic() < deadline:
-        time.sleep(0.2)  # past the first, slow steps
-    # stopped for 3 s (kill -STOP; Ctrl-Z's SIGTSTP stops alike, but the kernel discards it in
-    # an orphaned process group, as a test run detached from its shell can be), then continued
-    # (SIGCONT, as fg does): the 3 s are suspended, not training time
-    proc.send_signal(signal.SIGSTOP)
-    time.sleep(3)
-    proc.send_signal(signal.SIGCONT)
-    seen = len(metrics.read_text().splitlines())
-    while len(metrics.read_text().splitlines()) < seen + 3 and time.monotonic() < deadline:
-        time.sleep(0.2)
-    proc.send_signal(signal.SIGINT)
-    stdout, _ = proc.communicate(timeout=120)
+    try:
+        metrics = out / "metrics.jsonl"
+        deadline = time.monotonic() + 120
+        while (
+            not (metrics.exists() and metrics.read_text().strip()) and time.monotonic() < deadline
+        ):
+            time.sleep(0.2)
+        while len(metrics.read_text().splitlines()) < 4 and time.monotonic() < deadline:
+            time.sleep(0.2)  # past the first, slow steps
+        # stopped for 3 s (kill -STOP; Ctrl-Z's SIGTSTP stops alike, but the kernel discards it in
+        # an orphaned process group, as a test run detached from its shell can be), then continued
+        # (SIGCONT, as fg does): the 3 s are suspended, not training time
+        proc.send_signal(signal.SIGSTOP)
+        time.sleep(3)
+        proc.send_signal(signal.SIGCONT)
+        seen = len(metrics.read_text().splitlines())
+        while len(metrics.read_text().splitlines()) < seen + 3 and time.monotonic() < deadline:
+            time.sleep(0.2)
+        proc.send_signal(signal.SIGINT)
+        stdout, _ = proc.communicate(timeout=120)
+    finally:  # a failed or timed-out test leaves no 1,000,000-step training behind
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
     records = [json.loads(x) for x in metrics.read_text().splitlines()]
     suspended = [r for r in records if "suspended_s" in r]
     rates = sorted(r["steps_per_s"] for r in records[1:-1])  # whole windows past the first
