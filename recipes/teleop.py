@@ -108,9 +108,24 @@ def make_driver(cfg: TeleopConfig):
     return PlanarDriver(cfg.env, 1.0 if cfg.speed is None else cfg.speed, cfg.steps)
 
 
+def open_devices(cfg: TeleopConfig, driver, kinds: dict[str, str] | None):
+    """``(keyboard, device, devices)``: the keyboard (session keys) and what moves the agents,
+    the active one's device, or with ``--devices`` one device per agent name."""
+    from mimicd.teleop.devices import make_device, make_devices
+
+    if kinds is None:
+        keyboard, device = make_device(cfg.device, driver.device_env, driver.motion_keys)
+        return keyboard, device, None
+    index = {a: driver.agent_names.index(a) for a in kinds}
+    keyboard, made = make_devices(
+        {index[a]: k for a, k in kinds.items()}, driver.device_env, driver.motion_keys
+    )
+    return keyboard, keyboard, {a: made[index[a]] for a in kinds}
+
+
 def main(cfg: TeleopConfig):
     from mimicd.hardware import resolve_amp
-    from mimicd.teleop.devices import keymap, make_device, make_devices, require_display
+    from mimicd.teleop.devices import keymap, require_display
     from mimicd.teleop.session import Session, check_devices, check_pairing, open_dataset
 
     def echo(text: str) -> None:
@@ -124,19 +139,12 @@ def main(cfg: TeleopConfig):
         policy = MultiAgentPolicy.from_pretrained(cfg.policy).eval()
     driver = make_driver(cfg)
     check_pairing(driver, policy, cfg.human)  # before anything is written
-    kinds, devices = cfg.device_map(), None
+    kinds = cfg.device_map()
     if kinds is not None:
         check_devices(driver.agent_names, kinds, policy)
     writer = open_dataset(cfg.out, driver, cfg.devices or cfg.device, cfg.seed, cfg.resume)
     try:
-        if kinds is None:
-            keyboard, device = make_device(cfg.device, driver.device_env, driver.motion_keys)
-        else:
-            index = {a: driver.agent_names.index(a) for a in kinds}
-            keyboard, made = make_devices(
-                {index[a]: k for a, k in kinds.items()}, driver.device_env, driver.motion_keys
-            )
-            device, devices = keyboard, {a: made[index[a]] for a in kinds}
+        keyboard, device, devices = open_devices(cfg, driver, kinds)
     except BaseException:
         writer.close()
         raise
