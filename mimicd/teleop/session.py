@@ -39,7 +39,6 @@ from mimicd.data.provenance import (
 )
 from mimicd.data.writer import MultiAgentDatasetWriter
 from mimicd.hardware import autocast
-from mimicd.teleop.devices import Command
 
 
 def open_dataset(out: Path, driver, device: str, seed: int, resume: bool):
@@ -250,14 +249,14 @@ class Session:
         self.new_scene()
 
     # -- the loop ---------------------------------------------------------------------------
-    def actions(self, command: Command | None) -> list[np.ndarray]:
+    def actions(self) -> list[np.ndarray]:
         d, n = self.driver, len(self.driver.agent_names)
         out = {i: d.hold_action(i) for i in range(n)}
-        if self.devices is not None:  # every agent its own device, all at once
+        if self.devices is None:  # one device: the active agent (both arms, coupled)
+            out.update(d.human_actions(self.active, self.device.command(), self.coupled))
+        else:  # every agent its own device, all at once
             for i, device in sorted(self.devices.items()):
                 out.update(d.human_actions(i, device.command(), False))
-        else:
-            out.update(d.human_actions(self.active, command, self.coupled))
         if self.robots:
             with self.autocast:
                 planned = self.policy.select_agent_actions(d.observation(), self.robots)
@@ -267,7 +266,7 @@ class Session:
 
     def step(self) -> None:
         d = self.driver
-        actions = self.actions(None if self.devices is not None else self.device.command())
+        actions = self.actions()
         frame = d.frame()
         frame["action"] = dict(zip(d.agent_names, actions, strict=True))
         self.writer.add_frame(**frame)
