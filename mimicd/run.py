@@ -181,9 +181,10 @@ def make_dataset(cfg: TrainRunConfig) -> TrainingData:
         info, frames = read_info(roots[0]), load(roots[0])
     else:
         info, frames, sources = load_union(roots)
-        shares = cfg.weights or [s["frames"] for s in sources]
+        given = cfg.weights  # None: every window of the union as likely (shares by size)
+        shares = given or [s["frames"] for s in sources]
         sources = [s | {"weight": w} for s, w in zip(sources, shares, strict=True)]
-        weights = dataset_weights(sources, shares) if cfg.weights else None
+        weights = None if given is None else dataset_weights(sources, shares)
     root = info.root
     init, stats = None, None
     if cfg.init_from and cfg.resume:  # a resumed fine-tune keeps the statistics it started from
