@@ -18,6 +18,7 @@ from mimicd.data import AgentSpec, DatasetSpec, MultiAgentDatasetWriter, load
 from mimicd.hardware import busy_warning, describe
 from mimicd.policy import make_policy
 from mimicd.run import TrainingData, make_trainer
+from mimicd.runtime import Runtime
 from mimicd.trainer import Trainer
 
 
@@ -61,7 +62,7 @@ def paper_trainer(
     )
     policy = make_policy(cfg.policy, spec, stats, data, seed=0)
     training = TrainingData(out, spec, data, stats, num_episodes=100)
-    return make_trainer(cfg, policy, training, out, echo=lambda _: None)
+    return make_trainer(cfg, policy, training, out, Runtime.for_training(cfg.train), lambda _: None)
 
 
 def interleaved(fns: dict, repeats: int, warmup: int = 3) -> dict[str, float]:

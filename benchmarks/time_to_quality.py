@@ -57,13 +57,15 @@ def train_for(
     from mimicd.export import export
     from mimicd.policy import make_policy
     from mimicd.run import make_dataset, make_trainer, prepare_output
+    from mimicd.runtime import Runtime
 
     cfg = run_config(preset, out / "run", seed, extra)
     prepare_output(cfg)
     data = make_dataset(cfg)
     policy = make_policy(cfg.policy, data.spec, data.stats, data.frames, seed=cfg.train.seed)
     t0 = time.perf_counter()  # from here on, what a user waits for
-    trainer = make_trainer(cfg, policy, data, out / "run", echo=lambda _: None)
+    runtime = Runtime.for_training(cfg.train)
+    trainer = make_trainer(cfg, policy, data, out / "run", runtime, echo=lambda _: None)
     snapshots, rate = [], None
     for mark in marks_s:
         while trainer.step < cfg.train.steps:

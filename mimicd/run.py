@@ -4,14 +4,15 @@ loading a trained policy back.
 A run trains in this order (TorchRL sota-script style), which :func:`build_trainer` does and
 :func:`train` finishes::
 
+    runtime = Runtime.for_training(cfg.train)  # device, processes, threads, precision: once
     out = prepare_output(cfg)              # the run folder; refuses to mix runs
     data = make_dataset(cfg)               # frames, spec and normalisation statistics
     policy = make_policy(cfg.policy, data.spec, data.stats, data.frames, seed=cfg.train.seed)
-    trainer = make_trainer(cfg, policy, data, out)   # restores a resumed or fine-tuned run
+    trainer = make_trainer(cfg, policy, data, out, runtime)  # restores a resumed or fine-tuned run
     trainer.train()
 
 A run folder (``TrainRunConfig.output_dir``) holds ``config.json`` (the resolved run config),
-``config.yaml`` (written by the train recipe, reusable as ``--config_path``), ``metrics.jsonl``
+``config.yaml`` (the run config as given, reusable as ``--config_path``), ``metrics.jsonl``
 and ``checkpoints/`` (:mod:`mimicd.checkpoint`).
 """
 
@@ -22,6 +23,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+import draccus
 import torch
 from tensordict import TensorDict
 
@@ -74,9 +76,10 @@ def output_dir(cfg: TrainRunConfig) -> Path:
 
 
 def prepare_output(cfg: TrainRunConfig) -> Path:
-    """The run folder, created; refuses to mix runs: a used folder needs ``resume``, and then
-    the same dataset and policy settings (:func:`resume_differences` names those that differ;
-    ``recipes/train.py`` holds the training settings to the run's too)."""
+    """The run folder, created, with the run's ``config.yaml`` (reusable as ``--config_path``);
+    refuses to mix runs: a used folder needs ``resume``, and then the same dataset and policy
+    settings (:func:`resume_differences` names those that differ; ``recipes/train.py`` holds
+    the training settings to the run's too)."""
     out = output_dir(cfg)
     saved = out / "config.json"
     if not saved.exists():
@@ -94,6 +97,9 @@ def prepare_output(cfg: TrainRunConfig) -> Path:
             f"--output_dir {out}"
         )
     out.mkdir(parents=True, exist_ok=True)
+    if not cfg.resume:  # a resumed run keeps the config.yaml it was started with
+        with open(out / "config.yaml", "w") as f:
+            draccus.dump(cfg, f)
     return out
 
 
@@ -199,15 +205,14 @@ def make_dataset(cfg: TrainRunConfig) -> TrainingData:
     )
 
 
-def build_trainer(
-    cfg: TrainRunConfig, runtime: Runtime | None = None, echo: Callable[[str], None] = print
-) -> Trainer:
+def build_trainer(cfg: TrainRunConfig, echo: Callable[[str], None] = print) -> Trainer:
     """The trainer of the run ``cfg``, ready to train: its folder (checked and created by the
     first process under torchrun, :func:`prepare_output`, which also imports or downloads the
     dataset once before the others read it), its data, its freshly initialised policy (seeded
     by ``train.seed``) and the trainer, restored on ``resume`` or from ``init_from``.
-    ``runtime``: the recipe's, resolved from ``cfg.train`` when not given."""
-    runtime = runtime or Runtime.for_training(cfg.train)
+    Where and how it runs (:class:`~mimicd.runtime.Runtime`: device, processes, threads,
+    precision, compilation) is resolved here, once, and handed down."""
+    runtime = Runtime.for_training(cfg.train)
 
     def prepare():
         prepare_output(cfg)
@@ -217,15 +222,13 @@ def build_trainer(
     distributed.on_main_first(prepare, runtime.world)
     data = make_dataset(cfg)
     policy = make_policy(cfg.policy, data.spec, data.stats, data.frames, seed=cfg.train.seed)
-    return make_trainer(cfg, policy, data, output_dir(cfg), echo, runtime)
+    return make_trainer(cfg, policy, data, output_dir(cfg), runtime, echo)
 
 
-def train(
-    cfg: TrainRunConfig, runtime: Runtime | None = None, echo: Callable[[str], None] = print
-) -> Trainer:
+def train(cfg: TrainRunConfig, echo: Callable[[str], None] = print) -> Trainer:
     """Train the run ``cfg`` (:func:`build_trainer`) to its last step, or until a Ctrl-C or
     SIGTERM (then ``trainer.stopped_by`` names it and the step reached is saved)."""
-    trainer = build_trainer(cfg, runtime, echo)
+    trainer = build_trainer(cfg, echo)
     trainer.train()
     return trainer
 
@@ -235,14 +238,13 @@ def make_trainer(
     policy: MultiAgentPolicy,
     data: TrainingData,
     out: Path,
+    runtime: Runtime,
     echo: Callable[[str], None] = print,
-    runtime: Runtime | None = None,
 ) -> Trainer:
     """The joint trainer of ``policy`` on ``data``, checkpointing into ``out/checkpoints``;
     restored from the run's newest checkpoint on ``resume``, or from the weights of
-    ``init_from``. ``runtime``: the recipe's, resolved from ``cfg.train`` when not given."""
+    ``init_from``. ``runtime``: where and how it runs (``Runtime.for_training(cfg.train)``)."""
     n_params = sum(p.numel() for p in policy.parameters())
-    runtime = runtime or Runtime.for_training(cfg.train)
     # under torchrun: each rank its share of the global batch, from its own generator
     world = runtime.world
     if not world.main:
@@ -275,7 +277,7 @@ def make_trainer(
         record_lineage(out, data.init_from)
     # what save_pretrained writes; the trainer advances it at every checkpoint
     policy.origin = run_origin(run_config, checkpointer.dataset, 0, out)
-    trainer = Trainer(policy, sampler, cfg.train, checkpointer, cfg.wandb, runtime)
+    trainer = Trainer(policy, sampler, cfg.train, checkpointer, runtime, cfg.wandb)
     if cfg.resume:
         echo(f"resumed from {trainer.resume()} (step {trainer.step})")
     elif data.init_from is not None:

@@ -149,11 +149,11 @@ class Trainer:
     The run folder is the checkpointer's (``config.json``, ``metrics.jsonl`` and
     ``checkpoints/`` inside it). ``wandb_cfg``: optional Weights & Biases logging.
 
-    ``runtime`` (:class:`~mimicd.runtime.Runtime`) is where and how it runs, resolved from
-    ``cfg`` when not given. Under ``torchrun`` (its ``world``, :mod:`mimicd.distributed`) each
-    rank trains on its own ``sampler`` (its share of the global batch, its own generator)
-    through one DistributedDataParallel module over all heads; rank 0 alone writes the
-    folder, and a checkpoint holds every rank's generators.
+    ``runtime`` (:class:`~mimicd.runtime.Runtime`) is where and how it runs, resolved once by
+    the builder (the trainer applies it: threads, device, compilation). Under ``torchrun`` (its
+    ``world``, :mod:`mimicd.distributed`) each rank trains on its own ``sampler`` (its share
+    of the global batch, its own generator) through one DistributedDataParallel module over
+    all heads; rank 0 alone writes the folder, and a checkpoint holds every rank's generators.
     """
 
     def __init__(
@@ -162,10 +162,9 @@ class Trainer:
         sampler: WindowSampler,
         cfg: TrainConfig,
         checkpointer: Checkpointer,
+        runtime: Runtime,
         wandb_cfg: WandbConfig | None = None,
-        runtime: Runtime | None = None,
     ):
-        runtime = runtime or Runtime.for_training(cfg)
         self.cfg, self.checkpointer, self.world = cfg, checkpointer, runtime.world
         self.out = checkpointer.run_dir
         self.stopped_by: str | None = None  # the signal that ended the last train(), if any

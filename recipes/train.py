@@ -39,16 +39,6 @@ from mimicd.config import TrainRunConfig
 # and a bad flag answer at once.
 
 
-def write_config(cfg: TrainRunConfig) -> None:
-    """The run's ``config.yaml`` (reusable as ``--config_path``); a resumed run keeps the one
-    it was started with."""
-    from mimicd.run import output_dir
-
-    if not cfg.resume:
-        with open(output_dir(cfg) / "config.yaml", "w") as f:
-            draccus.dump(cfg, f)
-
-
 def check_resume(cfg: TrainRunConfig) -> None:
     """A resumed run continues the saved one: every setting but how it runs must be the run's."""
     from mimicd.run import output_dir, resume_differences
@@ -64,17 +54,12 @@ def check_resume(cfg: TrainRunConfig) -> None:
 
 
 def main(cfg: TrainRunConfig):
-    from mimicd.run import build_trainer, output_dir
-    from mimicd.runtime import Runtime
+    from mimicd.run import output_dir, train
 
     check_resume(cfg)
-    runtime = Runtime.for_training(cfg.train)  # device, world, threads, precision: once
     # under torchrun: rank 0 checks and creates the run folder (and imports or downloads the
     # dataset), the others wait for it
-    trainer = build_trainer(cfg, runtime)
-    if runtime.world.main:
-        write_config(cfg)
-    trainer.train()
+    trainer = train(cfg)
     if trainer.stopped_by:  # Ctrl-C or SIGTERM: the step reached is saved
         sys.exit(130 if trainer.stopped_by == "SIGINT" else 143)
     return output_dir(cfg)

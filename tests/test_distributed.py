@@ -16,6 +16,7 @@ from conftest import REPO, make_spec, write_dataset
 
 from mimicd import distributed
 from mimicd.config import BCConfig, MultiAgentPolicyConfig, TrainConfig, TrainRunConfig
+from mimicd.runtime import Runtime
 
 STEPS, BATCH = 5, 8
 STEPS_KILLED = 150
@@ -49,7 +50,8 @@ def _trainer(cfg: TrainRunConfig, world: distributed.World = distributed.SINGLE)
     distributed.on_main_first(lambda: run.prepare_output(cfg), world)
     data = run.make_dataset(cfg)
     policy = run.make_policy(cfg.policy, data.spec, data.stats, data.frames, seed=0)
-    return run.make_trainer(cfg, policy, data, run.output_dir(cfg), echo=lambda _: None)
+    runtime = Runtime.for_training(cfg.train)
+    return run.make_trainer(cfg, policy, data, run.output_dir(cfg), runtime, echo=lambda _: None)
 
 
 def _fixed_windows(seed: int = 3) -> torch.Tensor:

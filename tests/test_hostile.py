@@ -92,9 +92,7 @@ def test_a_checkpoint_with_a_pickled_payload_never_runs_it(trained, tmp_path):
 
 def resume(cfg: TrainRunConfig, folder: Path) -> None:
     cfg = TrainRunConfig(**{**cfg.__dict__, "output_dir": str(folder), "resume": True})
-    data = run.make_dataset(cfg)
-    policy = run.make_policy(cfg.policy, data.spec, data.stats, data.frames, seed=0)
-    run.make_trainer(cfg, policy, data, folder, echo=lambda _: None)
+    run.build_trainer(cfg, echo=lambda _: None)
 
 
 def evaluate(folder: Path, tmp: Path) -> None:

@@ -126,9 +126,7 @@ def test_init_from_a_folder_starts_from_its_weights_with_a_fresh_optimizer(
         trained, output_dir=str(tmp_path / "ft"), init_from=str(exported), resume=False
     )
     cfg.train = dataclasses.replace(cfg.train, steps=2)
-    data = run.make_dataset(cfg)
-    policy = run.make_policy(cfg.policy, data.spec, data.stats, data.frames, seed=5)
-    trainer = run.make_trainer(cfg, policy, data, run.prepare_output(cfg), echo=lambda _: None)
+    trainer = run.build_trainer(cfg, echo=lambda _: None)
     want = run.load_policy(exported)[0].state_dict()
     for module in (trainer.policy, trainer.ema.module):
         assert all(torch.equal(v, want[k]) for k, v in module.state_dict().items())
@@ -227,10 +225,7 @@ def _train(
         init_from=init_from,
         resume=resume,
     )
-    data = run.make_dataset(cfg)
-    model = run.make_policy(cfg.policy, data.spec, data.stats, data.frames, seed=1)
-    trainer = run.make_trainer(cfg, model, data, run.prepare_output(cfg), echo=lambda _: None)
-    trainer.train()
+    trainer = run.train(cfg, echo=lambda _: None)
     return cfg, trainer
 
 

@@ -124,9 +124,7 @@ def test_train_smoke_preset_resume_and_errors(tmp_path, capsys):
     # resume in process, with the config the recipe saved
     saved = from_dict(TrainRunConfig, __import__("json").loads((out / "config.json").read_text()))
     saved.resume, saved.train.steps, lines = True, 25, []
-    data = runs.make_dataset(saved)
-    policy = runs.make_policy(saved.policy, data.spec, data.stats, data.frames, seed=0)
-    trainer = runs.make_trainer(saved, policy, data, runs.prepare_output(saved), lines.append)
+    trainer = runs.build_trainer(saved, echo=lines.append)
     assert any("resumed from" in x and "(step 20)" in x for x in lines)
     trainer.train()
     assert trainer.step == 25
@@ -255,9 +253,7 @@ def test_ctrl_c_stops_after_the_step_in_progress_and_saves_it_and_stopped_time_i
     assert json.loads(metrics.read_text().splitlines()[-1])["step"] == step
     saved = from_dict(TrainRunConfig, json.loads((out / "config.json").read_text()))
     saved.resume, saved.train.steps, lines = True, step + 3, []
-    data = runs.make_dataset(saved)
-    policy = runs.make_policy(saved.policy, data.spec, data.stats, data.frames, seed=0)
-    trainer = runs.make_trainer(saved, policy, data, runs.prepare_output(saved), lines.append)
+    trainer = runs.build_trainer(saved, echo=lines.append)
     assert any(f"(step {step})" in x for x in lines)
     trainer.train()
     assert trainer.step == step + 3 and trainer.stopped_by is None

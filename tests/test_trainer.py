@@ -31,6 +31,7 @@ from mimicd.config import (
 from mimicd.data import compute_stats, load
 from mimicd.policy import make_policy
 from mimicd.run import init_stats, load_policy, prepare_output, resolved
+from mimicd.runtime import Runtime
 from mimicd.signals import StopRequest, Suspensions
 from mimicd.trainer import Trainer, ema_update
 
@@ -69,15 +70,12 @@ def make_trainer(dataset, out, cfg: TrainRunConfig, wandb=None) -> Trainer:
     cfg = dataclasses.replace(cfg, wandb=wandb or WandbConfig())
     policy = make_policy(cfg.policy, spec, stats, data, seed=cfg.train.seed)
     data = run.TrainingData(root, spec, data, stats, 3)
-    return run.make_trainer(cfg, policy, data, out, echo=lambda _: None)
+    return run.make_trainer(cfg, policy, data, out, Runtime.for_training(cfg.train), lambda _: None)
 
 
 def train_run(cfg: TrainRunConfig, echo=print) -> None:
     """The train recipe's steps, in process."""
-    out = prepare_output(cfg)
-    data = run.make_dataset(cfg)
-    policy = make_policy(cfg.policy, data.spec, data.stats, data.frames, seed=cfg.train.seed)
-    run.make_trainer(cfg, policy, data, out, echo=echo).train()
+    run.train(cfg, echo=echo)
 
 
 def params(module) -> dict[str, torch.Tensor]:
