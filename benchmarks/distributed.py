@@ -66,8 +66,8 @@ def train(cfg: Config, tmp: Path) -> None:
         "--train.progress=false",
     ]
     kinds = {
-        "1 process x 2 threads": [sys.executable, *common, "--train.num_threads=2"],
-        "2 processes x 1 thread": [*TORCHRUN, *common, "--train.num_threads=1"],
+        "1 process x 2 threads": [sys.executable, *common, "--train.threads=2"],
+        "2 processes x 1 thread": [*TORCHRUN, *common, "--train.threads=1"],
     }
     rates: dict[str, list[float]] = {k: [] for k in kinds}
     for r in range(cfg.repeats):

@@ -63,7 +63,7 @@ FINE_TUNE_FREE = (
 )
 # Settings of how a run ran, not of what it learns: a resumed run may change them.
 # amp and compile too: "auto" resolves to what the current machine runs fastest.
-HOW_IT_RAN = ("progress", "num_threads", "device", "amp", "compile", "dist_backend")
+HOW_IT_RAN = ("progress", "threads", "device", "amp", "compile", "dist_backend")
 
 
 def output_dir(cfg: TrainRunConfig) -> Path:

@@ -38,7 +38,7 @@ class Runtime:
         world = distributed.init(t.dist_backend, device)
         if world.distributed and device.type == "cuda":
             device = torch.device("cuda", world.local_rank)  # one GPU per process
-        threads = t.num_threads or max(available_cores() // world.local_size, 1)
+        threads = t.threads or max(available_cores() // world.local_size, 1)
         amp = resolve_amp(t.amp, device)  # "auto" -> what this hardware runs fastest
         compiled = resolve_compile(t.compile, device, "train", t.steps)
         return cls(device, world, threads, amp, compiled)

@@ -11,11 +11,15 @@ from __future__ import annotations
 
 import os
 import sys
+import tempfile
 from collections.abc import Callable
+from pathlib import Path
 
 import draccus
+import yaml
 from draccus.utils import ParsingError
 
+from mimicd.config import renamed_fields
 from mimicd.errors import CheckpointError, DatasetError, HubError, WorkerDied
 
 USER_ERRORS = (
@@ -38,6 +42,42 @@ def reason(e: BaseException) -> str:
     return str(e)
 
 
+def current_names(argv: list[str], config_class: type) -> list[str]:
+    """``argv`` with a flag, or a key of its ``--config_path`` file (an older run's
+    ``config.yaml``), that a setting was once called given the setting's name now
+    (:func:`mimicd.config.renamed_fields`); stderr notes each one."""
+    renamed = renamed_fields(config_class)
+    out = []
+    for a in argv:
+        flag, eq, value = a.partition("=")
+        if flag.startswith("--") and flag[2:] in renamed:
+            print(f"note: {flag} is now --{renamed[flag[2:]]}", file=sys.stderr)
+            a = f"--{renamed[flag[2:]]}{eq}{value}"
+        out.append(a)
+    at = [i for i, a in enumerate(out) if a == "--config_path" or a.startswith("--config_path=")]
+    if not at:
+        return out
+    i = at[-1]
+    path = out[i].split("=", 1)[1] if "=" in out[i] else (out[i + 1 : i + 2] or [""])[0]
+    if not Path(path).is_file():
+        return out  # draccus says what is wrong with it
+    config, changed = yaml.safe_load(Path(path).read_text()) or {}, False
+    for old, new in renamed.items():
+        *parents, name = old.split(".")
+        section = config
+        for p in parents:
+            section = section.get(p) if isinstance(section, dict) else None
+        if isinstance(section, dict) and name in section:
+            section[new.rsplit(".", 1)[-1]] = section.pop(name)
+            print(f"note: {path}: {old} is now {new}", file=sys.stderr)
+            changed = True
+    if changed:
+        with tempfile.NamedTemporaryFile("w", suffix=".yaml", delete=False) as f:
+            yaml.safe_dump(config, f)
+        out[i : i + (1 if "=" in out[i] else 2)] = [f"--config_path={f.name}"]
+    return out
+
+
 def run(main: Callable, config_class: type, argv: list[str] | None = None, also: tuple = ()):
     """``main(draccus.parse(config_class))``; user errors (:data:`USER_ERRORS` and ``also``) as
     one line and exit status 2."""
@@ -45,7 +85,7 @@ def run(main: Callable, config_class: type, argv: list[str] | None = None, also:
     debug = "--debug" in argv or os.environ.get("MIMICD_DEBUG", "") not in ("", "0")
     argv = [a for a in argv if a != "--debug"]
     try:
-        return main(draccus.parse(config_class, args=argv))
+        return main(draccus.parse(config_class, args=current_names(argv, config_class)))
     except KeyboardInterrupt:  # a Ctrl-C outside a training loop (which saves and exits itself)
         if debug:
             raise

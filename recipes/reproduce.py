@@ -88,7 +88,7 @@ def run_config(cfg: ReproduceConfig, dataset: str, method: str, out: Path) -> Tr
         checkpoint_every=max(cfg.steps // 4, 1),
         log_every=max(cfg.steps // 40, 1),
         progress=cfg.progress,
-        num_threads=cfg.threads,
+        threads=cfg.threads,
         device="auto",
     )
     return TrainRunConfig(dataset=dataset, output_dir=str(out), policy=policy, train=train)

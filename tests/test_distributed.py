@@ -32,7 +32,7 @@ def _config(ds, out, dropout: float = 0.0, **train) -> TrainRunConfig:
         progress=False,
         amp="none",
         compile="false",
-        num_threads=1,
+        threads=1,
     )
     return TrainRunConfig(
         dataset=str(ds),
@@ -186,7 +186,7 @@ def test_a_killed_rank_resumes_from_the_last_good_checkpoint(tmp_path):
         "false",
         "--train.compile",
         "false",
-        "--train.num_threads",
+        "--train.threads",
         1,
     ]
     proc = _torchrun(*map(str, args))

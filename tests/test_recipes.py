@@ -130,6 +130,52 @@ def test_train_smoke_preset_resume_and_errors(tmp_path, capsys):
     assert trainer.step == 25
 
 
+def test_a_setting_renamed_since_a_run_was_made_still_reads_under_its_old_name(tmp_path, capsys):
+    """``train.num_threads`` is ``train.threads`` now: a stored ``config.json``, an older run's
+    ``config.yaml`` given as ``--config_path`` and the old flag all mean the new field, and
+    stderr says so."""
+    import json
+
+    from conftest import cli, make_spec, write_dataset
+
+    from mimicd.config import TrainRunConfig, from_dict, renamed_fields, to_dict
+
+    assert renamed_fields(TrainRunConfig) == {"train.num_threads": "train.threads"}
+    stored = to_dict(TrainRunConfig())
+    del stored["train"]["threads"]
+    stored["train"]["num_threads"] = 3
+    assert from_dict(TrainRunConfig, stored).train.threads == 3
+    both = json.loads(json.dumps(stored))
+    both["train"]["threads"] = 1  # an old and a new name at once is no rename: refused
+    with pytest.raises(ValueError, match="num_threads"):
+        from_dict(TrainRunConfig, both)
+    write_dataset(tmp_path / "ds", make_spec(2), [30, 40, 20])
+    old = tmp_path / "old.yaml"
+    old.write_text((REPO / "recipes/configs/smoke.yaml").read_text() + "\n")
+    text = old.read_text()
+    old.write_text(text.replace("train:\n", "train:\n  num_threads: 1\n", 1))
+    assert "num_threads: 1" in old.read_text()
+    args = ["recipes/train.py", f"--config_path={old}", f"--dataset={tmp_path / 'ds'}"]
+    code, _, stderr = cli(*args, f"--output_dir={tmp_path / 'a'}", capsys=capsys)
+    assert code == 0 and f"note: {old}: train.num_threads is now train.threads" in stderr
+    assert (
+        from_dict(
+            TrainRunConfig, json.loads((tmp_path / "a/config.json").read_text())
+        ).train.threads
+        == 1
+    )
+    code, _, stderr = cli(
+        *args, "--train.num_threads", "2", f"--output_dir={tmp_path / 'b'}", capsys=capsys
+    )
+    assert code == 0 and "note: --train.num_threads is now --train.threads" in stderr
+    assert (
+        from_dict(
+            TrainRunConfig, json.loads((tmp_path / "b/config.json").read_text())
+        ).train.threads
+        == 2
+    )
+
+
 # What each preset must parse to: (method, dataset, steps, other_states, batching, extra checks)
 @pytest.mark.parametrize("preset", sorted((REPO / "recipes/configs").glob("*.yaml")))
 def test_every_preset_parses_and_builds_its_policy_for_its_dataset(preset):

@@ -14,7 +14,7 @@ imports the parser: :func:`to_dict` / :func:`from_dict` convert to and from the 
 every checkpoint.
 """
 
-from mimicd.config.checks import flatten, from_dict, json_ready, to_dict
+from mimicd.config.checks import flatten, from_dict, json_ready, renamed_fields, to_dict
 from mimicd.config.evaluation import (
     DIAGNOSTICS,
     ENVS,
@@ -92,6 +92,7 @@ __all__ = [
     "from_dict",
     "json_ready",
     "parse_seeds",
+    "renamed_fields",
     "to_dict",
     "with_execution",
 ]

@@ -74,6 +74,9 @@ def from_dict(cls, data: dict, where: str | None = None):
     where = where or cls.__name__
     if not isinstance(data, dict):
         raise ValueError(f"{where}: expected a mapping, got {type(data).__name__}")
+    for old, new in getattr(cls, "RENAMED", {}).items():  # a stored run's old field names
+        if old in data and new not in data:
+            data = {new if k == old else k: v for k, v in data.items()}
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = set(data) - names
@@ -84,6 +87,18 @@ def from_dict(cls, data: dict, where: str | None = None):
         return cls(**kwargs)
     except (TypeError, OverflowError) as e:  # a check the field types alone do not make
         raise ValueError(f"{where}: {e}") from e
+
+
+def renamed_fields(cls, prefix: str = "") -> dict[str, str]:
+    """Every field of config dataclass ``cls`` (its nested configs too) that was once called
+    otherwise, as dotted ``old -> new`` (each class's ``RENAMED``); :func:`from_dict` reads
+    the old names, ``recipes/_cli.py`` the old flags and config files."""
+    out = {f"{prefix}{old}": f"{prefix}{new}" for old, new in getattr(cls, "RENAMED", {}).items()}
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        if dataclasses.is_dataclass(hints[f.name]):
+            out |= renamed_fields(hints[f.name], f"{prefix}{f.name}.")
+    return out
 
 
 def _decode(tp, value, where: str):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 from mimicd.config.checks import AMP_CHOICES, compile_setting
 from mimicd.config.checks import choice as _choice
@@ -45,7 +46,7 @@ class TrainConfig:
     compile: str = "auto"
     seed: int = 0
     device: str = "auto"  # "auto" (CUDA when present), "cpu", "cuda", "cuda:1", …
-    num_threads: int | None = None  # torch CPU threads (None: the cores this process may use)
+    threads: int | None = None  # torch CPU threads (None: the cores this process may use)
     # under torchrun: the process-group backend, "auto" (NCCL on CUDA, gloo on CPUs), "gloo"
     # or "nccl"; batch_size stays the global batch, split evenly over the processes
     dist_backend: str = "auto"
@@ -53,6 +54,8 @@ class TrainConfig:
     checkpoint_every: int = 5_000  # steps between checkpoints (the last step always saves)
     keep_last: int = 3  # checkpoints kept
     progress: bool = True  # tqdm bar
+    # stored runs may name a field as it was once called: old name -> field (from_dict reads it)
+    RENAMED: ClassVar[dict[str, str]] = {"num_threads": "threads"}
 
     def __post_init__(self):
         _positive(self, "steps", "batch_size", "log_every", "checkpoint_every", "keep_last")
@@ -61,8 +64,8 @@ class TrainConfig:
         _choice(self, "amp", AMP_CHOICES)
         _choice(self, "dist_backend", ("auto", "gloo", "nccl"))
         self.compile = compile_setting(self.compile)
-        if self.num_threads is not None and self.num_threads < 1:
-            raise ValueError(f"TrainConfig.num_threads must be >= 1, got {self.num_threads}")
+        if self.threads is not None and self.threads < 1:
+            raise ValueError(f"TrainConfig.threads must be >= 1, got {self.threads}")
         if self.start_frames < 0 or self.start_weight <= 0:
             raise ValueError(
                 "TrainConfig.start_frames must be >= 0 and start_weight > 0, got "

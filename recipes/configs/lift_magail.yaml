@@ -11,4 +11,4 @@ policy:
 train:
   steps: 50000
   ema_decay: 0.0
-  num_threads: 2
+  threads: 2

@@ -23,6 +23,6 @@ train:
   steps: 500000
   amp: auto  # bf16 where the hardware multiplies it natively, else fp32
   compile: auto
-  num_threads: 2
+  threads: 2
   checkpoint_every: 2500
   keep_last: 40

@@ -13,6 +13,6 @@ train:
   steps: 250000
   amp: auto  # bf16 where the hardware multiplies it natively, else fp32
   compile: auto  # compiled on CPUs with native bf16 (runs of 10,000 steps or more)
-  num_threads: 2
+  threads: 2
   checkpoint_every: 2500
   keep_last: 30

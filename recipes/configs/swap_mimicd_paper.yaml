@@ -12,6 +12,6 @@ train:
   ema_warmup: true  # the run used the warm-up (beyond ~9,000 steps it is the plain 0.999)
   amp: auto  # bf16 where the hardware multiplies it natively, else fp32
   compile: auto  # compiled on CPUs with native bf16 (runs of 10,000 steps or more)
-  num_threads: 2
+  threads: 2
   checkpoint_every: 2500
   keep_last: 20
