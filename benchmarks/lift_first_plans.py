@@ -3,8 +3,8 @@
     uv run python -m benchmarks.lift_first_plans --checkpoint models/lift_mimicd
     uv run python -m benchmarks.lift_first_plans --checkpoint RUN --demo_placements true
 
-On the grasp-cue demos (``collect.py --grasp_cue 0.025``) agent_0's whole path, from its first
-action on, is shifted 2.5 cm one way or the other along its handle's bar (its base-frame y) by
+On the grasp-cue demos (``collect.py --expert.grasp_cue 0.025``) agent_0's whole path, from its
+first action on, is shifted 2.5 cm one way or the other along its handle's bar (its base-frame y) by
 the side it will take, so the demos' reach targets for one start lie at two points 5 cm apart.
 A policy that had learned that two-point distribution at the start would sample plans whose
 reach target falls near one point or the other: the side would be drawn by the first plan's
@@ -15,7 +15,7 @@ their target by then), and Sarle's bimodality coefficient of those samples (scip
 kurtosis): 1 for two equal points, 0.56 for a uniform spread, 0.33 for a normal one; above
 about 0.56 reads as two modes. No simulation past the reset: about 2 s a placement.
 ``--dim`` and ``--step`` measure another planned action dim at another plan step instead
-(e.g. ``--dim gripper --step 1`` for the start signal, ``collect.py --start_signal``).
+(e.g. ``--dim gripper --step 1`` for the start signal, ``collect.py --expert.start_signal``).
 
 ``--demo_frames 0,5,10`` asks instead how fast a plan follows a side once the demos show it.
 For each start demonstrated on both sides (``collect.py --paired_starts``), agent_0 plans from

@@ -27,6 +27,7 @@ from pathlib import Path
 from tqdm.auto import tqdm
 
 from mimicd import distributed
+from mimicd.config import CollectConfig
 from mimicd.config.checks import flatten, json_ready
 from mimicd.data.lerobot_io import CARD_META_PATH, read_log, write_log
 from mimicd.data.official import position_episode
@@ -84,8 +85,8 @@ def start_group(env: str, expert, paired_starts: bool) -> int:
 def _demonstrate(job: tuple[str, int, int, int, tuple, int]) -> dict:
     """Worker: one episode, retried with new seeds until it succeeds (or ``max_attempts``)."""
     env, episode, seed, max_attempts, options, group = job
-    key = (env, options)
-    expert = _EXPERTS.get(key) or _EXPERTS.setdefault(key, make_expert(env, **dict(options)))
+    key = (env, repr(options))
+    expert = _EXPERTS.get(key) or _EXPERTS.setdefault(key, make_expert(env, *options))
     failures = []
     for attempt in range(max_attempts):
         s = episode_seed(seed, episode // group, attempt)
@@ -109,36 +110,15 @@ def _reason(text: str) -> str:
 
 
 def collect(
-    env: str,
-    n_episodes: int,
-    out: str | Path,
-    workers: int = 1,
-    seed: int = 0,
-    resume: bool = False,
-    max_attempts: int = 50,
-    progress: bool = True,
-    command: str | None = None,
-    camera: str | None = None,
-    image_size: int = 128,
-    world: World = SINGLE,
-    episode_steps: int | None = None,
-    lead_nudge: float = 0.0,
-    grasp_cue: float = 0.0,
-    paired_starts: bool = False,
-    reach_cue: float = 0.0,
-    start_hold: int = 0,
-    start_signal: bool = False,
-    pass_shift_near_agent_0: float | None = None,
+    cfg: CollectConfig, command: str | None = None, world: World = SINGLE
 ) -> CollectSummary:
-    """Collect ``n_episodes`` expert demos of ``env`` into the dataset folder ``out``. Lift
-    only (:func:`mimicd.envs.experts.make_expert`): ``camera`` also records that camera as a
-    video feature, ``episode_steps`` sets the episode length, ``lead_nudge``, ``grasp_cue`` and
-    ``reach_cue`` agent_0's cues of the side, ``start_hold`` the steps both arms hold still
-    first, ``start_signal`` agent_0's gripper signal of the side meanwhile,
-    ``pass_shift_near_agent_0`` the swing of the "pass near agent_0" mode. ``paired_starts``
-    (swap, lift): every start in each of the expert's modes (:func:`start_group`); a failed
-    attempt is retried with the next seed for that episode alone, so a pair whose attempts
-    failed differently starts apart (logged).
+    """Collect ``cfg.n_episodes`` expert demos of ``cfg.env`` into the dataset folder
+    ``cfg.out`` (:class:`~mimicd.config.CollectConfig`; the lift's scene and expert,
+    ``cfg.lift`` and ``cfg.expert``, go to :func:`mimicd.envs.experts.make_expert`).
+    ``paired_starts`` (swap, lift): every start in each of the expert's modes
+    (:func:`start_group`); a failed attempt is retried with the next seed for that episode
+    alone, so a pair whose attempts failed differently starts apart (logged). ``command``: the
+    command line the card records.
 
     Under torchrun (``world``) rank r collects its contiguous block of the episodes into its
     own shard (:func:`shard_folder`; ``resume`` continues the shards), and rank 0 then merges
@@ -146,17 +126,12 @@ def collect(
     i's seeds depend only on ``seed`` and i, the result is the one-process collection, frame
     for frame. The summary returned is the whole dataset's on rank 0, the rank's own shard's
     on the others."""
-    if n_episodes < 1 or workers < 1:
-        raise ValueError(f"need n_episodes >= 1 and workers >= 1, got {n_episodes}, {workers}")
-    lift = {"episode_steps": episode_steps, "lead_nudge": lead_nudge, "grasp_cue": grasp_cue}
-    lift |= {"reach_cue": reach_cue, "start_hold": start_hold, "start_signal": start_signal}
-    lift |= {"pass_shift_near_agent_0": pass_shift_near_agent_0}
-    lift |= {"camera": camera, "image_size": image_size} if camera else {}
-    options = tuple((k, v) for k, v in lift.items() if v not in (None, 0.0))
-    args = (env, seed, workers, max_attempts, progress, command, options, paired_starts)
+    env, n_episodes, out, resume = cfg.env, cfg.n_episodes, Path(cfg.out), cfg.resume
+    options = (cfg.lift, cfg.expert) if env == "lift" else ()
+    args = (env, cfg.seed, cfg.workers, cfg.max_attempts, cfg.progress, command, options)
+    args += (cfg.paired_starts,)
     if not world.distributed:
-        return _collect(range(n_episodes), Path(out), resume, *args)
-    out = Path(out)
+        return _collect(range(n_episodes), out, resume, *args)
     if out.exists():  # every rank sees the same folder, so every rank stops here
         raise FileExistsError(f"{out} already exists: a sharded collection writes a new folder")
     block = shard_range(n_episodes, world)
@@ -225,13 +200,13 @@ def _collect(
     max_attempts: int,
     progress: bool,
     command: str | None,
-    options: tuple[tuple[str, object], ...],
+    options: tuple,
     paired_starts: bool,
 ) -> CollectSummary:
     """Episodes ``block`` (global indices: their seeds) into the dataset ``out``, whose episode
-    k is episode ``block[k]``; ``options``: :func:`make_expert`'s keyword arguments."""
+    k is episode ``block[k]``; ``options``: :func:`make_expert`'s arguments after ``env``."""
     t0 = time.perf_counter()
-    expert = make_expert(env, **dict(options))
+    expert = make_expert(env, *options)
     group = start_group(env, expert, paired_starts)
     if out.exists() and not resume:
         raise FileExistsError(f"{out} already exists: pass resume to continue it, or a new folder")
@@ -310,8 +285,8 @@ def _open_writer(
             had = [f"{c.name} {c.height}x{c.width}" for c in writer.spec.cameras] or "none"
             writer.close()
             raise ValueError(
-                f"{out} was collected with cameras {had}; resume with the same --camera and "
-                "--image_size"
+                f"{out} was collected with cameras {had}; resume with the same --lift.camera "
+                "and --lift.image_size"
             )
         held = made_with.get("start_group", 1)
         if held != group:

@@ -19,7 +19,7 @@ import draccus
 import yaml
 from draccus.utils import ParsingError
 
-from mimicd.config import renamed_fields
+from mimicd.config import rename, renamed_fields
 from mimicd.errors import CheckpointError, DatasetError, HubError, WorkerDied
 
 USER_ERRORS = (
@@ -61,16 +61,9 @@ def current_names(argv: list[str], config_class: type) -> list[str]:
     path = out[i].split("=", 1)[1] if "=" in out[i] else (out[i + 1 : i + 2] or [""])[0]
     if not Path(path).is_file():
         return out  # draccus says what is wrong with it
-    config, changed = yaml.safe_load(Path(path).read_text()) or {}, False
-    for old, new in renamed.items():
-        *parents, name = old.split(".")
-        section = config
-        for p in parents:
-            section = section.get(p) if isinstance(section, dict) else None
-        if isinstance(section, dict) and name in section:
-            section[new.rsplit(".", 1)[-1]] = section.pop(name)
-            print(f"note: {path}: {old} is now {new}", file=sys.stderr)
-            changed = True
+    config = yaml.safe_load(Path(path).read_text()) or {}
+    for old in (changed := rename(config, renamed)):
+        print(f"note: {path}: {old} is now {renamed[old]}", file=sys.stderr)
     if changed:
         with tempfile.NamedTemporaryFile("w", suffix=".yaml", delete=False) as f:
             yaml.safe_dump(config, f)

@@ -15,7 +15,13 @@ import torch
 from conftest import REPO, make_spec, write_dataset
 
 from mimicd import distributed
-from mimicd.config import BCConfig, MultiAgentPolicyConfig, TrainConfig, TrainRunConfig
+from mimicd.config import (
+    BCConfig,
+    CollectConfig,
+    MultiAgentPolicyConfig,
+    TrainConfig,
+    TrainRunConfig,
+)
 from mimicd.runtime import Runtime
 
 STEPS, BATCH = 5, 8
@@ -291,7 +297,7 @@ def test_two_rank_collection_merges_to_the_one_process_dataset(tmp_path):
     from mimicd.data.provenance import collected_seeds
 
     one = tmp_path / "one"
-    collect("swap", 4, one, seed=5, progress=False)
+    collect(CollectConfig("swap", 4, one, seed=5, progress=False))
     two = tmp_path / "two"
     args = ["--env", "swap", "--n_episodes", 4, "--seed", 5, "--out", two, "--progress", "false"]
     proc = _torchrun("recipes/collect.py", *map(str, args))

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from mimicd.collect import collect, episode_seed
+from mimicd.config import CollectConfig
 from mimicd.data import load, read_info, recover
 from mimicd.envs.experts import ExpertFailure, RoadExpert, SwapExpert
 from mimicd.modes import swap_mode_task, swap_modes
@@ -74,8 +75,8 @@ def test_road_expert_keeps_clearance_and_varies_the_order():
 
 
 def test_collect_is_deterministic_across_workers(tmp_path):
-    one = collect("swap", 4, tmp_path / "one", workers=1, progress=False)
-    two = collect("swap", 4, tmp_path / "two", workers=2, progress=False)
+    one = collect(CollectConfig("swap", 4, tmp_path / "one", workers=1, progress=False))
+    two = collect(CollectConfig("swap", 4, tmp_path / "two", workers=2, progress=False))
     assert one.episodes == two.episodes == 4 and one.written == 4
     assert (load(tmp_path / "one") == load(tmp_path / "two")).all()
     log = [
@@ -86,16 +87,16 @@ def test_collect_is_deterministic_across_workers(tmp_path):
     card = (tmp_path / "one/README.md").read_text()
     assert "SwapExpert" in card and "task_histogram" in card
     with pytest.raises(FileExistsError, match="already exists"):
-        collect("swap", 4, tmp_path / "one", progress=False)
+        collect(CollectConfig("swap", 4, tmp_path / "one", progress=False))
     with pytest.raises(ValueError, match="resume with the same --env and --seed"):
-        collect("swap", 5, tmp_path / "one", seed=1, resume=True, progress=False)
+        collect(CollectConfig("swap", 5, tmp_path / "one", seed=1, resume=True, progress=False))
 
 
 def test_paired_starts_demonstrate_every_start_in_each_mode(tmp_path):
     from mimicd.data.provenance import collected_seeds
 
     out = tmp_path / "paired"
-    collect("swap", 8, out, progress=False, paired_starts=True, seed=3)
+    collect(CollectConfig("swap", 8, out, progress=False, paired_starts=True, seed=3))
     log = [json.loads(x) for x in (out / "meta/mimicd_collect.jsonl").read_text().splitlines()]
     modes = len(SwapExpert().modes)
     for r in log:  # episodes i*M .. i*M+M-1 draw from the seeds of start i, each its own mode
@@ -113,9 +114,9 @@ def test_paired_starts_demonstrate_every_start_in_each_mode(tmp_path):
     want = {episode_seed(3, r["episode"] // modes, a) for r in log for a in range(r["attempts"])}
     assert collected_seeds(out) == want  # the held-out check sees the paired seeds
     with pytest.raises(ValueError, match="resume with the same --paired_starts"):
-        collect("swap", 9, out, resume=True, progress=False, seed=3)
+        collect(CollectConfig("swap", 9, out, resume=True, progress=False, seed=3))
     with pytest.raises(ValueError, match="expert's mode follows from the start"):
-        collect("road", 2, tmp_path / "road", progress=False, paired_starts=True)
+        collect(CollectConfig("road", 2, tmp_path / "road", progress=False, paired_starts=True))
 
 
 def test_killed_collection_resumes_to_exactly_the_requested_episodes(tmp_path):
@@ -144,9 +145,11 @@ def test_killed_collection_resumes_to_exactly_the_requested_episodes(tmp_path):
     recover(out)  # the completed episodes; reading alone would refuse the folder
     partial = read_info(out).num_episodes
     assert 2 <= partial < 10
-    done = collect("swap", 10, out, resume=True, progress=False)  # resumed in process
+    done = collect(
+        CollectConfig("swap", 10, out, resume=True, progress=False)
+    )  # resumed in process
     assert (done.episodes, done.written) == (10, 10 - partial)
-    ref = collect("swap", 10, tmp_path / "ref", progress=False)
+    ref = collect(CollectConfig("swap", 10, tmp_path / "ref", progress=False))
     assert ref.episodes == 10
     got, want = load(out), load(tmp_path / "ref")
     assert got.batch_size == want.batch_size and (got == want).all()  # none missing or repeated
@@ -185,15 +188,15 @@ def test_a_killed_worker_stops_the_collection_at_once_and_resume_completes_it(tm
     killer = threading.Thread(target=kill_a_worker, daemon=True)
     killer.start()
     with pytest.raises(WorkerDied, match=r"killed by SIGKILL.*episode \d+.*--resume true"):
-        collect("swap", n, out, workers=2, progress=False)
+        collect(CollectConfig("swap", n, out, workers=2, progress=False))
     assert killed and time.time() - killed[0] < 15  # seconds, not a hang
     killer.join()
     recover(out)
     partial = read_info(out).num_episodes
     assert 2 <= partial < n
-    done = collect("swap", n, out, workers=2, resume=True, progress=False)
+    done = collect(CollectConfig("swap", n, out, workers=2, resume=True, progress=False))
     assert (done.episodes, done.written) == (n, n - partial)
-    ref = collect("swap", n, tmp_path / "ref", progress=False)
+    ref = collect(CollectConfig("swap", n, tmp_path / "ref", progress=False))
     got, want = load(out), load(ref.root)
     assert got.batch_size == want.batch_size and (got == want).all()
 

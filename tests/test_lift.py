@@ -14,6 +14,7 @@ from scipy.spatial.transform import Rotation
 from torchrl.envs.utils import check_env_specs
 
 from mimicd.collect import collect
+from mimicd.config import CollectConfig
 from mimicd.data import load
 from mimicd.envs.experts import make_expert
 from mimicd.envs.lift import (
@@ -146,8 +147,10 @@ def test_lead_nudge_leans_the_leader_alone_while_the_pot_rises(env):
     assert all(
         np.array_equal(a.pos, b.pos) for a, b in zip(plain.waypoints, again.waypoints, strict=True)
     )
-    with pytest.raises(ValueError, match="lift settings, not 'swap'"):
-        make_expert("swap", lead_nudge=0.05)
+    with pytest.raises(ValueError, match=r"--expert\.lead_nudge: lift settings, not 'swap'"):
+        CollectConfig(env="swap", expert=ExpertConfig(lead_nudge=0.05))
+    with pytest.raises(ValueError, match="expert settings are the lift's, not 'swap'"):
+        make_expert("swap", expert=ExpertConfig(lead_nudge=0.05))
 
 
 def _plain_and_cued(env, cfg: ExpertConfig):
@@ -171,8 +174,8 @@ def test_grasp_cue_shifts_the_leaders_whole_path_along_its_handle_by_the_mode(en
         # mode's side: the two modes' grasps are 5 cm apart along the bar
         assert np.allclose(d[:, 0, 1], side0 * 0.025, rtol=0, atol=1e-12)
         assert [a.gripper for a in cue.waypoints] == [b.gripper for b in plain.waypoints]
-    with pytest.raises(ValueError, match="pass_shift_near_agent_0 are lift settings, not 'road'"):
-        make_expert("road", grasp_cue=0.025)
+    with pytest.raises(ValueError, match=r"--expert\.grasp_cue: lift settings, not 'road'"):
+        CollectConfig(env="road", expert=ExpertConfig(grasp_cue=0.025))
 
 
 def test_reach_cue_sends_the_leader_through_a_point_beside_its_handle_first(env):
@@ -238,8 +241,8 @@ def test_pass_shift_near_agent_0_widens_that_modes_swing_alone(env):
         assert np.abs(d[0]).max() == 0.0 and np.abs(d[-6:]).max() < 1e-12
     with pytest.raises(ValueError, match=r"pass_shift_near_agent_0 must be in \(0, 0.4\]"):
         ExpertConfig(pass_shift_near_agent_0=0.0)
-    with pytest.raises(ValueError, match="pass_shift_near_agent_0 are lift settings"):
-        make_expert("swap", pass_shift_near_agent_0=0.28)
+    with pytest.raises(ValueError, match=r"--expert\.pass_shift_near_agent_0: lift settings"):
+        CollectConfig(env="swap", expert=ExpertConfig(pass_shift_near_agent_0=0.28))
 
 
 def test_success_rules_on_a_clean_episode_and_each_failure():
@@ -321,7 +324,7 @@ def test_offscreen_camera_renders_the_scene():
 @needs_renderer
 def test_collected_lift_demo_loads_and_replays_bit_identically(tmp_path, capsys):
     out = tmp_path / "lift"
-    summary = collect("lift", 1, out, progress=False)
+    summary = collect(CollectConfig("lift", 1, out, progress=False))
     assert summary.episodes == 1 and summary.tasks == {"pass near agent_1": 1}
     td = load(out)
     assert td["agents", "observation", "state"].shape == (700, 2, 10)
@@ -355,7 +358,17 @@ def test_collected_lift_demo_loads_and_replays_bit_identically(tmp_path, capsys)
     with pytest.raises(
         ValueError, match=r"lift\.steps 700 -> 800, expert\.lead_nudge 0\.0 -> 0\.05"
     ):
-        collect("lift", 2, out, resume=True, progress=False, episode_steps=800, lead_nudge=0.05)
+        collect(
+            CollectConfig(
+                "lift",
+                2,
+                out,
+                resume=True,
+                progress=False,
+                lift=LiftConfig(steps=800),
+                expert=ExpertConfig(lead_nudge=0.05),
+            )
+        )
     assert sorted(p.relative_to(out) for p in out.rglob("*")) == before
     assert load(out)["agents", "action"].shape == (700, 2, 10)
 

@@ -176,6 +176,25 @@ def test_a_setting_renamed_since_a_run_was_made_still_reads_under_its_old_name(t
     )
 
 
+def test_the_collection_recipes_older_flat_flags_set_the_nested_lift_settings(capsys):
+    """``--grasp_cue`` and ``--episode_steps`` (the commands the shipped lift datasets' cards
+    hold) are ``--expert.grasp_cue`` and ``--lift.steps`` now, on the command line and in a
+    stored mapping alike; a lift setting for another scene is refused by name."""
+    import draccus
+
+    from mimicd.config import CollectConfig, from_dict
+
+    current_names = recipe("recipes/_cli.py")["current_names"]
+    old = ["--env", "lift", "--grasp_cue", "0.025", "--episode_steps=880", "--start_hold", "20"]
+    cfg = draccus.parse(CollectConfig, args=current_names(old, CollectConfig))
+    assert (cfg.expert.grasp_cue, cfg.expert.start_hold, cfg.lift.steps) == (0.025, 20, 880)
+    assert "note: --episode_steps is now --lift.steps" in capsys.readouterr().err
+    stored = from_dict(CollectConfig, {"env": "lift", "reach_cue": 0.1, "camera": "frontview"})
+    assert stored.expert.reach_cue == 0.1 and stored.lift.camera == "frontview"
+    with pytest.raises(ValueError, match=r"--lift\.steps: lift settings, not 'swap'"):
+        from_dict(CollectConfig, {"env": "swap", "episode_steps": 800})
+
+
 # What each preset must parse to: (method, dataset, steps, other_states, batching, extra checks)
 @pytest.mark.parametrize("preset", sorted((REPO / "recipes/configs").glob("*.yaml")))
 def test_every_preset_parses_and_builds_its_policy_for_its_dataset(preset):

@@ -356,11 +356,12 @@ def test_scripted_and_teleoperated_episodes_stay_in_their_own_datasets(tmp_path)
     """Resuming is for more of the same: a teleop session does not append to a scripted
     collection, nor a scripted collection to a teleop dataset; the folder is left as it was."""
     from mimicd.collect import collect, collect_provenance
+    from mimicd.config import CollectConfig
     from mimicd.teleop.drivers import PlanarDriver
     from mimicd.teleop.session import open_dataset
 
     scripted = tmp_path / "scripted"
-    collect("swap", 1, scripted, progress=False)
+    collect(CollectConfig("swap", 1, scripted, progress=False))
     before = sorted(p.relative_to(scripted) for p in scripted.rglob("*"))
     driver = PlanarDriver("swap")
     with pytest.raises(ValueError, match=r"holds scripted episodes \(SwapExpert\).*merge"):
@@ -371,4 +372,4 @@ def test_scripted_and_teleoperated_episodes_stay_in_their_own_datasets(tmp_path)
     open_dataset(teleop, driver, "keyboard", 0, resume=False).close()
     assert collect_provenance(teleop)["generator"] == "teleop (keyboard)"
     with pytest.raises(ValueError, match=r"holds teleoperated episodes \(teleop \(keyboard\)\)"):
-        collect("swap", 1, teleop, resume=True, progress=False)
+        collect(CollectConfig("swap", 1, teleop, resume=True, progress=False))

@@ -3,6 +3,8 @@
 By concern: :mod:`mimicd.config.policy` (methods, observation, the diffusion groups),
 :mod:`mimicd.config.train` (the loop and the train run), :mod:`mimicd.config.evaluation`
 (rollouts and the evaluation recipes), :mod:`mimicd.config.hub` (push and pull),
+:mod:`mimicd.config.lift` (the lift's scene and expert), :mod:`mimicd.config.collect` (the
+collection recipe),
 :mod:`mimicd.config.checks` (validation, JSON). Every
 name is importable from ``mimicd.config``.
 
@@ -14,7 +16,8 @@ imports the parser: :func:`to_dict` / :func:`from_dict` convert to and from the 
 every checkpoint.
 """
 
-from mimicd.config.checks import flatten, from_dict, json_ready, renamed_fields, to_dict
+from mimicd.config.checks import flatten, from_dict, json_ready, rename, renamed_fields, to_dict
+from mimicd.config.collect import CollectConfig
 from mimicd.config.evaluation import (
     DIAGNOSTICS,
     ENVS,
@@ -28,6 +31,7 @@ from mimicd.config.evaluation import (
     parse_seeds,
 )
 from mimicd.config.hub import PullConfig, PushConfig
+from mimicd.config.lift import ExpertConfig, LiftConfig
 from mimicd.config.policy import (
     DIFFUSION_METHODS,
     EXECUTION_SETTINGS,
@@ -67,6 +71,7 @@ __all__ = [
     "SAMPLERS",
     "AgentObservationConfig",
     "BCConfig",
+    "CollectConfig",
     "DiTConfig",
     "DiagnoseConfig",
     "DiffusionLossConfig",
@@ -75,9 +80,11 @@ __all__ = [
     "EvaluateConfig",
     "ExecutionConfig",
     "ExecutionOverrides",
+    "ExpertConfig",
     "ExportConfig",
     "GAILConfig",
     "LatentToMConfig",
+    "LiftConfig",
     "LiftEvalConfig",
     "MultiAgentDiffusionConfig",
     "MultiAgentPolicyConfig",
@@ -92,6 +99,7 @@ __all__ = [
     "from_dict",
     "json_ready",
     "parse_seeds",
+    "rename",
     "renamed_fields",
     "to_dict",
     "with_execution",

@@ -74,9 +74,8 @@ def from_dict(cls, data: dict, where: str | None = None):
     where = where or cls.__name__
     if not isinstance(data, dict):
         raise ValueError(f"{where}: expected a mapping, got {type(data).__name__}")
-    for old, new in getattr(cls, "RENAMED", {}).items():  # a stored run's old field names
-        if old in data and new not in data:
-            data = {new if k == old else k: v for k, v in data.items()}
+    data = dict(data)
+    rename(data, getattr(cls, "RENAMED", {}))  # a stored run's old field names
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = set(data) - names
@@ -87,6 +86,26 @@ def from_dict(cls, data: dict, where: str | None = None):
         return cls(**kwargs)
     except (TypeError, OverflowError) as e:  # a check the field types alone do not make
         raise ValueError(f"{where}: {e}") from e
+
+
+def rename(data: dict, renamed: dict[str, str]) -> list[str]:
+    """Move, in place, each value of nested mapping ``data`` found under an old dotted name of
+    ``renamed`` (``"num_threads"``, ``"grasp_cue"``) to its new one (``"threads"``,
+    ``"expert.grasp_cue"``), unless the new one is given too; returns the old names moved."""
+    moved = []
+    for old, new in renamed.items():
+        *up, name = old.split(".")
+        src = data
+        for part in up:
+            src = src.get(part) if isinstance(src, dict) else None
+        *up, last = new.split(".")
+        dst = data
+        for part in up:
+            dst = dst.setdefault(part, {}) if isinstance(dst, dict) else None
+        if isinstance(src, dict) and name in src and isinstance(dst, dict) and last not in dst:
+            dst[last] = src.pop(name)
+            moved.append(old)
+    return moved
 
 
 def renamed_fields(cls, prefix: str = "") -> dict[str, str]:

@@ -26,12 +26,11 @@ a local solver keeps the guess's homotopy class (side of the obstacle, who passe
 
 from __future__ import annotations
 
-from dataclasses import replace
 from typing import Protocol
 
 import numpy as np
 
-from mimicd.config import ROLLOUT_ENVS
+from mimicd.config import ROLLOUT_ENVS, ExpertConfig, LiftConfig
 from mimicd.data.schema import AgentSpec, DatasetSpec
 from mimicd.envs import tasks as T
 from mimicd.envs.demo import Demo, ExpertFailure
@@ -202,49 +201,19 @@ EXPERTS = ROLLOUT_ENVS  # every scene a policy runs in has its scripted expert
 
 
 def make_expert(
-    env: str,
-    camera: str | None = None,
-    image_size: int = 128,
-    episode_steps: int | None = None,
-    lead_nudge: float = 0.0,
-    grasp_cue: float = 0.0,
-    reach_cue: float = 0.0,
-    start_hold: int = 0,
-    start_signal: bool = False,
-    pass_shift_near_agent_0: float | None = None,
+    env: str, scene: LiftConfig | None = None, expert: ExpertConfig | None = None
 ) -> Expert:
-    """The scripted expert of ``env``. Lift only: ``camera`` also records that robosuite
-    camera's frames as a video feature, ``episode_steps`` sets the states per episode (default
-    :class:`~mimicd.envs.lift.LiftConfig`'s 700), ``lead_nudge``, ``grasp_cue`` and ``reach_cue``
-    agent_0's cues of the side, ``start_hold`` the steps both arms hold still first,
-    ``start_signal`` agent_0's gripper signal of the side meanwhile, ``pass_shift_near_agent_0``
-    the swing of the "pass near agent_0" mode (:class:`~mimicd.envs.lift_expert.ExpertConfig`)."""
-    if camera is not None and env != "lift":
-        raise ValueError(f"a camera stream is recorded for the lift only, not {env!r}")
-    cued = lead_nudge or grasp_cue or reach_cue or start_hold or start_signal
-    if (episode_steps is not None or pass_shift_near_agent_0 is not None or cued) and env != "lift":
-        raise ValueError(
-            "episode_steps, lead_nudge, grasp_cue, reach_cue, start_hold, start_signal and "
-            f"pass_shift_near_agent_0 are lift settings, not {env!r}'s"
-        )
+    """The scripted expert of ``env``. The lift's takes its scene (``scene``: the episode length,
+    a camera stream recorded as video, ...) and its own settings (``expert``: agent_0's cues of
+    the side, the swing of the "pass near agent_0" mode, ...); both default to their defaults."""
+    if env != "lift" and (scene is not None or expert is not None):
+        raise ValueError(f"a scene and expert settings are the lift's, not {env!r}'s")
     if env == "swap":
         return SwapExpert()
     if env == "road":
         return RoadExpert()
     if env == "lift":
-        from mimicd.envs.lift import LiftConfig
-        from mimicd.envs.lift_expert import ExpertConfig, LiftDemonstrator  # robosuite: on demand
+        from mimicd.envs.lift_expert import LiftDemonstrator  # robosuite: on demand
 
-        scene = LiftConfig(camera=camera, image_size=image_size)
-        if episode_steps is not None:
-            scene = replace(scene, steps=episode_steps)
-        cues = ExpertConfig(
-            lead_nudge=lead_nudge,
-            grasp_cue=grasp_cue,
-            reach_cue=reach_cue,
-            start_hold=start_hold,
-            start_signal=start_signal,
-            pass_shift_near_agent_0=pass_shift_near_agent_0,
-        )
-        return LiftDemonstrator(scene, cues)
+        return LiftDemonstrator(scene or LiftConfig(), expert or ExpertConfig())
     raise ValueError(f"env must be one of {EXPERTS}, got {env!r}")

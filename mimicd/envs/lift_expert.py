@@ -32,6 +32,7 @@ from scipy.spatial.transform import Rotation
 from tensordict import TensorDict
 
 from mimicd import keys
+from mimicd.config.lift import ExpertConfig
 from mimicd.data.schema import AgentSpec, DatasetSpec, Scene, SceneCamera
 from mimicd.envs.demo import Demo, ExpertFailure
 from mimicd.envs.lift import (
@@ -52,67 +53,6 @@ MODES: dict[str, tuple[int, int]] = {
     "pass near agent_1": (+1, -1),  # agent_0 reaches out: the pot passes on agent_1's side
     "pass near agent_0": (-1, +1),
 }
-
-
-@dataclass
-class ExpertConfig:
-    grasp_offset: tuple[float, float, float] = (0.015, 0.0, 0.012)  # handle site -> grasp point
-    pass_height: float = 0.40  # base-frame z of the carry
-    pass_shift: float = 0.20  # how far each arm moves along its x to swing the pot aside
-    # The swing of "pass near agent_0" alone (m; None: pass_shift). With the same swing on
-    # both sides the pot passes the box closer on agent_0's: in the start-hold demos the pot's
-    # closest approach to the box is 2 mm there (median of 50) against 41 mm on agent_1's
-    # side, and policies that copy it knock the box over. 0.28: 75 mm (38 mm at the least).
-    pass_shift_near_agent_0: float | None = None
-    rise_waypoints: int = 5
-    shift_waypoints: int = 10
-    gripper_steps: int = 30  # steps to hold still while the gripper closes / opens
-    settle_steps: int = 20  # steps at the lowest waypoint before the gripper opens
-    retreat: float = 0.08  # after the release: back along x, then up, by this much (m)
-    gain: float = 0.3  # fraction of the remaining way commanded per step
-    tol: float = 0.05  # waypoint reached (pose distance, see the module docstring)
-    set_down_tol: float = 0.01  # the same for the lowest waypoint of the set-down
-    patience: int = 400  # steps before a waypoint is abandoned
-    # A leader's cue of the side: while the pot rises, agent_0 alone moves up to this far (m)
-    # along its x the way its mode swings; agent_1 holds its x until the swing, so it can read
-    # the side from the pot and the leader before it moves itself. 0: no cue.
-    lead_nudge: float = 0.0
-    # A cue of the side held from the grasp on: agent_0 grasps its handle this far (m) off the
-    # handle's centre along the bar (its base y), one way or the other by the mode, and keeps
-    # that grasp to the release; both arms observe the handles and agent_0's gripper, so the
-    # side can be read from the grasp before either arm swings. 0: no cue. The handle bar is
-    # 0.09 m long, so a few centimetres leave the fingers on it.
-    grasp_cue: float = 0.0
-    # A cue of the side in the reach: agent_0 first goes to a point this far (m) along its
-    # handle's bar (its base y), one way or the other by the mode, and ``reach_cue_back``
-    # short of the handle towards its base, and only then in to the grasp, so its path shows
-    # the side from the first steps on, by a margin a planner resolves (the grasp cue's 5 cm
-    # is a fifth of the demos' spread of plan offsets along y). 0: no cue.
-    reach_cue: float = 0.0
-    reach_cue_back: float = 0.06
-    # Steps both arms first hold still at their reset poses (gripper open, turning to the grasp
-    # orientation), the same in either mode: the demos then show many states from which both
-    # modes follow, not one, so a policy learns the side as a choice at the start rather than
-    # as a blend of the two reaches. 0: no hold.
-    start_hold: int = 0
-    # During the start hold, agent_0 closes its empty gripper when its mode is "pass near
-    # agent_1" and keeps it open otherwise (it opens again on the way to the handle): a signal
-    # of the side two units apart on the gripper's −1 … +1 scale, where the modes of a reach are
-    # a fraction of the plans' spread. Needs start_hold. False: no signal.
-    start_signal: bool = False
-
-    def __post_init__(self):
-        if self.start_hold < 0:
-            raise ValueError(f"ExpertConfig.start_hold must be >= 0 steps, got {self.start_hold}")
-        if self.pass_shift_near_agent_0 is not None and not 0 < self.pass_shift_near_agent_0 <= 0.4:
-            raise ValueError(
-                "ExpertConfig.pass_shift_near_agent_0 must be in (0, 0.4] m, got "
-                f"{self.pass_shift_near_agent_0}"
-            )
-        if self.start_signal and self.start_hold < 1:
-            raise ValueError(
-                "ExpertConfig.start_signal is given during the start hold: set start_hold"
-            )
 
 
 @dataclass

@@ -5,56 +5,10 @@ observations and actions use. :mod:`mimicd.envs.lift` wraps it as a TorchRL envi
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-ROTATIONS = ("6d", "none")
-
-
-@dataclass
-class LiftConfig:
-    """Scene, control and observation settings of the two-arm lift."""
-
-    robots: tuple[str, ...] = ("Kinova3", "Kinova3")
-    rotation: tuple[str, ...] = ("6d", "6d")  # per arm: "6d" (pose control) or "none"
-    steps: int = 700  # T, states per episode (at 20 Hz / control_steps)
-    control_steps: int = 1  # controller steps (20 Hz) per environment step: a held target
-    table_full_size: tuple[float, float, float] = (1.2, 0.6, 0.05)
-    pot_offset: tuple[float, float] = (0.3, 0.0)  # the pot's working point from the table centre
-    pot_range: float = 0.05  # pot x, y ~ U(−r, r) around the working point
-    box_half_size: tuple[float, float, float] = (0.07, 0.07, 0.175)
-    kp: float = 300.0  # OSC stiffness
-    damping_ratio: float = 4.0
-    camera: str | None = None  # a robosuite camera ("frontview", "birdview", ...) for "pixels"
-    image_size: int = 128  # square pixels
-    initialization_noise: float = 0.02  # std of the arms' initial joint noise (rad)
-
-    def __post_init__(self):
-        self.robots, self.rotation = tuple(self.robots), tuple(self.rotation)
-        if len(self.robots) != 2:
-            raise ValueError(f"LiftConfig.robots: the lift needs two arms, got {self.robots}")
-        if len(self.rotation) != 2 or any(r not in ROTATIONS for r in self.rotation):
-            raise ValueError(
-                f"LiftConfig.rotation: one of {ROTATIONS} per arm, got {self.rotation}"
-            )
-        if self.steps < 2 or self.control_steps < 1 or self.image_size < 8:
-            raise ValueError("LiftConfig: need steps >= 2, control_steps >= 1, image_size >= 8")
-        if self.pot_range < 0 or min(self.box_half_size) <= 0:
-            raise ValueError("LiftConfig: pot_range must be >= 0 and the box half sizes > 0")
-
-    @property
-    def n_agents(self) -> int:
-        return len(self.robots)
-
-    def state_dim(self, i: int) -> int:
-        return 10 if self.rotation[i] == "6d" else 4
-
-    @property
-    def homogeneous(self) -> bool:
-        return len({self.state_dim(i) for i in range(self.n_agents)}) == 1
-
+from mimicd.config.lift import ROTATIONS, LiftConfig  # noqa: F401  (importable from here)
 
 # The grasp orientation of both arms in their base frames: the arm's home orientation turned
 # about its own axes by Rx(−π/2), then Rz(π/2) (DESIGN.md §7): the gripper points along the
