@@ -3,33 +3,39 @@ decentralized.
 
     uv run python recipes/reproduce.py --env swap                     # official demos, CPU preset
     uv run python recipes/reproduce.py --env swap --datasets official:swap,datasets/swap_expert
-    uv run python recipes/reproduce.py --env road --steps 20000 --seeds 0,10,20
-    uv run python recipes/reproduce.py --env swap --steps 50 --seeds 0 --n_episodes 5 \
-        --width 32 --out outputs/smoke                                  # a smoke run
-    uv run python recipes/reproduce.py --env lift --steps 50000      # the shipped lift demos
+    uv run python recipes/reproduce.py --env road --overrides "--train.steps 20000" \
+        --seeds 0,10,20
+    uv run python recipes/reproduce.py --env swap --seeds 0 --n_episodes 5 --out outputs/smoke \
+        --overrides "--train.steps 50 --policy.diffusion.network.width 32"   # a smoke run
+    uv run python recipes/reproduce.py --env lift --overrides "--train.steps 50000"  # lift demos
+    # the paper's recipe for every method instead of the CPU preset
+    uv run python recipes/reproduce.py --env swap --preset swap_mimicd_paper
 
-For each dataset and method (mimicd, vanilla, bc, magail, centralized) it trains with the
-settings below, rolls the EMA policy out with the paper's start convention over ``--seeds`` x
-``--n_episodes`` (perfect tracking, as the official evaluation), scores collisions, Fréchet-EMD
-against the official expert set and the swap modes, and writes each run's evaluation into its
-folder ``--out/<env>/<dataset>-<method>/`` (``table.md``, ``metrics.json``,
-``trajectories.npz``, ``trajectories.png``), then the results page ``--results`` (default
-``--out/<env>/results.md``) with the tables, the exact command, the seeds, model sizes, steps
-and wall times.
+Every method trains from one preset (``--preset``, default
+``recipes/configs/<env>_mimicd_cpu.yaml``, the CPU preset) with its own lines on top
+(:data:`METHOD_FLAGS`: the method, what it observes, its EMA) and ``--overrides`` on top of
+those. Each run's EMA policy (the weights for BC and
+MA-GAIL) is rolled out with the paper's start convention over ``--seeds`` x ``--n_episodes``
+(perfect tracking, as the official evaluation), scored for collisions, Fréchet-EMD against the
+official expert set and the swap modes, and its evaluation written into its folder
+``--out/<env>/<dataset>-<method>/`` (``table.md``, ``metrics.json``, ``trajectories.npz``,
+``trajectories.png``); then the results page ``--results`` (default ``--out/<env>/results.md``)
+with the tables, the exact command, the seeds, model sizes, steps and wall times.
 
-Lift: trained on ``datasets/lift_expert`` (100 scripted demos) with every policy step 5 frames (0.25
-s; ``MultiAgentPolicyConfig.frame_stride``), each arm observing the handles too, and evaluated by
-``mimicd.lift_evaluation`` over ``--lift.placements`` held-out pot placements × ``--seeds`` (default
-0,1,2) in parallel processes: the success table (lifts, overall, the side taken), per-episode
-records and videos. Diffusion methods execute h = 10 of H = 25 (BC and MA-GAIL replan every step).
+Lift: the preset trains on ``datasets/lift_expert`` (100 scripted demos) with every policy step
+5 frames (0.25 s; ``MultiAgentPolicyConfig.frame_stride``), each arm observing the handles too,
+and evaluates by ``mimicd.lift_evaluation`` over ``--lift.placements`` held-out pot placements
+× ``--seeds`` (default 0,1,2) in parallel processes: the success table (lifts, overall, the side
+taken), per-episode records and videos. Diffusion methods execute h = 10 of H = 25 (BC and
+MA-GAIL replan every step).
 
 CPU preset: the paper's DiT at width 128 (depth 3, 4 heads; the paper uses 256), 8,000 steps of
-batch 32 per agent with bf16 autocast; the paper trains 50 k (swap) and 250 k (road) steps.
-Unlike the official code, the preset's diffusion plans are offsets from the current state
-(``--plan_frame``), trained with noise on the observed states (``--state_noise``) and without
-condition dropout; ``--plan_frame absolute --state_noise 0 --condition_dropout 0.2`` is the
-official setting. Runs already trained in ``--out`` with the same settings are reused (delete
-them to retrain); a run trained with other settings is an error.
+batch 32 per agent; the paper trains 50 k (swap) and 250 k (road) steps. Unlike the official
+code, its diffusion plans are offsets from the current state, trained with noise on the
+observed states and without condition dropout; ``--overrides "--policy.diffusion.plan_frame
+absolute --policy.diffusion.loss.state_noise 0 --policy.diffusion.loss.condition_dropout 0.2"``
+is the official setting. Runs already trained in ``--out`` with the same settings are reused
+(delete them to retrain); a run trained with other settings is an error.
 """
 
 from __future__ import annotations
@@ -42,16 +48,9 @@ import time
 from pathlib import Path
 
 from mimicd.config import (
-    AgentObservationConfig,
-    DiffusionLossConfig,
-    DiTConfig,
     EnvRolloutConfig,
     EvaluateConfig,
-    ExecutionConfig,
-    MultiAgentDiffusionConfig,
-    MultiAgentPolicyConfig,
     ReproduceConfig,
-    TrainConfig,
     TrainRunConfig,
     parse_seeds,
 )
@@ -59,39 +58,50 @@ from mimicd.config import (
 # torch, lerobot and the environments are imported inside the functions that use them, so that
 # --help and a bad flag answer at once.
 
+CONFIGS = Path(__file__).resolve().parent / "configs"
+# What each method changes of the preset (a MIMIC-D run): train-recipe flags
+METHOD_FLAGS = {
+    "mimicd": [],
+    "vanilla": ["--policy.observation.other_states", "false"],  # each agent observes itself
+    "bc": ["--policy.method", "bc", "--train.ema_decay", "0"],
+    "magail": ["--policy.method", "magail", "--train.ema_decay", "0"],
+    "centralized": ["--policy.method", "centralized"],
+    "madiff": ["--policy.method", "madiff"],
+    "latentom": ["--policy.method", "latentom", "--train.batching", "paired"],
+    "latentom_comm": [
+        *("--policy.method", "latentom", "--train.batching", "paired"),
+        *("--policy.latentom.communicate", "true"),
+    ],
+}
 
-def run_config(cfg: ReproduceConfig, dataset: str, method: str, out: Path) -> TrainRunConfig:
-    """The training run of one method in the CPU preset."""
-    lift = cfg.env == "lift"
-    policy = MultiAgentPolicyConfig(
-        method={"mimicd": "diffusion", "vanilla": "diffusion"}.get(method, method),
-        frame_stride=5 if lift else 1,
-        observation=AgentObservationConfig(
-            other_states=method != "vanilla", environment_state=lift
-        ),
-        diffusion=MultiAgentDiffusionConfig(
-            network=DiTConfig(width=cfg.width, obs_token_width=max(cfg.width // 2, 16)),
-            plan_frame=cfg.plan_frame,
-            loss=DiffusionLossConfig(
-                state_noise=cfg.state_noise, condition_dropout=cfg.condition_dropout
-            ),
-            execution=ExecutionConfig(n_action_steps=10 if lift else 1),
-        ),
-    )
-    train = TrainConfig(
-        steps=cfg.steps,
-        batch_size=cfg.batch_size,
-        batching="independent",
-        amp=cfg.amp,
-        compile=cfg.compile,
-        ema_decay=0.0 if method in ("bc", "magail") else 0.999,
-        checkpoint_every=max(cfg.steps // 4, 1),
-        log_every=max(cfg.steps // 40, 1),
-        progress=cfg.progress,
-        threads=cfg.threads,
-        device="auto",
-    )
-    return TrainRunConfig(dataset=dataset, output_dir=str(out), policy=policy, train=train)
+
+def preset_path(cfg: ReproduceConfig) -> Path:
+    """``cfg.preset`` as a file: a path, or a preset's name in ``recipes/configs``."""
+    name = cfg.preset or f"{cfg.env}_mimicd_cpu"
+    path = Path(name) if Path(name).suffix else CONFIGS / f"{name}.yaml"
+    if not path.is_file():
+        names = sorted(p.stem for p in CONFIGS.glob("*.yaml"))
+        raise FileNotFoundError(f"--preset {name}: no such file or preset (there are: {names})")
+    return path
+
+
+def run_config(cfg: ReproduceConfig, dataset: str | None, method: str, out: Path):
+    """The training run of ``method``: the preset, the method's flags, then ``--overrides``."""
+    import draccus
+
+    args = ["--output_dir", str(out), "--train.progress", str(cfg.progress).lower()]
+    args += ["--dataset", dataset] if dataset else []
+    args += ["--train.threads", str(cfg.threads)] if cfg.threads else []
+    args += [*METHOD_FLAGS[method], *shlex.split(cfg.overrides)]
+    try:
+        rc = draccus.parse(TrainRunConfig, config_path=str(preset_path(cfg)), args=args)
+    except SystemExit as e:  # argparse's exit on a bad flag: name where it came from
+        raise ValueError(f"--preset {preset_path(cfg)} with {shlex.join(args)}: see above") from e
+    cadence = {}  # four checkpoints and 40 metric records a run, unless --overrides sets them
+    for name, per_run in (("checkpoint_every", 4), ("log_every", 40)):
+        if f"--train.{name}" not in cfg.overrides:
+            cadence[name] = max(rc.train.steps // per_run, 1)
+    return dataclasses.replace(rc, train=dataclasses.replace(rc.train, **cadence))
 
 
 def train_or_reuse(rc: TrainRunConfig, out: Path) -> tuple[float, str]:
@@ -134,15 +144,18 @@ def main(cfg: ReproduceConfig) -> Path:
     t_all = time.time()
     torch.set_num_threads(cfg.threads or available_cores())
     print(describe())
-    default = "datasets/lift_expert" if cfg.env == "lift" else f"official:{cfg.env}"
-    datasets = (cfg.datasets or default).split(",")
+    first = run_config(cfg, None, "mimicd", cfg.out)  # the preset's own dataset and settings
+    datasets = cfg.datasets.split(",") if cfg.datasets else list(first.datasets)
     scorer = evaluator(cfg.env)
     reference, reference_name = "none", "none"
     if cfg.env != "lift":  # the lift is scored by success, not against an expert set
         _, reference_name = expert_set(cfg.reference, cfg.env, datasets)
         reference = reference_setting(reference_name)  # the same set for every run
-    rollout_cfg = EnvRolloutConfig(
-        n_episodes=cfg.n_episodes, amp=cfg.amp, compile=cfg.compile, progress=cfg.progress
+    rollout_cfg = EnvRolloutConfig(  # planned as the runs trained: the same precision
+        n_episodes=cfg.n_episodes,
+        amp=first.train.amp,
+        compile=first.train.compile,
+        progress=cfg.progress,
     )
     results, facts = {}, []
     for dataset in datasets:
@@ -155,7 +168,7 @@ def main(cfg: ReproduceConfig) -> Path:
             ema = rc.train.ema_decay > 0
             evaluate = EvaluateConfig(
                 checkpoint=str(out),
-                seeds=cfg.seeds,
+                seeds=cfg.seed_list,
                 ema=ema,
                 reference=reference,
                 device="auto",
@@ -173,19 +186,19 @@ def main(cfg: ReproduceConfig) -> Path:
             name = f"{method} ({tag})"
             results[name] = ev.results[method]
             n_params = sum(p.numel() for p in load_policy(out, ema=ema)[0].parameters())
-            facts.append((name, n_params, cfg.steps, train_s, eval_s))
+            facts.append((name, n_params, rc.train.steps, train_s, eval_s))
             print(f"[{tag}/{method}] train {train_s:.0f} s, evaluate {eval_s:.0f} s; {out}")
             (cfg.out / cfg.env / "results.json").write_text(json.dumps(results, indent=2))
     path = cfg.results or cfg.out / cfg.env / "results.md"
-    write_report(
-        path, cfg, results, facts, parse_seeds(cfg.seeds), time.time() - t_all, reference_name
-    )
+    seeds = parse_seeds(cfg.seed_list)
+    write_report(path, cfg, first, results, facts, seeds, time.time() - t_all, reference_name)
     print(scorer.table(results))
     print(f"wrote {path} ({time.time() - t_all:.0f} s in all)")
     return path
 
 
-def write_report(path: Path, cfg, results, facts, seeds, wall, reference_name) -> None:
+def write_report(path: Path, cfg, first, results, facts, seeds, wall, reference_name) -> None:
+    """The results page; ``first``: the preset's run (what the diffusion methods trained with)."""
     from mimicd.evaluation import evaluator
     from mimicd.hardware import describe, precision_name, resolve_amp, resolve_device
 
@@ -205,7 +218,7 @@ def write_report(path: Path, cfg, results, facts, seeds, wall, reference_name) -
             f"Evaluation: the paper's start convention, perfect tracking, seeds {seeds}, "
             f"{cfg.n_episodes} episodes each; EMD against {reference_name}."
         )
-    h = 10 if cfg.env == "lift" else 1
+    d, t = first.policy.diffusion, first.train
     lines = [
         f"# Reproduction: {cfg.env}",
         "",
@@ -213,11 +226,13 @@ def write_report(path: Path, cfg, results, facts, seeds, wall, reference_name) -
         "",
         f"Device: {device}. {evaluation} Total wall time: {wall / 60:.1f} min.",
         "",
-        f"Diffusion methods: DiT width {cfg.width}, depth 3, 4 heads, H = 25, h = {h}, N = 10 "
-        f"Euler steps, plan frame {cfg.plan_frame}, state noise {cfg.state_noise}, condition "
-        f"dropout {cfg.condition_dropout}, {cfg.steps} steps of batch {cfg.batch_size} per agent, "
-        f"precision {precision_name(resolve_amp(cfg.amp, resolve_device('auto')))} "
-        f"(amp {cfg.amp}).",
+        f"Preset `{preset_path(cfg).name}`, overrides `{cfg.overrides or 'none'}`. Diffusion "
+        f"methods: DiT width {d.network.width}, depth {d.network.depth}, {d.network.heads} heads, "
+        f"H = {d.horizon}, h = {d.execution.n_action_steps}, N = "
+        f"{d.execution.num_inference_steps} {d.execution.sampler.capitalize()} steps, plan frame "
+        f"{d.plan_frame}, state noise {d.loss.state_noise}, condition dropout "
+        f"{d.loss.condition_dropout}, {t.steps} steps of batch {t.batch_size} per agent, "
+        f"precision {precision_name(resolve_amp(t.amp, resolve_device('auto')))} (amp {t.amp}).",
         "",
         "| run | parameters | steps | train | evaluate |",
         "|---|---|---|---|---|",

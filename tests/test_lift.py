@@ -536,12 +536,10 @@ def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path, capsys
         "lift",
         "--methods",
         "mimicd,bc",
-        "--steps",
-        4,
-        "--width",
-        32,
+        "--overrides",
+        "--train.steps 4 --policy.diffusion.network.width 32 --train.compile false",
         *("--seeds", 0, *TINY_LIFT_EVALUATION, "--out", tmp_path / "runs"),
-        *("--progress", "false", "--compile", "false"),
+        *("--progress", "false"),
         capsys=capsys,
     )
     assert code == 0, err

@@ -123,10 +123,8 @@ def test_reproduce_recipe_smoke(tmp_path, capsys):
         SWAP,
         "--methods",
         "mimicd,bc",
-        "--steps",
-        20,
-        "--width",
-        32,
+        "--overrides",
+        "--train.steps 20 --policy.diffusion.network.width 32 --train.compile false",
         "--seeds",
         0,
         "--n_episodes",
@@ -134,8 +132,6 @@ def test_reproduce_recipe_smoke(tmp_path, capsys):
         "--out",
         tmp_path / "runs",
         "--progress",
-        "false",
-        "--compile",
         "false",
         capsys=capsys,
     )
@@ -152,14 +148,12 @@ def test_reproduce_recipe_smoke(tmp_path, capsys):
     other = ReproduceConfig(
         datasets=str(SWAP),
         methods="mimicd",
-        steps=20,
-        width=32,
-        state_noise=0.1,
+        overrides="--train.steps 20 --policy.diffusion.network.width 32 --train.compile false "
+        "--policy.diffusion.loss.state_noise 0.1",
         seeds="0",
         n_episodes=3,
         out=tmp_path / "runs",
         progress=False,
-        compile="false",
     )
     with pytest.raises(ValueError, match="other policy settings"):
         reproduce["main"](other)
@@ -177,8 +171,9 @@ def test_ctrl_c_in_reproduce_saves_the_run_and_evaluates_nothing_and_it_continue
 
     reproduce = recipe("recipes/reproduce.py")
     cfg = ReproduceConfig(
-        datasets=str(SWAP), methods="mimicd", steps=160, width=32, seeds="0", n_episodes=2,
-        out=tmp_path / "runs", progress=False, compile="false",
+        datasets=str(SWAP), methods="mimicd", seeds="0", n_episodes=2, out=tmp_path / "runs",
+        overrides="--train.steps 160 --policy.diffusion.network.width 32 --train.compile false",
+        progress=False,
     )  # fmt: skip
     run = tmp_path / "runs/swap/swap_expert-mimicd"
 

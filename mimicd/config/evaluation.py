@@ -157,23 +157,20 @@ class EvaluateConfig:
 
 @dataclass
 class ReproduceConfig:
-    """``recipes/reproduce.py``: train every method on the CPU preset, evaluate, tabulate."""
+    """``recipes/reproduce.py``: train every method from one preset, evaluate, tabulate."""
 
     env: str = "swap"  # swap | road | lift
-    datasets: str | None = None  # comma-separated; default official:<env> (lift: the shipped)
+    datasets: str | None = None  # comma-separated; default the preset's (official:<env>; lift:
+    # the shipped demos)
     methods: str = ",".join(LABELS)
-    steps: int = 8000  # training steps per method
-    width: int = 128  # DiT width of the diffusion methods (paper: 256)
-    batch_size: int = 32
-    amp: str = "auto"  # training and planning precision: auto (bf16 where native) | bf16 | none
-    compile: str = "auto"  # torch.compile for training and planning: auto | true | false
-    # diffusion plans: offsets from the current state, normalised per step (official: absolute)
-    plan_frame: str = "relative"
-    # training noise on the observed states, in state units (official: 0); default about a
-    # fifth of the scene's mean demonstrated step: swap 0.05 (step 0.23), road 0.007 (0.034);
-    # lift 0 (not tuned)
-    state_noise: float | None = None
-    condition_dropout: float = 0.0  # (official: 0.2, although it samples without guidance)
+    # the training run every method starts from: a preset name or file (default
+    # <env>_mimicd_cpu: recipes/configs/<env>_mimicd_cpu.yaml, the CPU preset); each method then
+    # sets its own lines (recipes/reproduce.py METHOD_FLAGS)
+    preset: str | None = None
+    # train-recipe flags on top, for every method, e.g. "--train.steps 20000
+    # --policy.diffusion.network.width 256"; --train.amp and --train.compile also set how the
+    # evaluation plans
+    overrides: str = ""
     # evaluation seeds: swap, road 0,10,…,90 (the paper's stored seeds); lift 0,1,2 (the arms'
     # noise, over --lift.placements held-out placements)
     seeds: str | None = None
@@ -189,20 +186,19 @@ class ReproduceConfig:
 
     def __post_init__(self):
         _choice(self, "env", ROLLOUT_ENVS)
-        if self.state_noise is None:
-            self.state_noise = {"swap": 0.05, "road": 0.007, "lift": 0.0}[self.env]
-        if self.seeds is None:
-            self.seeds = "0,1,2" if self.env == "lift" else "0,10,20,30,40,50,60,70,80,90"
-        if self.state_noise < 0:
-            raise ValueError(f"--state_noise must be >= 0, got {self.state_noise}")
-        _choice(self, "amp", AMP_CHOICES)
-        self.compile = compile_setting(self.compile)
         if self.threads is not None and self.threads < 1:
             raise ValueError(f"--threads must be >= 1, got {self.threads}")
         bad = set(self.methods.split(",")) - set(LABELS)
         if bad:
             raise ValueError(f"--methods: unknown {sorted(bad)}; choose from {LABELS}")
-        parse_seeds(self.seeds)
+        parse_seeds(self.seed_list)
+
+    @property
+    def seed_list(self) -> str:
+        """``seeds``, or the environment's default."""
+        if self.seeds is not None:
+            return self.seeds
+        return "0,1,2" if self.env == "lift" else "0,10,20,30,40,50,60,70,80,90"
 
 
 DIAGNOSTICS = ("meetings", "closed_loop", "next_waypoint", "emd_by_mode")
