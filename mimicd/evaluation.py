@@ -114,6 +114,19 @@ class Evaluator:
         """The flags that evaluate a not-yet-evaluated pretrained folder into its card."""
         raise NotImplementedError
 
+    def comparison_set(self, reference: str, datasets: list[str]) -> tuple[str, str]:
+        """What several runs of this environment are scored against, fixed once for all of
+        them: the ``--reference`` setting and its name (``("none", "none")``: nothing)."""
+        return "none", "none"
+
+    def artefacts(self, run: Path) -> Path:
+        """Where an evaluation of the run folder ``run`` writes its files."""
+        return run
+
+    def protocol(self, cfg: EvaluateConfig, against: str) -> str:
+        """One sentence: how ``cfg`` evaluates (seeds, episodes, what it scores against)."""
+        raise NotImplementedError
+
     def save_rollouts(self, ev: Evaluation, spec, out: Path, source: str) -> Path:
         """Write the rollouts of ``ev`` as a LeRobot dataset ``out`` of the policy's dataset
         ``spec`` (where ``saves_rollouts``); ``source`` names the policy on its card."""

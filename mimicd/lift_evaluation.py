@@ -362,6 +362,18 @@ class LiftEvaluator(Evaluator):
             f"{lift['first_placement']}…) per seed"
         )
 
+    def artefacts(self, run):
+        return run / "eval"  # the videos and episodes, apart from the run's own files
+
+    def protocol(self, cfg, against):
+        lift = cfg.lift
+        length = f"{lift.control_steps} control steps" if lift.control_steps else "a demo's length"
+        return (
+            f"Evaluation: {lift.placements} held-out pot placements (environment seeds "
+            f"{lift.first_placement}…) × noise seeds {parse_seeds(cfg.seeds)}, {lift.workers} "
+            f"worker processes, {length} an episode; success by mimicd.metrics.lift_success."
+        )
+
     def card_flags(self, cfg, ev, threads):
         flags = [f"--ema {str(cfg.ema).lower()}", f"--rollout.amp {ev.info['rollout']['amp']}"]
         return flags + [f"--lift.{k} {v}" for k, v in ev.info["lift"].items()]

@@ -314,6 +314,17 @@ class NavigationEvaluator(Evaluator):
     def against(self, card):
         return f"EMD against {card['reference']}"
 
+    def comparison_set(self, reference, datasets):
+        _, name = expert_set(reference, self.env, datasets)
+        return reference_setting(name), name
+
+    def protocol(self, cfg, against):
+        return (
+            f"Evaluation: the paper's start convention, perfect tracking, seeds "
+            f"{parse_seeds(cfg.seeds)}, {cfg.rollout.n_episodes} episodes each; EMD against "
+            f"{against}."
+        )
+
     def card_flags(self, cfg: EvaluateConfig, ev, threads):
         rollout = {k: v for k, v in ev.info["rollout"].items() if k != "progress"}
         defaults = dataclasses.asdict(EnvRolloutConfig())

@@ -52,7 +52,6 @@ from mimicd.config import (
     EvaluateConfig,
     ReproduceConfig,
     TrainRunConfig,
-    parse_seeds,
 )
 
 # torch, lerobot and the environments are imported inside the functions that use them, so that
@@ -138,7 +137,6 @@ def main(cfg: ReproduceConfig) -> Path:
 
     from mimicd.evaluation import evaluator, save_evaluation
     from mimicd.hardware import available_cores, describe
-    from mimicd.navigation_evaluation import expert_set, reference_setting
     from mimicd.policy import load_policy
 
     t_all = time.time()
@@ -147,10 +145,8 @@ def main(cfg: ReproduceConfig) -> Path:
     first = run_config(cfg, None, "mimicd", cfg.out)  # the preset's own dataset and settings
     datasets = cfg.datasets.split(",") if cfg.datasets else list(first.datasets)
     scorer = evaluator(cfg.env)
-    reference, reference_name = "none", "none"
-    if cfg.env != "lift":  # the lift is scored by success, not against an expert set
-        _, reference_name = expert_set(cfg.reference, cfg.env, datasets)
-        reference = reference_setting(reference_name)  # the same set for every run
+    reference, reference_name = scorer.comparison_set(cfg.reference, datasets)  # every run's
+    seeds = cfg.seeds or scorer.card_seeds
     rollout_cfg = EnvRolloutConfig(  # planned as the runs trained: the same precision
         n_episodes=cfg.n_episodes,
         amp=first.train.amp,
@@ -168,7 +164,7 @@ def main(cfg: ReproduceConfig) -> Path:
             ema = rc.train.ema_decay > 0
             evaluate = EvaluateConfig(
                 checkpoint=str(out),
-                seeds=cfg.seed_list,
+                seeds=seeds,
                 ema=ema,
                 reference=reference,
                 device="auto",
@@ -176,9 +172,7 @@ def main(cfg: ReproduceConfig) -> Path:
                 lift=cfg.lift,
             )
             t1 = time.time()
-            # the lift's videos and episodes go into the run's eval/, the planar scenes' files
-            # beside the run
-            where = out / "eval" if cfg.env == "lift" else out
+            where = scorer.artefacts(out)
             ev = scorer.evaluate(evaluate, out=where)
             ev.relabel(method)
             save_evaluation(where, ev, f"{method} ({tag})")
@@ -190,34 +184,21 @@ def main(cfg: ReproduceConfig) -> Path:
             print(f"[{tag}/{method}] train {train_s:.0f} s, evaluate {eval_s:.0f} s; {out}")
             (cfg.out / cfg.env / "results.json").write_text(json.dumps(results, indent=2))
     path = cfg.results or cfg.out / cfg.env / "results.md"
-    seeds = parse_seeds(cfg.seed_list)
-    write_report(path, cfg, first, results, facts, seeds, time.time() - t_all, reference_name)
+    write_report(path, cfg, first, evaluate, results, facts, time.time() - t_all, reference_name)
     print(scorer.table(results))
     print(f"wrote {path} ({time.time() - t_all:.0f} s in all)")
     return path
 
 
-def write_report(path: Path, cfg, first, results, facts, seeds, wall, reference_name) -> None:
-    """The results page; ``first``: the preset's run (what the diffusion methods trained with)."""
+def write_report(path: Path, cfg, first, evaluate, results, facts, wall, against) -> None:
+    """The results page; ``first``: the preset's run (what the diffusion methods trained with),
+    ``evaluate``: how the runs were evaluated."""
     from mimicd.evaluation import evaluator
     from mimicd.hardware import describe, precision_name, resolve_amp, resolve_device
 
     command = "uv run python recipes/reproduce.py " + shlex.join(sys.argv[1:])
     device = describe(resolve_device("auto"))
-    if cfg.env == "lift":
-        lift = cfg.lift
-        length = f"{lift.control_steps} control steps" if lift.control_steps else "a demo's length"
-        evaluation = (
-            f"Evaluation: {lift.placements} held-out pot placements (environment seeds "
-            f"{lift.first_placement}…) × noise seeds {seeds}, {lift.workers} worker processes, "
-            f"{length} an episode; success by mimicd.metrics.lift_success. Every policy step "
-            "is 5 frames (0.25 s)."
-        )
-    else:
-        evaluation = (
-            f"Evaluation: the paper's start convention, perfect tracking, seeds {seeds}, "
-            f"{cfg.n_episodes} episodes each; EMD against {reference_name}."
-        )
+    evaluation = evaluator(cfg.env).protocol(evaluate, against)
     d, t = first.policy.diffusion, first.train
     lines = [
         f"# Reproduction: {cfg.env}",
@@ -228,7 +209,8 @@ def write_report(path: Path, cfg, first, results, facts, seeds, wall, reference_
         "",
         f"Preset `{preset_path(cfg).name}`, overrides `{cfg.overrides or 'none'}`. Diffusion "
         f"methods: DiT width {d.network.width}, depth {d.network.depth}, {d.network.heads} heads, "
-        f"H = {d.horizon}, h = {d.execution.n_action_steps}, N = "
+        f"H = {d.horizon}, h = {d.execution.n_action_steps}, every policy step "
+        f"{first.policy.frame_stride} frame(s), N = "
         f"{d.execution.num_inference_steps} {d.execution.sampler.capitalize()} steps, plan frame "
         f"{d.plan_frame}, state noise {d.loss.state_noise}, condition dropout "
         f"{d.loss.condition_dropout}, {t.steps} steps of batch {t.batch_size} per agent, "

@@ -171,8 +171,8 @@ class ReproduceConfig:
     # --policy.diffusion.network.width 256"; --train.amp and --train.compile also set how the
     # evaluation plans
     overrides: str = ""
-    # evaluation seeds: swap, road 0,10,…,90 (the paper's stored seeds); lift 0,1,2 (the arms'
-    # noise, over --lift.placements held-out placements)
+    # evaluation seeds (default the cards': swap, road 0,10,…,90, the paper's stored seeds;
+    # lift 0,1,2, the arms' noise over --lift.placements held-out placements)
     seeds: str | None = None
     n_episodes: int = 100  # swap, road: episodes per seed
     lift: LiftEvalConfig = field(default_factory=LiftEvalConfig)  # --env lift only
@@ -191,14 +191,8 @@ class ReproduceConfig:
         bad = set(self.methods.split(",")) - set(LABELS)
         if bad:
             raise ValueError(f"--methods: unknown {sorted(bad)}; choose from {LABELS}")
-        parse_seeds(self.seed_list)
-
-    @property
-    def seed_list(self) -> str:
-        """``seeds``, or the environment's default."""
         if self.seeds is not None:
-            return self.seeds
-        return "0,1,2" if self.env == "lift" else "0,10,20,30,40,50,60,70,80,90"
+            parse_seeds(self.seeds)
 
 
 DIAGNOSTICS = ("meetings", "closed_loop", "next_waypoint", "emd_by_mode")
