@@ -59,12 +59,17 @@ def preset_args(argv: list[str], configs: Path) -> list[str]:
     return out
 
 
+PROG: str | None = None  # the console command this process runs (None: a recipe script)
+
+
 def run(name: str, argv: list[str] | None = None) -> None:
     """Run the recipe of command ``name`` as ``python recipes/<script> ARGS`` would."""
     folder = recipes_dir()
     script = folder / RECIPES[name]
     args = preset_args(sys.argv[1:] if argv is None else argv, folder / "configs")
-    sys.argv = [f"mimicd-{name}", *args]
+    global PROG
+    PROG = sys.argv[0] = f"mimicd-{name}"  # recipes/_cli.py names the command in --help
+    sys.argv[1:] = args
     sys.path.insert(0, str(folder))  # the recipes import their shared _cli module
     runpy.run_path(str(script), run_name="__main__")
 

@@ -78,7 +78,9 @@ def run(main: Callable, config_class: type, argv: list[str] | None = None, also:
     debug = "--debug" in argv or os.environ.get("MIMICD_DEBUG", "") not in ("", "0")
     argv = [a for a in argv if a != "--debug"]
     try:
-        return main(draccus.parse(config_class, args=current_names(argv, config_class)))
+        prog = getattr(sys.modules.get("mimicd.cli"), "PROG", None)  # mimicd-train, ...
+        args = current_names(argv, config_class)
+        return main(draccus.parse(config_class, args=args, prog=prog))
     except KeyboardInterrupt:  # a Ctrl-C outside a training loop (which saves and exits itself)
         if debug:
             raise

@@ -39,6 +39,7 @@ def test_a_command_runs_its_recipe_outside_the_repository(tmp_path):
         [_command("mimicd-export"), "--help"], cwd=tmp_path, capture_output=True, text=True
     )
     assert help_.returncode == 0 and "--lerobot" in help_.stdout
+    assert help_.stdout.startswith("usage: mimicd-export "), help_.stdout[:80]
     bad = subprocess.run(
         [_command("mimicd-export"), "--run", "x", "--agent", "agent_0"],
         cwd=tmp_path,
