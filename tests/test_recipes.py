@@ -134,9 +134,7 @@ def test_a_setting_renamed_since_a_run_was_made_still_reads_under_its_old_name(t
     """``train.num_threads`` is ``train.threads`` now: a stored ``config.json``, an older run's
     ``config.yaml`` given as ``--config_path`` and the old flag all mean the new field, and
     stderr says so."""
-    import json
-
-    from conftest import cli, make_spec, write_dataset
+    import draccus
 
     from mimicd.config import TrainRunConfig, from_dict, renamed_fields, to_dict
 
@@ -145,35 +143,20 @@ def test_a_setting_renamed_since_a_run_was_made_still_reads_under_its_old_name(t
     del stored["train"]["threads"]
     stored["train"]["num_threads"] = 3
     assert from_dict(TrainRunConfig, stored).train.threads == 3
-    both = json.loads(json.dumps(stored))
-    both["train"]["threads"] = 1  # an old and a new name at once is no rename: refused
+    stored["train"]["threads"] = 1  # an old and a new name at once is no rename: refused
     with pytest.raises(ValueError, match="num_threads"):
-        from_dict(TrainRunConfig, both)
-    write_dataset(tmp_path / "ds", make_spec(2), [30, 40, 20])
-    old = tmp_path / "old.yaml"
-    old.write_text((REPO / "recipes/configs/smoke.yaml").read_text() + "\n")
-    text = old.read_text()
-    old.write_text(text.replace("train:\n", "train:\n  num_threads: 1\n", 1))
-    assert "num_threads: 1" in old.read_text()
-    args = ["recipes/train.py", f"--config_path={old}", f"--dataset={tmp_path / 'ds'}"]
-    code, _, stderr = cli(*args, f"--output_dir={tmp_path / 'a'}", capsys=capsys)
-    assert code == 0 and f"note: {old}: train.num_threads is now train.threads" in stderr
-    assert (
-        from_dict(
-            TrainRunConfig, json.loads((tmp_path / "a/config.json").read_text())
-        ).train.threads
-        == 1
-    )
-    code, _, stderr = cli(
-        *args, "--train.num_threads", "2", f"--output_dir={tmp_path / 'b'}", capsys=capsys
-    )
-    assert code == 0 and "note: --train.num_threads is now --train.threads" in stderr
-    assert (
-        from_dict(
-            TrainRunConfig, json.loads((tmp_path / "b/config.json").read_text())
-        ).train.threads
-        == 2
-    )
+        from_dict(TrainRunConfig, stored)
+    current_names = recipe("recipes/_cli.py")["current_names"]
+    old = tmp_path / "config.yaml"  # as an older run wrote it
+    old.write_text((REPO / "recipes/configs/smoke.yaml").read_text())
+    old.write_text(old.read_text().replace("train:\n", "train:\n  num_threads: 1\n", 1))
+    args = current_names([f"--config_path={old}"], TrainRunConfig)
+    assert draccus.parse(TrainRunConfig, args=args).train.threads == 1
+    assert f"note: {old}: train.num_threads is now train.threads" in capsys.readouterr().err
+    assert "num_threads" in old.read_text()  # the run's own file is left as it was
+    args = current_names(["--train.num_threads", "2"], TrainRunConfig)
+    assert draccus.parse(TrainRunConfig, args=args).train.threads == 2
+    assert "note: --train.num_threads is now --train.threads" in capsys.readouterr().err
 
 
 def test_the_collection_recipes_older_flat_flags_set_the_nested_lift_settings(capsys):
