@@ -537,7 +537,8 @@ def test_lift_evaluation_runs_held_out_placements_decentralized(tmp_path, capsys
         "--methods",
         "mimicd,bc",
         "--overrides",
-        "--train.steps 4 --policy.diffusion.network.width 32 --train.compile false",
+        "--train.steps 4 --policy.diffusion.network.width 32 "
+        "--policy.diffusion.network.obs_token_width 16 --train.compile false",
         *("--seeds", 0, *TINY_LIFT_EVALUATION, "--out", tmp_path / "runs"),
         *("--progress", "false"),
         capsys=capsys,

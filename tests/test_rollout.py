@@ -124,7 +124,8 @@ def test_reproduce_recipe_smoke(tmp_path, capsys):
         "--methods",
         "mimicd,bc",
         "--overrides",
-        "--train.steps 20 --policy.diffusion.network.width 32 --train.compile false",
+        "--train.steps 20 --policy.diffusion.network.width 32 "
+        "--policy.diffusion.network.obs_token_width 16 --train.compile false",
         "--seeds",
         0,
         "--n_episodes",
@@ -148,7 +149,8 @@ def test_reproduce_recipe_smoke(tmp_path, capsys):
     other = ReproduceConfig(
         datasets=str(SWAP),
         methods="mimicd",
-        overrides="--train.steps 20 --policy.diffusion.network.width 32 --train.compile false "
+        overrides="--train.steps 20 --policy.diffusion.network.width 32 "
+        "--policy.diffusion.network.obs_token_width 16 --train.compile false "
         "--policy.diffusion.loss.state_noise 0.1",
         seeds="0",
         n_episodes=3,
@@ -172,7 +174,8 @@ def test_ctrl_c_in_reproduce_saves_the_run_and_evaluates_nothing_and_it_continue
     reproduce = recipe("recipes/reproduce.py")
     cfg = ReproduceConfig(
         datasets=str(SWAP), methods="mimicd", seeds="0", n_episodes=2, out=tmp_path / "runs",
-        overrides="--train.steps 160 --policy.diffusion.network.width 32 --train.compile false",
+        overrides="--train.steps 160 --policy.diffusion.network.width 32 "
+        "--policy.diffusion.network.obs_token_width 16 --train.compile false",
         progress=False,
     )  # fmt: skip
     run = tmp_path / "runs/swap/swap_expert-mimicd"
