@@ -64,7 +64,15 @@ class Operator:
             self.lines.put(line.rstrip("\n"))
 
     def wait_for(self, text: str | tuple[str, ...]) -> str:
-        """The next output line that holds ``text`` (or any of several)."""
+        """The next output line that holds ``text`` (or any of several). A wait that fails (or
+        is cut by the suite's timeout) kills the recipe, so a hung one cannot hold the suite."""
+        try:
+            return self._wait_for(text)
+        except BaseException:
+            self.proc.kill()
+            raise
+
+    def _wait_for(self, text: str | tuple[str, ...]) -> str:
         texts = (text,) if isinstance(text, str) else text
         deadline = time.time() + TIMEOUT
         while time.time() < deadline:
