@@ -98,11 +98,13 @@ def rename(data: dict, renamed: dict[str, str]) -> list[str]:
         src = data
         for part in up:
             src = src.get(part) if isinstance(src, dict) else None
+        if not isinstance(src, dict) or name not in src:
+            continue  # nothing under the old name: data is left as it is
         *up, last = new.split(".")
         dst = data
         for part in up:
             dst = dst.setdefault(part, {}) if isinstance(dst, dict) else None
-        if isinstance(src, dict) and name in src and isinstance(dst, dict) and last not in dst:
+        if isinstance(dst, dict) and last not in dst:
             dst[last] = src.pop(name)
             moved.append(old)
     return moved
